@@ -1,0 +1,10 @@
+//! cfbridge: a ground station for swarms of Crazyflie nano-quadrotors flying the
+//! collision-free formation law of Nguyen, Lee, Nguyen and Hong.
+//!
+//! The pure core is [`law`] (the control law) and [`theorem`] (the gain check); [`mission`]
+//! reads and validates mission files. See `ARCHITECTURE.md` for the map.
+
+pub mod law;
+pub mod mission;
+pub mod theorem;
+pub mod uri;

@@ -1,0 +1,220 @@
+//! The mission file as written: serde structs that mirror the TOML one to one.
+//!
+//! Every table refuses unknown keys, and every value a later check may complain about is kept
+//! with its place in the file (`Spanned`), so that an error can name the line. Turning this into
+//! a [`super::Mission`] (and every check beyond types) happens in `super::validate`.
+
+use serde::Deserialize;
+use toml::Spanned;
+
+/// The whole file.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MissionFile {
+    /// `[mission]`: name and description.
+    #[serde(default)]
+    pub mission: Option<MissionMeta>,
+    /// `[law]`: gains and default zones.
+    pub law: Spanned<LawTable>,
+    /// `[graph]`: the communication graph.
+    pub graph: Spanned<GraphTable>,
+    /// `[formation]`: the shape family.
+    #[serde(default)]
+    pub formation: Option<Spanned<FormationTable>>,
+    /// `[phases]`: take-off, law phase, landing.
+    pub phases: PhasesTable,
+    /// `[[drone]]`: the agents, in order.
+    #[serde(default)]
+    pub drone: Vec<Spanned<DroneTable>>,
+    /// `[[obstacle]]`: other objects the agents must avoid.
+    #[serde(default)]
+    pub obstacle: Vec<Spanned<ObstacleTable>>,
+}
+
+/// `[mission]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MissionMeta {
+    /// Short name, used in file names of recordings.
+    pub name: Option<Spanned<String>>,
+    /// Free text.
+    pub description: Option<String>,
+}
+
+/// `[law]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LawTable {
+    /// Theorem 1's gamma.
+    pub gamma: Spanned<f64>,
+    /// Position gain.
+    pub gamma_p: Spanned<f64>,
+    /// Velocity gain.
+    pub gamma_v: Spanned<f64>,
+    /// Theorem 1's theta_p.
+    pub theta_p: Spanned<f64>,
+    /// Theorem 1's theta_v.
+    pub theta_v: Spanned<f64>,
+    /// Default risky radius of every drone, m.
+    pub d_r: Spanned<f64>,
+    /// Default cautionary radius of every drone, m.
+    pub d_c: Spanned<f64>,
+    /// Default mu of every pair.
+    pub mu: Spanned<f64>,
+    /// Default lambda of every pair.
+    pub lambda: Spanned<f64>,
+    /// `[[law.pair]]`: per-pair overrides.
+    #[serde(default)]
+    pub pair: Vec<Spanned<PairTable>>,
+}
+
+/// `[[law.pair]]`: zones for one pair of objects, overriding the drones' own.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PairTable {
+    /// The two objects (drone or obstacle names; at least one a drone).
+    pub between: Spanned<Vec<Spanned<String>>>,
+    /// Risky radius, m.
+    pub d_r: Option<Spanned<f64>>,
+    /// Cautionary radius, m.
+    pub d_c: Option<Spanned<f64>>,
+    /// Potential maximum.
+    pub mu: Option<Spanned<f64>>,
+    /// Potential value beyond d_c.
+    pub lambda: Option<Spanned<f64>>,
+}
+
+/// `[graph]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GraphTable {
+    /// "complete", "ring" or "explicit".
+    pub kind: Spanned<String>,
+    /// Weight of every edge for "complete" and "ring" (default 1).
+    pub weight: Option<Spanned<f64>>,
+    /// `[[graph.edge]]` for "explicit".
+    #[serde(default)]
+    pub edge: Vec<Spanned<EdgeTable>>,
+}
+
+/// `[[graph.edge]]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EdgeTable {
+    /// The two drones.
+    pub between: Spanned<Vec<Spanned<String>>>,
+    /// a_ij (default 1).
+    pub weight: Option<Spanned<f64>>,
+}
+
+/// `[formation]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FormationTable {
+    /// "constant", "rotating" or "scaling".
+    pub shape: Spanned<String>,
+    /// rotating: degrees per second.
+    pub rate_deg_s: Option<Spanned<f64>>,
+    /// rotating: axis (default +z).
+    pub axis: Option<Spanned<[f64; 3]>>,
+    /// scaling: relative amplitude.
+    pub amplitude: Option<Spanned<f64>>,
+    /// scaling: period, s.
+    pub period_s: Option<Spanned<f64>>,
+}
+
+/// `[phases]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PhasesTable {
+    /// `[phases.takeoff]`.
+    pub takeoff: Spanned<TakeoffTable>,
+    /// `[phases.law]`.
+    pub law: Spanned<LawPhaseTable>,
+    /// `[phases.land]`.
+    pub land: Spanned<LandTable>,
+}
+
+/// `[phases.takeoff]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TakeoffTable {
+    /// Height above the start, m.
+    pub height: Spanned<f64>,
+    /// Seconds.
+    pub duration: Spanned<f64>,
+}
+
+/// `[phases.law]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LawPhaseTable {
+    /// Control ticks per second (default 100).
+    pub rate_hz: Option<Spanned<f64>>,
+    /// r(0), m.
+    pub start: Spanned<[f64; 3]>,
+    /// The reference's legs, in order.
+    pub legs: Spanned<Vec<Spanned<LegTable>>>,
+}
+
+/// One leg of `[phases.law] legs`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LegTable {
+    /// End point; absent for a hold.
+    pub to: Option<[f64; 3]>,
+    /// Law-phase time at which the leg ends, s.
+    pub until: f64,
+}
+
+/// `[phases.land]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LandTable {
+    /// Seconds.
+    pub duration: Spanned<f64>,
+}
+
+/// `[[drone]]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DroneTable {
+    /// Unique name.
+    pub name: Spanned<String>,
+    /// Link URI: radio://, sim:// or udp://.
+    pub uri: Spanned<String>,
+    /// Where it stands before take-off, m.
+    pub initial_position: Spanned<[f64; 3]>,
+    /// Its nominal offset in the formation, m.
+    pub offset: Spanned<[f64; 3]>,
+    /// delta_i: whether it knows r(t) (default false).
+    #[serde(default)]
+    pub knows_reference: bool,
+    // Its own zones, overriding `[law]`'s:
+    /// Risky radius, m.
+    pub d_r: Option<Spanned<f64>>,
+    /// Cautionary radius, m.
+    pub d_c: Option<Spanned<f64>>,
+    /// Potential maximum.
+    pub mu: Option<Spanned<f64>>,
+    /// Potential value beyond d_c.
+    pub lambda: Option<Spanned<f64>>,
+}
+
+/// `[[obstacle]]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObstacleTable {
+    /// Unique name.
+    pub name: Spanned<String>,
+    /// "drone" (a Crazyflie whose position comes from the positioning system) or "fixed".
+    pub kind: Spanned<String>,
+    /// drone: link URI.
+    pub uri: Option<Spanned<String>>,
+    /// drone: where it stands before take-off, m.
+    pub initial_position: Option<Spanned<[f64; 3]>>,
+    /// drone: whether cfbridge takes it off and hovers it (default true) or only tracks it.
+    pub fly: Option<bool>,
+    /// fixed: where it is, m.
+    pub position: Option<Spanned<[f64; 3]>>,
+}

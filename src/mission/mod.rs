@@ -1,0 +1,266 @@
+//! Mission files: what to fly, with which law, in which phases.
+//!
+//! [`Mission::load`] reads a TOML file (see `config/paper.toml` for every key, commented) and
+//! validates it completely: every problem is reported with the file, line, column and key.
+//! A loaded mission always has a connected graph and at least one drone that knows the
+//! reference; whether its gains satisfy Theorem 1 is [`crate::theorem`]'s business.
+
+mod error;
+mod file;
+mod validate;
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use nalgebra::Vector3;
+
+pub use error::{MissionError, Problem, line_col};
+
+use crate::law::{FormationLaw, Zones};
+use crate::uri::LinkUri;
+
+/// One agent of the formation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Drone {
+    /// Unique name.
+    pub name: String,
+    /// How to reach it.
+    pub uri: LinkUri,
+    /// Where it stands before take-off, m.
+    pub initial_position: Vector3<f64>,
+    /// Nominal formation offset, m.
+    pub offset: Vector3<f64>,
+    /// delta_i.
+    pub knows_reference: bool,
+    /// The zones it applies to other objects (pair overrides aside).
+    pub zones: Zones,
+}
+
+/// What kind of object an obstacle is.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ObstacleKind {
+    /// A Crazyflie whose position comes from the positioning system like any drone's.
+    Drone {
+        /// How to reach it.
+        uri: LinkUri,
+        /// Where it stands before take-off, m.
+        initial_position: Vector3<f64>,
+        /// Whether cfbridge takes it off and hovers it (else it only tracks it).
+        fly: bool,
+    },
+    /// A fixed point.
+    Fixed {
+        /// Where it is, m.
+        position: Vector3<f64>,
+    },
+}
+
+/// An object the agents avoid; it takes no part in the consensus.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Obstacle {
+    /// Unique name.
+    pub name: String,
+    /// What it is.
+    pub kind: ObstacleKind,
+}
+
+impl Obstacle {
+    /// Where it is before the flight starts.
+    pub fn initial_position(&self) -> Vector3<f64> {
+        match &self.kind {
+            ObstacleKind::Drone {
+                initial_position, ..
+            } => *initial_position,
+            ObstacleKind::Fixed { position } => *position,
+        }
+    }
+}
+
+/// How the graph was given (for display; the law holds the graph itself).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GraphKind {
+    /// Every pair.
+    Complete,
+    /// i with i +- 1.
+    Ring,
+    /// Listed edges.
+    Explicit,
+}
+
+/// The take-off phase: all flying drones rise by `height` in `duration` seconds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Takeoff {
+    /// Height above the start, m.
+    pub height: f64,
+    /// Seconds.
+    pub duration: f64,
+}
+
+/// The landing phase.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Land {
+    /// Seconds.
+    pub duration: f64,
+}
+
+/// A validated mission.
+#[derive(Debug, Clone)]
+pub struct Mission {
+    /// The file it came from.
+    pub path: PathBuf,
+    /// The file's text, as read (recordings keep it).
+    pub text: String,
+    /// Short name.
+    pub name: String,
+    /// Free text.
+    pub description: Option<String>,
+    /// The agents, in file order (the law's drone order).
+    pub drones: Vec<Drone>,
+    /// The obstacles, in file order (the law's obstacle order).
+    pub obstacles: Vec<Obstacle>,
+    /// How the graph was given.
+    pub graph_kind: GraphKind,
+    /// The law, ready to run.
+    pub law: FormationLaw,
+    /// Law ticks per second.
+    pub rate_hz: f64,
+    /// Take-off.
+    pub takeoff: Takeoff,
+    /// Landing.
+    pub land: Land,
+}
+
+impl Mission {
+    /// Reads and validates the mission file at `path`.
+    pub fn load(path: impl AsRef<Path>) -> Result<Mission, MissionError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|source| MissionError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::parse(&text, path)
+    }
+
+    /// Validates mission text; `path` names it in errors and gives the default name.
+    pub fn parse(text: &str, path: impl AsRef<Path>) -> Result<Mission, MissionError> {
+        validate::parse(text, path.as_ref())
+    }
+
+    /// Names of every object, drones first, then obstacles (the law's object order).
+    pub fn object_names(&self) -> Vec<String> {
+        self.drones
+            .iter()
+            .map(|d| d.name.clone())
+            .chain(self.obstacles.iter().map(|o| o.name.clone()))
+            .collect()
+    }
+
+    /// Where every object stands before the flight, drones first, then obstacles.
+    pub fn initial_positions(&self) -> Vec<Vector3<f64>> {
+        self.drones
+            .iter()
+            .map(|d| d.initial_position)
+            .chain(self.obstacles.iter().map(Obstacle::initial_position))
+            .collect()
+    }
+
+    /// Seconds from the start of take-off to the end of landing.
+    pub fn duration(&self) -> f64 {
+        self.takeoff.duration + self.law.reference().duration() + self.land.duration
+    }
+}
+
+fn v3(v: &Vector3<f64>) -> String {
+    format!("({:.3}, {:.3}, {:.3})", v.x, v.y, v.z)
+}
+
+impl fmt::Display for Mission {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(f, "mission `{}` ({})", self.name, self.path.display())?;
+        if let Some(d) = &self.description {
+            writeln!(f, "  {}", d.trim())?;
+        }
+        let g = self.law.gains();
+        writeln!(
+            f,
+            "law: gamma {}, gamma_p {}, gamma_v {}, theta_p {}, theta_v {}; {} Hz",
+            g.gamma, g.gamma_p, g.gamma_v, g.theta_p, g.theta_v, self.rate_hz
+        )?;
+        let kind = match self.graph_kind {
+            GraphKind::Complete => "complete",
+            GraphKind::Ring => "ring",
+            GraphKind::Explicit => "explicit",
+        };
+        writeln!(
+            f,
+            "graph: {kind}, {} edge(s); shape: {:?}",
+            self.law.graph().edge_count(),
+            self.law.shape()
+        )?;
+        writeln!(f, "drones:")?;
+        for d in &self.drones {
+            let z = d.zones;
+            writeln!(
+                f,
+                "  {:<8} {:<30} start {}  offset {}  delta {}  d_r {} d_c {} mu {} lambda {}",
+                d.name,
+                d.uri.to_string(),
+                v3(&d.initial_position),
+                v3(&d.offset),
+                u8::from(d.knows_reference),
+                z.d_r,
+                z.d_c,
+                z.mu,
+                z.lambda
+            )?;
+        }
+        if !self.obstacles.is_empty() {
+            writeln!(f, "obstacles:")?;
+        }
+        for o in &self.obstacles {
+            match &o.kind {
+                ObstacleKind::Drone {
+                    uri,
+                    initial_position,
+                    fly,
+                } => writeln!(
+                    f,
+                    "  {:<8} {:<30} start {}  {}",
+                    o.name,
+                    uri.to_string(),
+                    v3(initial_position),
+                    if *fly {
+                        "flown (hovers)"
+                    } else {
+                        "tracked only"
+                    }
+                )?,
+                ObstacleKind::Fixed { position } => {
+                    writeln!(f, "  {:<8} fixed at {}", o.name, v3(position))?
+                }
+            }
+        }
+        writeln!(
+            f,
+            "phases: take-off {} m in {} s; law {} s; land in {} s ({} s in all)",
+            self.takeoff.height,
+            self.takeoff.duration,
+            self.law.reference().duration(),
+            self.land.duration,
+            self.duration()
+        )?;
+        let r = self.law.reference();
+        write!(f, "reference: start {}", v3(&r.start()))?;
+        for (t0, t1, v) in r.legs() {
+            if v.norm() == 0.0 {
+                write!(f, "; hold {t0}-{t1} s")?;
+            } else {
+                write!(f, "; {t0}-{t1} s at {} m/s", v3(&v))?;
+            }
+        }
+        writeln!(f)
+    }
+}
+
+#[cfg(test)]
+mod tests;

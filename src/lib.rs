@@ -2,8 +2,11 @@
 //! collision-free formation law of Nguyen, Lee, Nguyen and Hong.
 //!
 //! The pure core is [`law`] (the control law) and [`theorem`] (the gain check); [`mission`]
-//! reads and validates mission files. See `ARCHITECTURE.md` for the map.
+//! reads and validates mission files and [`uri`] names the link to each drone. [`check`] and
+//! [`bench`] back the `cfbridge check` and `cfbridge bench` commands. See `ARCHITECTURE.md`.
 
+pub mod bench;
+pub mod check;
 pub mod law;
 pub mod mission;
 pub mod theorem;

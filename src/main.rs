@@ -1,1 +1,102 @@
-fn main() {}
+//! The `cfbridge` command line.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+use tracing_subscriber::EnvFilter;
+
+use cfbridge::bench;
+use cfbridge::check::CheckOutcome;
+
+/// Ground station for swarms of Crazyflies flying a collision-free formation.
+#[derive(Debug, Parser)]
+#[command(name = "cfbridge", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Validate a mission file and check its gains against Theorem 1.
+    ///
+    /// Exit status: 0 when every condition holds, 1 when one fails, 2 when the file is invalid.
+    Check {
+        /// The mission file (TOML).
+        mission: PathBuf,
+        /// Print JSON: {"ok", "eigenvalues", "conditions", "errors"}.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Measure how fast cfbridge's parts run.
+    Bench {
+        #[command(subcommand)]
+        target: BenchTarget,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum BenchTarget {
+    /// One law step (grid and direct double sum) for 4 to 10 000 drones.
+    Law {
+        /// Print JSON: {"law_step_us": {N: us}, "direct_step_us": {N: us}}.
+        #[arg(long)]
+        json: bool,
+        /// Wall time to spend on each measurement, milliseconds.
+        #[arg(long, default_value_t = 300)]
+        budget_ms: u64,
+    },
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            EnvFilter::try_from_env("CFBRIDGE_LOG").unwrap_or_else(|_| EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    match run(Cli::parse()) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<ExitCode> {
+    match cli.command {
+        Command::Check { mission, json } => {
+            let outcome = CheckOutcome::run(&mission);
+            if json {
+                println!("{}", outcome.json());
+            } else if let CheckOutcome::Invalid { .. } = outcome {
+                eprint!("{}", outcome.text());
+            } else {
+                print!("{}", outcome.text());
+            }
+            Ok(ExitCode::from(outcome.exit_code()))
+        }
+        Command::Bench {
+            target: BenchTarget::Law { json, budget_ms },
+        } => {
+            let r = bench::law_bench(&bench::LAW_SIZES, Duration::from_millis(budget_ms));
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                println!(
+                    "{:>7}  {:>14}  {:>14}  {:>8}",
+                    "drones", "grid us/step", "direct us/step", "speed-up"
+                );
+                for n in bench::LAW_SIZES {
+                    let (g, d) = (r.law_step_us[&n], r.direct_step_us[&n]);
+                    println!("{n:>7}  {g:>14.2}  {d:>14.2}  {:>7.1}x", d / g);
+                }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}

@@ -133,7 +133,8 @@ pub fn check(law: &FormationLaw, initial: &[Vector3<f64>], names: &[String]) -> 
             let z = law.zones().get(i, j);
             let d = (initial[i] - p_j).norm();
             let margin = z.mu - z.phi(d);
-            if worst.is_none_or(|w| margin < w.0) {
+            // The smallest margin; among equal margins (all pairs beyond d_c), the closest pair.
+            if worst.is_none_or(|w| margin < w.0 || (margin == w.0 && d < w.3)) {
                 worst = Some((margin, i, j, d));
             }
         }
@@ -143,7 +144,7 @@ pub fn check(law: &FormationLaw, initial: &[Vector3<f64>], names: &[String]) -> 
         Some((margin, i, j, d)) => condition(
             "mu_ij > Phi_ij(d_ij(0))",
             margin,
-            format!("worst pair {} - {} at {d:.3} m", name(i), name(j)),
+            format!("worst pair {} - {} at {d:.3} m apart", name(i), name(j)),
         ),
         None => condition("mu_ij > Phi_ij(d_ij(0))", f64::MAX, "no pairs".to_string()),
     });

@@ -80,7 +80,19 @@ fn paper_mission_crosses_forms_and_passes_the_obstacle() {
     // within the first second; the potential (mu = 0.5 m^2/s^2 of "energy") stops them about
     // 6 cm apart. The law keeps them apart; it does not keep a Crazyflie's width between them.
     assert!(r.min_pair > 0.05, "agents came within {:.3} m", r.min_pair);
-    assert!(r.min_obstacle > 0.2, "an agent came within {:.3} m of the obstacle", r.min_obstacle);
-    assert!(r.worst_error_at_14s < 0.1, "not in formation at 14 s: {:.3} m", r.worst_error_at_14s);
-    assert!(r.final_error < 0.1, "not in formation at the end: {:.3} m", r.final_error);
+    assert!(
+        r.min_obstacle > 0.2,
+        "an agent came within {:.3} m of the obstacle",
+        r.min_obstacle
+    );
+    assert!(
+        r.worst_error_at_14s < 0.1,
+        "not in formation at 14 s: {:.3} m",
+        r.worst_error_at_14s
+    );
+    assert!(
+        r.final_error < 0.1,
+        "not in formation at the end: {:.3} m",
+        r.final_error
+    );
 }

@@ -2,10 +2,10 @@
 //! and every obstacle's position, the outer-loop input u_i = u_c,i + u_f,i of every drone.
 //!
 //! Pure: the caller passes the law-phase time in the snapshot; nothing here reads a clock.
-//! Collision terms vanish beyond d_c, so neighbours come from a spatial grid (cell = the largest
-//! d_c); [`FormationLaw::inputs_direct`] is the plain double sum, kept as the reference the grid
-//! is tested and benchmarked against. Both sum each drone's neighbours in index order, so they
-//! return bit-identical inputs.
+//! Collision terms vanish beyond d_c (Phi' = 0, g = 1 exactly), so neighbours come from a spatial
+//! grid (cell = the largest d_c); [`FormationLaw::inputs_direct`] is the literal double sum over
+//! every pair, kept as the reference the grid is tested and benchmarked against. Both sum each
+//! drone's terms in object order, so they return bit-identical inputs.
 
 use std::collections::HashMap;
 
@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use super::graph::Graph;
 use super::grid::NeighbourGrid;
-use super::potential::Zones;
+use super::potential::{Prepared, Zones};
 use super::reference::Reference;
 use super::shape::Shape;
 
@@ -22,6 +22,9 @@ use super::shape::Shape;
 /// fixed axis instead of the undefined direction between them (two drones apart along x, the
 /// lower index towards -x; a drone off an obstacle along +y).
 pub const COINCIDENT: f64 = 1e-9;
+
+/// Relative widening of the grid's cell and search radius over d_c (see [`FormationLaw::inputs`]).
+const GRID_SLACK: f64 = 1e-6;
 
 /// The gains of the law and of the Theorem 1 check.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -91,8 +94,10 @@ pub enum LawError {
 #[derive(Debug, Clone, PartialEq)]
 pub struct ZoneTable {
     per_drone: Vec<Zones>,
-    overrides: HashMap<(u32, u32), Zones>,
+    prepared: Vec<Prepared>,
+    overrides: HashMap<(u32, u32), (Zones, Prepared)>,
     has_override: Vec<bool>,
+    reach: Vec<f64>,
     max_d_c: f64,
 }
 
@@ -110,6 +115,8 @@ impl ZoneTable {
         let max_d_c = per_drone.iter().map(|z| z.d_c).fold(0.0, f64::max);
         Ok(ZoneTable {
             has_override: vec![false; per_drone.len()],
+            reach: per_drone.iter().map(|z| z.d_c).collect(),
+            prepared: per_drone.iter().map(|&z| Prepared::from(z)).collect(),
             per_drone,
             overrides: HashMap::new(),
             max_d_c,
@@ -145,8 +152,10 @@ impl ZoneTable {
                 drones: self.per_drone.len(),
             });
         }
-        self.overrides.insert((i as u32, j as u32), zones);
+        self.overrides
+            .insert((i as u32, j as u32), (zones, Prepared::from(zones)));
         self.has_override[i] = true;
+        self.reach[i] = self.reach[i].max(zones.d_c);
         self.max_d_c = self.max_d_c.max(zones.d_c);
         Ok(())
     }
@@ -155,11 +164,28 @@ impl ZoneTable {
     #[inline]
     pub fn get(&self, i: usize, j: usize) -> &Zones {
         if self.has_override[i]
-            && let Some(z) = self.overrides.get(&(i as u32, j as u32))
+            && let Some((z, _)) = self.overrides.get(&(i as u32, j as u32))
         {
             return z;
         }
         &self.per_drone[i]
+    }
+
+    /// The same zones, prepared for [`Prepared::terms`].
+    #[inline]
+    pub fn prepared(&self, i: usize, j: usize) -> &Prepared {
+        if self.has_override[i]
+            && let Some((_, p)) = self.overrides.get(&(i as u32, j as u32))
+        {
+            return p;
+        }
+        &self.prepared[i]
+    }
+
+    /// The largest cautionary radius drone `i` applies to anything: nothing farther matters.
+    #[inline]
+    pub fn reach(&self, i: usize) -> f64 {
+        self.reach[i]
     }
 
     /// The largest cautionary radius in the table: the grid's cell edge.
@@ -222,7 +248,7 @@ pub struct Workspace {
     f_a: Vec<Vector3<f64>>,
     l_p: Vec<Vector3<f64>>,
     l_v: Vec<Vector3<f64>>,
-    near: Vec<(u32, Vector3<f64>)>,
+    near: Vec<u32>,
 }
 
 impl Workspace {
@@ -354,7 +380,9 @@ impl FormationLaw {
         self.run(snap, ws, out, true)
     }
 
-    /// The same inputs by the direct double sum over every pair: O(N^2), for tests and benches.
+    /// The same inputs by the literal double sum of the law over every pair (Phi' and g of every
+    /// drone against every other object, no cut-off): O(N^2), the reference that the grid is
+    /// tested against and benchmarked against.
     pub fn inputs_direct(
         &self,
         snap: &Snapshot<'_>,
@@ -388,52 +416,36 @@ impl FormationLaw {
         ws.positions.extend(snap.drones.iter().map(|d| d.p));
         ws.positions.extend_from_slice(snap.obstacles);
         if use_grid {
-            ws.grid.rebuild(&ws.positions, self.zones.max_d_c());
+            // A hair wider than d_c: an object the grid leaves out is certainly beyond d_c, so
+            // leaving it out changes nothing, to the bit.
+            ws.grid
+                .rebuild(&ws.positions, self.zones.max_d_c() * (1.0 + GRID_SLACK));
         }
 
         let (gp, gv) = (self.gains.gamma_p, self.gains.gamma_v);
         out.clear();
         for i in 0..n {
             let p_i = ws.positions[i];
-            ws.near.clear();
-            let zones = &self.zones;
-            let near = &mut ws.near;
-            let mut consider = |j: usize, p_j: &Vector3<f64>| {
-                if j != i {
-                    let diff = p_i - p_j;
-                    let d_c = zones.get(i, j).d_c;
-                    if diff.norm_squared() < d_c * d_c {
-                        near.push((j as u32, diff));
-                    }
-                }
-            };
-            if use_grid {
-                ws.grid.for_each_near(&p_i, &mut consider);
-            } else {
-                for (j, p_j) in ws.positions.iter().enumerate() {
-                    consider(j, p_j);
-                }
-            }
-            // Index order, whichever search found them: grid and direct sums agree to the bit.
-            ws.near.sort_unstable_by_key(|&(j, _)| j);
-
             let mut u_c = Vector3::zeros();
             let mut gamma = 1.0;
-            for &(j, diff) in ws.near.iter() {
-                let j = j as usize;
-                let d = diff.norm();
-                let terms = self.zones.get(i, j).terms(d);
-                let dir = if d > COINCIDENT {
-                    diff / d
-                } else if j >= n {
-                    Vector3::y()
-                } else if i < j {
-                    -Vector3::x()
-                } else {
-                    Vector3::x()
-                };
-                u_c -= dir * terms.dphi;
-                gamma *= terms.g;
+            let mut add = |j: usize| {
+                let (push, g) = self.pair_term(i, j, &p_i, &ws.positions[j]);
+                u_c -= push;
+                gamma *= g;
+            };
+            if use_grid {
+                let reach = self.zones.reach(i) * (1.0 + GRID_SLACK / 2.0);
+                let count = ws.grid.gather_near(&p_i, reach * reach, i, &mut ws.near);
+                let near = &mut ws.near[..count];
+                // Index order, as the double sum goes: the two agree to the bit.
+                near.sort_unstable();
+                for &j in near.iter() {
+                    add(j as usize);
+                }
+            } else {
+                for j in (0..ws.positions.len()).filter(|&j| j != i) {
+                    add(j);
+                }
             }
 
             let d_i = self.delta[i];
@@ -453,6 +465,31 @@ impl FormationLaw {
             });
         }
         Ok(())
+    }
+
+    /// Phi'_ij(d) (p_i - p_j) / d and g_ij(d) for drone i and object j: what j adds to u_c,i
+    /// (with a minus) and multiplies into Gamma_i. Beyond d_c these are exactly 0 and 1.
+    #[inline]
+    fn pair_term(
+        &self,
+        i: usize,
+        j: usize,
+        p_i: &Vector3<f64>,
+        p_j: &Vector3<f64>,
+    ) -> (Vector3<f64>, f64) {
+        let diff = p_i - p_j;
+        let d = diff.norm_squared().sqrt();
+        let terms = self.zones.prepared(i, j).terms(d);
+        let dir = if d > COINCIDENT {
+            diff * (1.0 / d)
+        } else if j >= self.graph.len() {
+            Vector3::y()
+        } else if i < j {
+            -Vector3::x()
+        } else {
+            Vector3::x()
+        };
+        (dir * terms.dphi, terms.g)
     }
 
     /// e_p, e_v and f_a of every drone into the workspace.

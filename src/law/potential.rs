@@ -100,28 +100,10 @@ impl Zones {
         }
     }
 
-    /// g and Phi' together, for the control law's inner loop (one branch, no repeated work).
+    /// g and Phi' together (see [`Prepared::terms`]).
     #[inline]
     pub fn terms(&self, d: f64) -> PairTerms {
-        if d < self.d_r {
-            let a = self.d_r - d;
-            let c = self.c();
-            let den = d + c;
-            PairTerms {
-                g: 0.0,
-                dphi: -a * a * (2.0 * d + 3.0 * c + self.d_r) / (den * den),
-            }
-        } else if d < self.d_c {
-            let w = self.d_c - self.d_r;
-            let x = (d - self.d_r) / w;
-            let y = 1.0 - x;
-            PairTerms {
-                g: x * x * x * (10.0 + x * (-15.0 + 6.0 * x)),
-                dphi: self.lambda * 30.0 * x * x * y * y / w,
-            }
-        } else {
-            PairTerms { g: 1.0, dphi: 0.0 }
-        }
+        Prepared::from(*self).terms(d)
     }
 
     /// The problems with these constants, each with the name of the constant to blame:
@@ -159,6 +141,67 @@ impl Zones {
     }
 }
 
+/// [`Zones`] with the constants of the formulas worked out once, for the control law's inner
+/// loop: [`Prepared::terms`] costs at most one division.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Prepared {
+    d_r: f64,
+    d_c: f64,
+    /// d_r^3 / mu.
+    c: f64,
+    /// 3 c + d_r.
+    three_c_dr: f64,
+    /// 1 / (d_c - d_r).
+    inv_w: f64,
+    /// 30 lambda / (d_c - d_r).
+    ring: f64,
+}
+
+impl From<Zones> for Prepared {
+    fn from(z: Zones) -> Self {
+        let c = z.d_r * z.d_r * z.d_r / z.mu;
+        let inv_w = 1.0 / (z.d_c - z.d_r);
+        Prepared {
+            d_r: z.d_r,
+            d_c: z.d_c,
+            c,
+            three_c_dr: 3.0 * c + z.d_r,
+            inv_w,
+            ring: 30.0 * z.lambda * inv_w,
+        }
+    }
+}
+
+impl Prepared {
+    /// The cautionary radius.
+    #[inline]
+    pub fn d_c(&self) -> f64 {
+        self.d_c
+    }
+
+    /// g(d) and Phi'(d) in one branch.
+    #[inline]
+    pub fn terms(&self, d: f64) -> PairTerms {
+        if d < self.d_r {
+            let a = self.d_r - d;
+            let den = d + self.c;
+            PairTerms {
+                g: 0.0,
+                dphi: -a * a * (2.0 * d + self.three_c_dr) / (den * den),
+            }
+        } else if d < self.d_c {
+            let x = (d - self.d_r) * self.inv_w;
+            let y = 1.0 - x;
+            PairTerms {
+                g: x * x * x * (10.0 + x * (-15.0 + 6.0 * x)),
+                dphi: self.ring * x * x * y * y,
+            }
+        } else {
+            PairTerms { g: 1.0, dphi: 0.0 }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -186,7 +229,7 @@ mod tests {
         for k in 0..=1000 {
             let d = k as f64 * 0.001;
             let t = Z.terms(d);
-            assert_eq!(t.g, Z.g(d), "g at {d}");
+            assert!(close(t.g, Z.g(d), 1e-14), "g at {d}");
             assert!(close(t.dphi, Z.dphi(d), 1e-14), "Phi' at {d}");
         }
     }

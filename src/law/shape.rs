@@ -46,6 +46,23 @@ pub struct ShapeState {
     pub a: Vector3<f64>,
 }
 
+impl std::fmt::Display for Shape {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Shape::Constant => f.write_str("constant"),
+            Shape::Rotating { rate_deg_s, axis } => write!(
+                f,
+                "rotating at {rate_deg_s} deg/s about ({}, {}, {})",
+                axis[0], axis[1], axis[2]
+            ),
+            Shape::Scaling {
+                amplitude,
+                period_s,
+            } => write!(f, "scaling by 1 +- {amplitude} every {period_s} s"),
+        }
+    }
+}
+
 impl Shape {
     /// What is wrong with this shape's constants, if anything.
     pub fn problems(&self) -> Vec<String> {

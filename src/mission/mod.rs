@@ -193,7 +193,7 @@ impl fmt::Display for Mission {
         };
         writeln!(
             f,
-            "graph: {kind}, {} edge(s); shape: {:?}",
+            "graph: {kind}, {} edge(s); shape: {}",
             self.law.graph().edge_count(),
             self.law.shape()
         )?;

@@ -1,0 +1,175 @@
+//! Benchmark scenes and the timing harness behind `cfbridge bench` (criterion's benches in
+//! `benches/` use the same scenes). This is an edge module: it reads the wall clock.
+
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+
+use nalgebra::Vector3;
+use rand::{RngExt, SeedableRng};
+use rand_pcg::Pcg64;
+use serde::Serialize;
+
+use crate::law::{
+    Command, DroneState, FormationLaw, Gains, Graph, LawSpec, LegSpec, Reference, Shape, Snapshot,
+    Workspace, ZoneTable, Zones,
+};
+
+/// Drone counts of the law benchmark.
+pub const LAW_SIZES: [usize; 5] = [4, 10, 100, 1000, 10_000];
+
+/// Cubic metres per drone in the benchmark scenes: a swarm at realistic density.
+pub const VOLUME_PER_DRONE: f64 = 0.5;
+
+/// One law benchmark scene: a law over `n` drones and the snapshot to feed it.
+#[derive(Debug, Clone)]
+pub struct LawScene {
+    /// The law: complete graph, one leader, the paper's gains and zones, constant shape.
+    pub law: FormationLaw,
+    /// Drones spread uniformly in a cube of `VOLUME_PER_DRONE * n` m^3, moving at up to 0.5 m/s.
+    pub drones: Vec<DroneState>,
+    /// One obstacle in the middle of the cube.
+    pub obstacles: Vec<Vector3<f64>>,
+}
+
+impl LawScene {
+    /// The scene with `n` drones; the same `seed` gives the same scene.
+    pub fn new(n: usize, seed: u64) -> LawScene {
+        let mut rng = Pcg64::seed_from_u64(seed);
+        let side = (VOLUME_PER_DRONE * n as f64).cbrt();
+        let mut coord = |scale: f64| rng.random_range(-scale..scale);
+        let drones: Vec<DroneState> = (0..n)
+            .map(|_| DroneState {
+                p: Vector3::new(coord(side / 2.0), coord(side / 2.0), coord(side / 2.0)),
+                v: Vector3::new(coord(0.3), coord(0.3), coord(0.3)),
+            })
+            .collect();
+        let offsets = drones.iter().map(|d| d.p).collect();
+        let mut knows = vec![false; n];
+        knows[0] = true;
+        let law = FormationLaw::new(LawSpec {
+            graph: Graph::complete(n, 1.0).expect("weight 1 is valid"),
+            knows_reference: knows,
+            offsets,
+            shape: Shape::Constant,
+            reference: Reference::new(
+                [0.1, 0.0, 0.0],
+                &[LegSpec {
+                    to: None,
+                    until: 60.0,
+                }],
+            )
+            .expect("one hold leg is valid"),
+            zones: ZoneTable::uniform(n, Zones::PAPER).expect("the paper's zones are valid"),
+            gains: Gains::PAPER,
+            obstacles: 1,
+        })
+        .expect("lengths match");
+        LawScene {
+            law,
+            drones,
+            obstacles: vec![Vector3::zeros()],
+        }
+    }
+
+    /// The snapshot at law time `t`.
+    pub fn snapshot(&self, t: f64) -> Snapshot<'_> {
+        Snapshot {
+            t,
+            drones: &self.drones,
+            obstacles: &self.obstacles,
+        }
+    }
+}
+
+/// Median time of one call of `f`, measured over batches for about `budget` of wall time.
+pub fn time_per_call(budget: Duration, mut f: impl FnMut()) -> Duration {
+    // Warm up and size a batch to about 2 ms.
+    let start = Instant::now();
+    f();
+    let once = start.elapsed().max(Duration::from_nanos(20));
+    let batch = ((Duration::from_millis(2).as_secs_f64() / once.as_secs_f64()) as usize).max(1);
+    let mut samples = Vec::new();
+    let begun = Instant::now();
+    while samples.len() < 3 || (begun.elapsed() < budget && samples.len() < 1000) {
+        let t = Instant::now();
+        for _ in 0..batch {
+            f();
+        }
+        samples.push(t.elapsed().as_secs_f64() / batch as f64);
+    }
+    samples.sort_by(f64::total_cmp);
+    Duration::from_secs_f64(samples[samples.len() / 2])
+}
+
+/// Microseconds, rounded to nanoseconds.
+pub fn micros(d: Duration) -> f64 {
+    (d.as_secs_f64() * 1e9).round() / 1e3
+}
+
+/// The figures of `cfbridge bench law`.
+#[derive(Debug, Clone, Serialize)]
+pub struct LawBench {
+    /// Microseconds per law step with the spatial grid, by drone count.
+    pub law_step_us: BTreeMap<usize, f64>,
+    /// Microseconds per law step with the direct double sum, by drone count.
+    pub direct_step_us: BTreeMap<usize, f64>,
+}
+
+/// Times one law step (grid and direct) for every size in `sizes`.
+pub fn law_bench(sizes: &[usize], budget: Duration) -> LawBench {
+    let mut out = LawBench {
+        law_step_us: BTreeMap::new(),
+        direct_step_us: BTreeMap::new(),
+    };
+    for &n in sizes {
+        let scene = LawScene::new(n, 1);
+        let snap = scene.snapshot(1.0);
+        let mut ws = Workspace::new();
+        let mut cmds: Vec<Command> = Vec::with_capacity(n);
+        let grid = time_per_call(budget, || {
+            scene
+                .law
+                .inputs(&snap, &mut ws, &mut cmds)
+                .expect("the scene matches its law");
+            std::hint::black_box(&cmds);
+        });
+        let direct = time_per_call(budget, || {
+            scene
+                .law
+                .inputs_direct(&snap, &mut ws, &mut cmds)
+                .expect("the scene matches its law");
+            std::hint::black_box(&cmds);
+        });
+        out.law_step_us.insert(n, micros(grid));
+        out.direct_step_us.insert(n, micros(direct));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scenes_are_deterministic_and_dense_as_promised() {
+        let a = LawScene::new(1000, 7);
+        let b = LawScene::new(1000, 7);
+        assert_eq!(a.drones, b.drones);
+        // About one drone per 0.5 m^3: each has a few others inside d_c on average.
+        let mut ws = Workspace::new();
+        let mut out = Vec::new();
+        a.law.inputs(&a.snapshot(0.0), &mut ws, &mut out).unwrap();
+        let touched = out.iter().filter(|c| c.gamma < 1.0).count();
+        assert!(
+            touched > 100 && touched < 1000,
+            "{touched} drones have a neighbour in d_c"
+        );
+    }
+
+    #[test]
+    fn bench_reports_every_size() {
+        let r = law_bench(&[4, 10], Duration::from_millis(5));
+        assert_eq!(r.law_step_us.len(), 2);
+        assert!(r.direct_step_us[&10] > 0.0);
+    }
+}

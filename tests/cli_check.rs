@@ -1,0 +1,116 @@
+//! `cfbridge check` end to end: the paper passes, a failing gain exits 1 naming the condition,
+//! a misspelled key exits 2 naming the line, and `--json` has the documented shape.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const PAPER: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/config/paper.toml");
+
+fn cfbridge(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+/// A copy of the paper's mission with one replacement, in a fresh temporary folder.
+fn variant(tag: &str, from: &str, to: &str) -> PathBuf {
+    let text = std::fs::read_to_string(PAPER).unwrap();
+    assert_eq!(text.matches(from).count(), 1);
+    let dir = std::env::temp_dir().join(format!("cfbridge-check-{}-{tag}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("mission.toml");
+    std::fs::write(&path, text.replacen(from, to, 1)).unwrap();
+    path
+}
+
+fn text(o: &[u8]) -> String {
+    String::from_utf8_lossy(o).into_owned()
+}
+
+fn json(path: &Path) -> (i32, serde_json::Value) {
+    let out = cfbridge(&["check", path.to_str().unwrap(), "--json"]);
+    let v = serde_json::from_slice(&out.stdout).expect("stdout is JSON");
+    (out.status.code().unwrap(), v)
+}
+
+#[test]
+fn paper_mission_passes_with_margins() {
+    let out = cfbridge(&["check", PAPER]);
+    let stdout = text(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{stdout}{}", text(&out.stderr));
+    for needle in [
+        "cf1",
+        "ob",
+        "gamma_p - theta_p > 0",
+        "0.700000",
+        "(gamma_v - theta_v) M^2 - gamma M > 0",
+        "mu_ij > Phi_ij(d_ij(0))",
+        "every condition holds",
+    ] {
+        assert!(stdout.contains(needle), "missing `{needle}` in\n{stdout}");
+    }
+    let (code, v) = json(Path::new(PAPER));
+    assert_eq!(code, 0);
+    assert_eq!(v["ok"], true);
+    assert_eq!(v["eigenvalues"].as_array().unwrap().len(), 4);
+    assert!(v["errors"].as_array().unwrap().is_empty());
+    for c in v["conditions"].as_array().unwrap() {
+        assert_eq!(c["holds"], true, "{c}");
+        assert!(c["margin"].as_f64().unwrap() > 0.0);
+        assert!(c["name"].is_string());
+    }
+}
+
+#[test]
+fn gamma_p_below_theta_p_exits_1_naming_the_condition() {
+    let path = variant("gp", "gamma_p = 2.0", "gamma_p = 1.0");
+    let out = cfbridge(&["check", path.to_str().unwrap()]);
+    let stdout = text(&out.stdout);
+    assert_eq!(out.status.code(), Some(1), "{stdout}");
+    assert!(
+        stdout.contains("FAILS: gamma_p - theta_p > 0 (margin -0.300000"),
+        "{stdout}"
+    );
+    let (code, v) = json(&path);
+    assert_eq!(code, 1);
+    assert_eq!(v["ok"], false);
+    let failed: Vec<&str> = v["conditions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|c| c["holds"] == false)
+        .map(|c| c["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(failed, ["gamma_p - theta_p > 0"]);
+}
+
+#[test]
+fn misspelled_key_exits_2_naming_the_line() {
+    let path = variant("typo", "theta_v = 1.3", "theta_w = 1.3");
+    let line = std::fs::read_to_string(&path)
+        .unwrap()
+        .lines()
+        .position(|l| l.starts_with("theta_w"))
+        .unwrap()
+        + 1;
+    let out = cfbridge(&["check", path.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = text(&out.stderr);
+    let expected = format!("{}:{line}:1: `law.theta_w`: unknown key", path.display());
+    assert!(
+        stderr.contains(&expected),
+        "expected `{expected}` in\n{stderr}"
+    );
+    let (code, v) = json(&path);
+    assert_eq!(code, 2);
+    assert_eq!(v["errors"][0]["line"], line);
+    assert_eq!(v["errors"][0]["key"], "law.theta_w");
+}
+
+#[test]
+fn missing_file_exits_2_naming_it() {
+    let out = cfbridge(&["check", "/nonexistent/cfbridge.toml"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("/nonexistent/cfbridge.toml"));
+}

@@ -4,7 +4,7 @@
 
 use cfbridge::law::{Command, DroneState, Snapshot, Workspace};
 use cfbridge::mission::Mission;
-use cfbridge_sim::point_mass::PointMass;
+use cfbridge_sim::physics::point_mass::PointMass;
 use nalgebra::Vector3;
 
 struct Run {

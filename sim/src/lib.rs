@@ -5,4 +5,7 @@
 //! model and the loopback radio grow here next (see issue 3); like this module they are pure
 //! and driven by an explicit time step, never by a clock.
 
-pub mod point_mass;
+pub mod control;
+pub mod crtp;
+pub mod firmware;
+pub mod physics;

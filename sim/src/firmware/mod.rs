@@ -1,0 +1,3 @@
+//! The emulated Crazyflie firmware: CRTP services, commander, high-level planner, supervisor.
+
+pub mod planner;

@@ -9,3 +9,4 @@ pub mod control;
 pub mod crtp;
 pub mod firmware;
 pub mod physics;
+pub mod vehicle;

@@ -9,7 +9,7 @@
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
 use super::pid::mix;
-use super::{Estimate, Setpoint};
+use super::{Estimate, Setpoint, Vertical};
 use crate::physics::G;
 
 /// Gains and limits (firmware defaults).
@@ -111,8 +111,7 @@ impl MellingerController {
                 roll,
                 pitch,
                 yaw_rate,
-                thrust,
-                z,
+                vertical,
             } => {
                 self.yaw_sp += yaw_rate * dt;
                 let r_des = Rotation3::from_euler_angles(
@@ -120,11 +119,14 @@ impl MellingerController {
                     pitch.to_radians(),
                     self.yaw_sp.to_radians(),
                 );
-                let t = match thrust {
-                    Some(pwm) => pwm / g.mass_thrust,
-                    None => {
+                let t = match vertical {
+                    Vertical::Thrust(pwm) => pwm / g.mass_thrust,
+                    Vertical::Height(z) => {
                         let e = z - est.p.z;
                         (g.mass * G + g.kp.z * e - g.kd.z * est.v.z) / z_body.z.max(0.5)
+                    }
+                    Vertical::Rate(vz) => {
+                        (g.mass * G + g.kd.z * (vz - est.v.z)) / z_body.z.max(0.5)
                     }
                 };
                 (r_des, t)
@@ -135,8 +137,19 @@ impl MellingerController {
                         self.yaw_sp = yaw_deg;
                         (p, v, a, false)
                     }
-                    Setpoint::Velocity { v, yaw_rate, z } => {
+                    Setpoint::Velocity {
+                        v,
+                        body,
+                        yaw_rate,
+                        z,
+                    } => {
                         self.yaw_sp += yaw_rate * dt;
+                        let v = if body {
+                            let (s, c) = est.rpy_deg.z.to_radians().sin_cos();
+                            Vector3::new(c * v.x - s * v.y, s * v.x + c * v.y, v.z)
+                        } else {
+                            v
+                        };
                         let p = Vector3::new(est.p.x, est.p.y, z.unwrap_or(est.p.z));
                         let v = if z.is_some() {
                             Vector3::new(v.x, v.y, 0.0)

@@ -7,8 +7,22 @@ pub mod pid;
 
 use nalgebra::Vector3;
 
+/// How the vertical axis is commanded in an attitude setpoint.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Vertical {
+    /// Raw thrust command, 0..65535 per motor.
+    Thrust(f64),
+    /// Hold this height, m.
+    Height(f64),
+    /// Climb at this rate, m/s.
+    Rate(f64),
+}
+
 /// What the commander asks of the controller on one tick (world frame; angles in degrees and
-/// rates in degrees per second, as the firmware keeps them; yaw counter-clockwise).
+/// rates in degrees per second, as the firmware keeps them). Angles follow the right-hand rule
+/// about the world axes: roll about x (right side down positive), pitch about y (nose down
+/// positive), yaw about z (counter-clockwise positive). The CRTP decoders map the firmware's
+/// legacy sign conventions onto these.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Setpoint {
     /// Motors off.
@@ -25,28 +39,28 @@ pub enum Setpoint {
         /// Yaw, degrees.
         yaw_deg: f64,
     },
-    /// Track a world-frame velocity (and hold z at `z` when given).
+    /// Track a velocity (and hold height `z` when given, instead of the vertical velocity).
     Velocity {
-        /// Velocity, m/s.
+        /// Velocity, m/s; x and y in the body's yaw frame when `body` is true.
         v: Vector3<f64>,
+        /// Whether `v`'s x and y are in the yaw-aligned body frame.
+        body: bool,
         /// Yaw rate, deg/s.
         yaw_rate: f64,
         /// Height to hold instead of the vertical velocity.
         z: Option<f64>,
     },
-    /// Attitude and thrust (legacy RPYT, or the watchdog's level-out with `thrust` None:
-    /// keep the height).
+    /// Attitude with thrust, height hold or climb rate (legacy RPYT, z-distance, alt-hold,
+    /// manual, and the watchdog's level-out).
     Attitude {
-        /// Roll, degrees (right side down positive).
+        /// Roll, degrees.
         roll: f64,
-        /// Pitch, degrees (nose down positive, i.e. about +y).
+        /// Pitch, degrees.
         pitch: f64,
         /// Yaw rate, deg/s.
         yaw_rate: f64,
-        /// Thrust command 0..65535, or None to hold height `z`.
-        thrust: Option<f64>,
-        /// Height held when thrust is None.
-        z: f64,
+        /// The vertical command.
+        vertical: Vertical,
     },
 }
 

@@ -6,7 +6,7 @@
 
 use nalgebra::{Vector2, Vector3};
 
-use super::{Estimate, Setpoint};
+use super::{Estimate, Setpoint, Vertical};
 
 /// One PID loop: out = kp e + ki int(e) + kd de/dt, integral and output clamped.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -203,22 +203,29 @@ impl PidController {
                     None,
                 )
             }
-            Setpoint::Velocity { v, z, .. } => (Some(v), z),
+            Setpoint::Velocity { v, body, z, .. } => {
+                let v = if body {
+                    Vector3::new(c * v.x - s * v.y, s * v.x + c * v.y, v.z)
+                } else {
+                    v
+                };
+                (Some(v), z)
+            }
             Setpoint::Attitude {
                 roll,
                 pitch,
-                thrust,
-                z,
+                vertical,
                 ..
             } => {
                 self.attitude_sp.x = roll;
                 self.attitude_sp.y = pitch;
-                match thrust {
-                    Some(t) => {
+                match vertical {
+                    Vertical::Thrust(t) => {
                         self.thrust = t;
                         return;
                     }
-                    None => (None, Some(z)),
+                    Vertical::Height(z) => (None, Some(z)),
+                    Vertical::Rate(vz) => (Some(Vector3::new(0.0, 0.0, vz)), None),
                 }
             }
             Setpoint::Off => return,
@@ -227,6 +234,11 @@ impl PidController {
             (Some(z), _) => self.pos[2].update(z - est.p.z, dt),
             (None, Some(v)) => v.z,
             (None, None) => 0.0,
+        };
+        let v_sp = if matches!(sp, Setpoint::Attitude { .. }) {
+            None
+        } else {
+            v_sp
         };
         if let Some(v) = v_sp {
             let e = to_body((v - est.v).xy());
@@ -334,6 +346,7 @@ pub(crate) mod tests {
         let q = fly(
             Setpoint::Velocity {
                 v: Vector3::new(0.5, 0.0, 0.0),
+                body: false,
                 yaw_rate: 0.0,
                 z: Some(1.0),
             },

@@ -2,7 +2,9 @@
 //! Crazyflie answers. Decoders take byte slices and return a value or a [`CrtpError`]; they
 //! never panic, whatever the bytes. Multi-byte fields are little-endian and packed.
 
+pub mod hlc;
 pub mod quaternion;
+pub mod setpoint;
 pub mod wire;
 
 use std::fmt;

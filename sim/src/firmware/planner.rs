@@ -28,6 +28,117 @@ pub struct PlanPoint {
     pub yaw: f64,
 }
 
+/// One piece of a poly4d trajectory: 7th-order polynomials (coefficients from t^0 up) in x, y,
+/// z and yaw, over `duration` seconds. On the wire (trajectory memory): 33 f32, 132 bytes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Poly4d {
+    /// x coefficients.
+    pub x: [f32; 8],
+    /// y coefficients.
+    pub y: [f32; 8],
+    /// z coefficients.
+    pub z: [f32; 8],
+    /// yaw coefficients (rad).
+    pub yaw: [f32; 8],
+    /// Duration, s.
+    pub duration: f32,
+}
+
+/// Bytes of one poly4d piece in trajectory memory.
+pub const POLY4D_BYTES: usize = 132;
+
+impl Poly4d {
+    /// Reads a piece from 132 bytes of trajectory memory.
+    pub fn parse(b: &[u8]) -> Option<Poly4d> {
+        let b = b.get(..POLY4D_BYTES)?;
+        let f = |k: usize| f32::from_le_bytes([b[4 * k], b[4 * k + 1], b[4 * k + 2], b[4 * k + 3]]);
+        let coeffs = |start: usize| std::array::from_fn(|i| f(start + i));
+        let p = Poly4d {
+            x: coeffs(0),
+            y: coeffs(8),
+            z: coeffs(16),
+            yaw: coeffs(24),
+            duration: f(32),
+        };
+        (p.duration.is_finite() && p.duration > 0.0).then_some(p)
+    }
+
+    fn eval(c: &[f32; 8], t: f64) -> (f64, f64, f64) {
+        // Horner's rule on the polynomial and on its first two derivatives.
+        let (mut p, mut v, mut a) = (0.0, 0.0, 0.0);
+        for k in (0..8).rev() {
+            p = p * t + c[k] as f64;
+        }
+        for k in (1..8).rev() {
+            v = v * t + c[k] as f64 * k as f64;
+        }
+        for k in (2..8).rev() {
+            a = a * t + c[k] as f64 * (k * (k - 1)) as f64;
+        }
+        (p, v, a)
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct Trajectory {
+    start_ms: u64,
+    pieces: Vec<Poly4d>,
+    time_scale: f64,
+    offset: Vector3<f64>,
+    yaw_offset: f64,
+    reversed: bool,
+}
+
+impl Trajectory {
+    fn total(&self) -> f64 {
+        self.pieces.iter().map(|p| p.duration as f64).sum()
+    }
+
+    fn sample(&self, now_ms: u64) -> (PlanPoint, bool) {
+        let total = self.total();
+        let elapsed = now_ms.saturating_sub(self.start_ms) as f64 / 1000.0 / self.time_scale;
+        let done = elapsed >= total;
+        let mut t = elapsed.min(total);
+        if self.reversed {
+            t = total - t;
+        }
+        let mut k = 0;
+        while k + 1 < self.pieces.len() && t > self.pieces[k].duration as f64 {
+            t -= self.pieces[k].duration as f64;
+            k += 1;
+        }
+        let piece = &self.pieces[k];
+        let t = t.min(piece.duration as f64);
+        let (x, vx, ax) = Poly4d::eval(&piece.x, t);
+        let (y, vy, ay) = Poly4d::eval(&piece.y, t);
+        let (z, vz, az) = Poly4d::eval(&piece.z, t);
+        let (yaw, _, _) = Poly4d::eval(&piece.yaw, t);
+        let sign = if self.reversed { -1.0 } else { 1.0 };
+        let (vs, as_) = (
+            sign / self.time_scale,
+            1.0 / (self.time_scale * self.time_scale),
+        );
+        let still = done;
+        (
+            PlanPoint {
+                p: Vector3::new(x, y, z) + self.offset,
+                v: if still {
+                    Vector3::zeros()
+                } else {
+                    Vector3::new(vx, vy, vz) * vs
+                },
+                a: if still {
+                    Vector3::zeros()
+                } else {
+                    Vector3::new(ax, ay, az) * as_
+                },
+                yaw: yaw + self.yaw_offset,
+            },
+            done,
+        )
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Segment {
     start_ms: u64,
@@ -54,6 +165,7 @@ pub enum PlannerError {
 pub struct Planner {
     state: PlannerState,
     segment: Option<Segment>,
+    trajectory: Option<Trajectory>,
     hold: PlanPoint,
 }
 
@@ -80,6 +192,7 @@ impl Planner {
         Planner {
             state: PlannerState::Idle,
             segment: None,
+            trajectory: None,
             hold: PlanPoint {
                 p: Vector3::zeros(),
                 v: Vector3::zeros(),
@@ -96,8 +209,39 @@ impl Planner {
 
     /// True when the current plan has ended (or there is none).
     pub fn finished(&self, now_ms: u64) -> bool {
+        if let Some(t) = &self.trajectory {
+            return t.sample(now_ms).1;
+        }
         self.segment
             .is_none_or(|s| now_ms >= s.start_ms + s.duration_ms)
+    }
+
+    /// Flies `pieces` from now, shifted by `offset` and `yaw_offset`, `time_scale` times
+    /// slower, backwards when `reversed`. Not while landing... any state is allowed, as in the
+    /// firmware.
+    pub fn start_trajectory(
+        &mut self,
+        now_ms: u64,
+        pieces: Vec<Poly4d>,
+        time_scale: f64,
+        offset: Vector3<f64>,
+        yaw_offset: f64,
+        reversed: bool,
+    ) -> Result<(), PlannerError> {
+        if pieces.is_empty() || !(time_scale.is_finite() && time_scale > 0.0) {
+            return Err(PlannerError::Invalid);
+        }
+        self.segment = None;
+        self.trajectory = Some(Trajectory {
+            start_ms: now_ms,
+            pieces,
+            time_scale,
+            offset,
+            yaw_offset,
+            reversed,
+        });
+        self.state = PlannerState::Flying;
+        Ok(())
     }
 
     fn plan(
@@ -116,6 +260,7 @@ impl Planner {
         if !valid {
             return Err(PlannerError::Invalid);
         }
+        self.trajectory = None;
         self.segment = Some(Segment {
             start_ms: now_ms,
             duration_ms: (duration_s * 1000.0).round().max(1.0) as u64,
@@ -154,7 +299,8 @@ impl Planner {
         Ok(())
     }
 
-    /// Land from `here` to absolute height `height` in `duration_s`; Idle at the end.
+    /// Land from `here` to absolute height `height` in `duration_s`; Idle at the end. Refused
+    /// only while already landing.
     pub fn land(
         &mut self,
         now_ms: u64,
@@ -180,7 +326,7 @@ impl Planner {
         Ok(())
     }
 
-    /// Go to `target` (absolute, or relative to `here`) in `duration_s`. Not while Idle.
+    /// Go to `target` (absolute, or relative to `here`) in `duration_s`, from any state.
     #[allow(clippy::too_many_arguments)]
     pub fn go_to(
         &mut self,
@@ -192,9 +338,6 @@ impl Planner {
         relative: bool,
         duration_s: f64,
     ) -> Result<(), PlannerError> {
-        if self.state == PlannerState::Idle {
-            return Err(PlannerError::Busy);
-        }
         let (to, yaw_to) = if relative {
             (here + target, yaw_now + yaw)
         } else {
@@ -209,6 +352,7 @@ impl Planner {
     pub fn stop(&mut self) {
         self.state = PlannerState::Idle;
         self.segment = None;
+        self.trajectory = None;
     }
 
     /// The setpoint at `now_ms`, or None when Idle. A landing plan that has ended makes the
@@ -216,6 +360,9 @@ impl Planner {
     pub fn sample(&mut self, now_ms: u64) -> Option<PlanPoint> {
         if self.state == PlannerState::Idle {
             return None;
+        }
+        if let Some(t) = &self.trajectory {
+            return Some(t.sample(now_ms).0);
         }
         let seg = self.segment?;
         let t_ms = now_ms.saturating_sub(seg.start_ms);
@@ -290,6 +437,50 @@ mod tests {
             p.land(6000, top.p, 0.0, 0.0, None, 1.0),
             Err(PlannerError::Busy)
         );
+    }
+
+    #[test]
+    fn poly4d_trajectory() {
+        // x(t) = t (1 m/s), z = 1, two pieces of 1 s; bytes as in trajectory memory.
+        let mut bytes = Vec::new();
+        for _ in 0..2 {
+            let mut c = [0f32; 33];
+            c[1] = 1.0;
+            c[16] = 1.0;
+            c[32] = 1.0;
+            bytes.extend(c.iter().flat_map(|v| v.to_le_bytes()));
+        }
+        let pieces: Vec<Poly4d> = bytes
+            .chunks(POLY4D_BYTES)
+            .filter_map(Poly4d::parse)
+            .collect();
+        assert_eq!(pieces.len(), 2);
+        let mut p = Planner::new();
+        p.start_trajectory(
+            0,
+            pieces.clone(),
+            1.0,
+            Vector3::new(0.0, 1.0, 0.0),
+            0.0,
+            false,
+        )
+        .unwrap();
+        let s = p.sample(500).unwrap();
+        assert!((s.p - Vector3::new(0.5, 1.0, 1.0)).norm() < 1e-9 && (s.v.x - 1.0).abs() < 1e-9);
+        let s = p.sample(1500).unwrap();
+        assert!(
+            (s.p.x - 0.5).abs() < 1e-9,
+            "the second piece restarts its own clock"
+        );
+        assert!(p.finished(2000));
+        p.start_trajectory(0, pieces, 2.0, Vector3::zeros(), 0.0, true)
+            .unwrap();
+        let s = p.sample(1000).unwrap();
+        assert!(
+            (s.v.x + 0.5).abs() < 1e-9,
+            "reversed and twice as slow: {s:?}"
+        );
+        assert!(Poly4d::parse(&[0; 10]).is_none());
     }
 
     #[test]

@@ -1,0 +1,320 @@
+//! One virtual Crazyflie: the emulated firmware, an airframe (physics with its onboard
+//! controller) and the positioning system's view of it (noise and delay), advanced one
+//! 1 kHz firmware tick at a time. Pure and seeded: the same packets at the same ticks give
+//! the same flight.
+
+use std::collections::VecDeque;
+
+use nalgebra::{UnitQuaternion, Vector3};
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+use rand_pcg::Pcg64;
+
+use crate::control::mellinger::{MellingerController, MellingerGains};
+use crate::control::pid::{PidController, PidGains};
+use crate::control::{Estimate, Setpoint, Vertical};
+use crate::crtp::Packet;
+use crate::firmware::system::{Control, Firmware, FirmwareConfig, Sensed};
+use crate::physics::quadrotor::{QuadParams, Quadrotor};
+use crate::physics::{BodyState, G};
+
+/// Which physics the vehicle flies with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Model {
+    /// 6-DOF quadrotor with the onboard PID or Mellinger controller.
+    Quadrotor,
+    /// The paper's double integrator: setpoints are executed exactly.
+    PointMass,
+}
+
+/// How the vehicle is built.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VehicleConfig {
+    /// Physics model.
+    pub model: Model,
+    /// Where it stands at boot, m.
+    pub start: Vector3<f64>,
+    /// Firmware facts (radio address, battery).
+    pub firmware: FirmwareConfig,
+    /// Quadrotor parameters.
+    pub quad: QuadParams,
+    /// Position noise of the estimate, m (standard deviation).
+    pub position_noise: f64,
+    /// Velocity noise of the estimate, m/s.
+    pub velocity_noise: f64,
+    /// Delay of the estimate, ms.
+    pub delay_ms: usize,
+    /// Seed of the noise.
+    pub seed: u64,
+}
+
+impl Default for VehicleConfig {
+    fn default() -> Self {
+        VehicleConfig {
+            model: Model::Quadrotor,
+            start: Vector3::zeros(),
+            firmware: FirmwareConfig::default(),
+            quad: QuadParams::default(),
+            position_noise: 0.001,
+            velocity_noise: 0.005,
+            delay_ms: 0,
+            seed: 0,
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+enum Airframe {
+    Quad {
+        body: Box<Quadrotor>,
+        pid: Box<PidController>,
+        mellinger: Box<MellingerController>,
+    },
+    PointMass {
+        body: BodyState,
+    },
+}
+
+/// A virtual Crazyflie.
+#[derive(Debug, Clone)]
+pub struct Vehicle {
+    fw: Firmware,
+    air: Airframe,
+    rng: Pcg64,
+    pos_noise: Option<Normal<f64>>,
+    vel_noise: Option<Normal<f64>>,
+    history: VecDeque<BodyState>,
+    delay: usize,
+    tick: u64,
+    pwm: [u16; 4],
+    mass: f64,
+}
+
+fn rpy_deg(q: &UnitQuaternion<f64>) -> Vector3<f64> {
+    let (r, p, y) = q.euler_angles();
+    Vector3::new(r, p, y).map(f64::to_degrees)
+}
+
+impl Vehicle {
+    /// Boots a vehicle standing at `cfg.start`.
+    pub fn new(cfg: VehicleConfig) -> Self {
+        let air = match cfg.model {
+            Model::Quadrotor => Airframe::Quad {
+                body: Box::new(Quadrotor::new(cfg.quad, cfg.start)),
+                pid: Box::new(PidController::new(PidGains::default())),
+                mellinger: Box::new(MellingerController::new(MellingerGains {
+                    mass: cfg.quad.mass,
+                    ..MellingerGains::default()
+                })),
+            },
+            Model::PointMass => Airframe::PointMass {
+                body: BodyState::at_rest(cfg.start),
+            },
+        };
+        let normal = |s: f64| (s > 0.0).then(|| Normal::new(0.0, s).expect("positive sigma"));
+        Vehicle {
+            fw: Firmware::new(cfg.firmware.clone()),
+            air,
+            rng: Pcg64::seed_from_u64(cfg.seed),
+            pos_noise: normal(cfg.position_noise),
+            vel_noise: normal(cfg.velocity_noise),
+            history: VecDeque::with_capacity(cfg.delay_ms + 1),
+            delay: cfg.delay_ms,
+            tick: 0,
+            pwm: [0; 4],
+            mass: cfg.quad.mass,
+        }
+    }
+
+    /// The true state of the body.
+    pub fn body(&self) -> &BodyState {
+        match &self.air {
+            Airframe::Quad { body, .. } => body.state(),
+            Airframe::PointMass { body } => body,
+        }
+    }
+
+    /// The firmware.
+    pub fn firmware(&self) -> &Firmware {
+        &self.fw
+    }
+
+    /// Milliseconds since boot.
+    pub fn now_ms(&self) -> u64 {
+        self.tick
+    }
+
+    /// A packet from the ground arrives now.
+    pub fn receive(&mut self, pkt: &Packet) {
+        self.fw.handle(pkt);
+    }
+
+    /// Packets for the ground.
+    pub fn drain(&mut self, out: &mut Vec<Packet>) {
+        self.fw.drain(out);
+    }
+
+    fn sense(&mut self) -> Sensed {
+        let truth = *self.body();
+        self.history.push_back(truth);
+        while self.history.len() > self.delay + 1 {
+            self.history.pop_front();
+        }
+        let seen = self.history.front().copied().unwrap_or(truth);
+        let mut noise = |d: &Option<Normal<f64>>| match d {
+            Some(d) => Vector3::new(
+                d.sample(&mut self.rng),
+                d.sample(&mut self.rng),
+                d.sample(&mut self.rng),
+            ),
+            None => Vector3::zeros(),
+        };
+        let p = seen.p + noise(&self.pos_noise.clone());
+        let v = seen.v + noise(&self.vel_noise.clone());
+        // The accelerometer reads specific force: acceleration plus gravity, in body axes.
+        let acc_body = truth
+            .q
+            .inverse_transform_vector(&(truth.a + Vector3::new(0.0, 0.0, G)))
+            / G;
+        Sensed {
+            estimate: Estimate {
+                p,
+                v,
+                rpy_deg: rpy_deg(&seen.q),
+                rates_deg: seen.w.map(f64::to_degrees),
+            },
+            accel: seen.a,
+            attitude: seen.q,
+            acc_body_g: acc_body,
+        }
+    }
+
+    /// One firmware tick (1 ms).
+    pub fn step(&mut self) {
+        self.tick += 1;
+        let sensed = self.sense();
+        let Control {
+            setpoint,
+            controller,
+        } = self.fw.tick(&sensed);
+        let tick = self.tick;
+        let mass = self.mass;
+        self.pwm = match &mut self.air {
+            Airframe::Quad {
+                body,
+                pid,
+                mellinger,
+            } => {
+                let pwm = if controller == 2 {
+                    mellinger.update(tick, &setpoint, &sensed.estimate)
+                } else {
+                    pid.update(tick, &setpoint, &sensed.estimate)
+                };
+                body.step(pwm, 0.0005);
+                body.step(pwm, 0.0005);
+                pwm
+            }
+            Airframe::PointMass { body } => point_mass_step(body, &setpoint, mass, 0.001),
+        };
+        self.fw.set_motors(self.pwm);
+    }
+}
+
+/// The point mass executes the setpoint: positions and velocities exactly, attitude and
+/// thrust through the paper's model, motors off as a fall. Returns nominal motor commands
+/// (36 000 each while it flies) so that the firmware sees it flying.
+fn point_mass_step(b: &mut BodyState, sp: &Setpoint, mass: f64, dt: f64) -> [u16; 4] {
+    let hover = [36000u16; 4];
+    let gravity = Vector3::new(0.0, 0.0, -G);
+    let (a, pwm) = match *sp {
+        Setpoint::Off => {
+            if b.p.z <= 0.0 {
+                b.v = Vector3::zeros();
+                b.a = Vector3::zeros();
+                return [0; 4];
+            }
+            (gravity, [0; 4])
+        }
+        Setpoint::Position { p, v, a, yaw_deg } => {
+            b.p = p;
+            b.v = v;
+            b.a = a;
+            b.q = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw_deg.to_radians());
+            return hover;
+        }
+        Setpoint::Velocity {
+            v,
+            body,
+            yaw_rate,
+            z,
+        } => {
+            let (_, _, yaw) = b.q.euler_angles();
+            let v = if body {
+                UnitQuaternion::from_euler_angles(0.0, 0.0, yaw) * v
+            } else {
+                v
+            };
+            let v = match z {
+                Some(z) => {
+                    b.p.z = z;
+                    Vector3::new(v.x, v.y, 0.0)
+                }
+                None => v,
+            };
+            b.a = (v - b.v) / dt;
+            b.v = v;
+            b.p += v * dt;
+            b.q = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw + yaw_rate.to_radians() * dt);
+            return hover;
+        }
+        Setpoint::Attitude {
+            roll,
+            pitch,
+            yaw_rate,
+            vertical,
+        } => {
+            let (_, _, yaw) = b.q.euler_angles();
+            let yaw = yaw + yaw_rate.to_radians() * dt;
+            let q = UnitQuaternion::from_euler_angles(roll.to_radians(), pitch.to_radians(), yaw);
+            b.q = q;
+            let z_axis = q * Vector3::z();
+            let thrust_acc = match vertical {
+                Vertical::Thrust(pwm) => {
+                    4.0 * crate::physics::quadrotor::ThrustCurve::FORSTER.thrust(pwm) / mass
+                }
+                Vertical::Height(z) => {
+                    b.p.z = z;
+                    b.v.z = 0.0;
+                    G / z_axis.z.max(0.1)
+                }
+                Vertical::Rate(vz) => {
+                    b.v.z = vz;
+                    G / z_axis.z.max(0.1)
+                }
+            };
+            let mut a = z_axis * thrust_acc + gravity;
+            if matches!(vertical, Vertical::Height(_) | Vertical::Rate(_)) {
+                a.z = 0.0;
+            }
+            let pwm = match vertical {
+                Vertical::Thrust(t) if t < 1.0 => [0; 4],
+                _ => hover,
+            };
+            (a, pwm)
+        }
+    };
+    b.v += a * dt;
+    b.p += b.v * dt;
+    b.a = a;
+    if b.p.z <= 0.0 {
+        b.p.z = 0.0;
+        if b.v.z < 0.0 {
+            b.v = Vector3::zeros();
+            b.a = Vector3::zeros();
+        }
+    }
+    pwm
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,165 @@
+//! Flights at the packet level, without a radio: the firmware and the physics together.
+
+use nalgebra::Vector3;
+
+use super::*;
+use crate::crtp::{Packet, port};
+use crate::firmware::supervisor::State;
+
+fn packet(p: u8, ch: u8, data: &[u8]) -> Packet {
+    Packet::new(p, ch, data).unwrap()
+}
+
+fn takeoff(height: f32, duration: f32) -> Packet {
+    let mut d = vec![7, 0];
+    d.extend(height.to_le_bytes());
+    d.extend(0f32.to_le_bytes());
+    d.push(1);
+    d.extend(duration.to_le_bytes());
+    packet(port::HIGH_LEVEL_COMMANDER, 0, &d)
+}
+
+fn land(duration: f32) -> Packet {
+    let mut d = vec![8, 0];
+    d.extend(0f32.to_le_bytes());
+    d.extend(0f32.to_le_bytes());
+    d.push(1);
+    d.extend(duration.to_le_bytes());
+    packet(port::HIGH_LEVEL_COMMANDER, 0, &d)
+}
+
+fn position(x: f32, y: f32, z: f32) -> Packet {
+    let mut d = vec![7];
+    for v in [x, y, z, 0.0] {
+        d.extend(v.to_le_bytes());
+    }
+    packet(port::GENERIC_SETPOINT, 0, &d)
+}
+
+fn run(v: &mut Vehicle, ms: u64) {
+    for _ in 0..ms {
+        v.step();
+    }
+}
+
+fn vehicle(model: Model) -> Vehicle {
+    Vehicle::new(VehicleConfig {
+        model,
+        start: Vector3::new(1.0, -1.0, 0.0),
+        ..VehicleConfig::default()
+    })
+}
+
+fn replies(v: &mut Vehicle) -> Vec<Packet> {
+    let mut out = Vec::new();
+    v.drain(&mut out);
+    out
+}
+
+#[test]
+fn takeoff_hover_setpoints_land_on_both_models() {
+    for model in [Model::Quadrotor, Model::PointMass] {
+        let mut v = vehicle(model);
+        run(&mut v, 500);
+        assert_eq!(v.firmware().supervisor().state(), State::ReadyToFly);
+        v.receive(&takeoff(0.5, 2.0));
+        let r = replies(&mut v);
+        assert_eq!(r[0].payload(), &[7, 0, 0, 0], "take-off accepted");
+        run(&mut v, 3000);
+        let p = v.body().p;
+        assert!(
+            (p - Vector3::new(1.0, -1.0, 0.5)).norm() < 0.05,
+            "{model:?} at {p:?}"
+        );
+        // Low-level setpoints take over from the planner.
+        for _ in 0..200 {
+            v.receive(&position(1.5, -1.0, 0.5));
+            run(&mut v, 10);
+        }
+        let p = v.body().p;
+        assert!(
+            (p - Vector3::new(1.5, -1.0, 0.5)).norm() < 0.08,
+            "{model:?} at {p:?}"
+        );
+        // Hand back to the high-level commander and land at once.
+        v.receive(&packet(port::GENERIC_SETPOINT, 1, &[0, 0, 0, 0, 0]));
+        v.receive(&land(2.0));
+        run(&mut v, 3000);
+        assert!(v.body().p.z < 0.02, "{model:?} landed at {:?}", v.body().p);
+        assert_ne!(v.firmware().supervisor().state(), State::Locked);
+    }
+}
+
+#[test]
+fn watchdog_levels_out_then_cuts_the_motors_at_two_seconds() {
+    let mut v = vehicle(Model::Quadrotor);
+    run(&mut v, 500);
+    v.receive(&takeoff(1.0, 2.0));
+    run(&mut v, 2500);
+    for _ in 0..100 {
+        v.receive(&position(1.0, -1.0, 1.0));
+        run(&mut v, 10);
+    }
+    // Setpoints stop now.
+    let state_at = |ms: u64, v: &mut Vehicle| {
+        run(v, ms);
+        v.firmware().supervisor().state()
+    };
+    assert_eq!(state_at(400, &mut v), State::Flying);
+    assert_eq!(state_at(300, &mut v), State::WarningLevelOut);
+    assert!(v.body().p.z > 0.8, "levelling out keeps the height");
+    assert_eq!(
+        state_at(1400, &mut v),
+        State::Locked,
+        "2 s without setpoints"
+    );
+    run(&mut v, 1000);
+    assert!(v.body().p.z < 0.01, "motors off: it fell");
+    // Locked ignores further commands.
+    v.receive(&takeoff(1.0, 1.0));
+    assert_eq!(
+        replies(&mut v).last().unwrap().payload()[3],
+        crate::crtp::hlc::EBUSY
+    );
+}
+
+#[test]
+fn emergency_stop_locks() {
+    let mut v = vehicle(Model::PointMass);
+    run(&mut v, 500);
+    v.receive(&takeoff(1.0, 1.0));
+    run(&mut v, 1500);
+    v.receive(&packet(port::SUPERVISOR, 1, &[0x03]));
+    run(&mut v, 200);
+    assert_eq!(v.firmware().supervisor().state(), State::Locked);
+    run(&mut v, 1000);
+    assert_eq!(v.body().p.z, 0.0);
+}
+
+#[test]
+fn malformed_setpoint_reboots_the_firmware() {
+    let mut v = vehicle(Model::PointMass);
+    run(&mut v, 500);
+    v.receive(&packet(port::GENERIC_SETPOINT, 0, &[6, 1, 2]));
+    assert_eq!(v.firmware().reboots(), 1);
+    assert_eq!(v.firmware().supervisor().state(), State::NotInitialized);
+    run(&mut v, 500);
+    assert_eq!(v.firmware().supervisor().state(), State::ReadyToFly);
+}
+
+#[test]
+fn same_seed_same_flight() {
+    let fly = |seed| {
+        let mut v = Vehicle::new(VehicleConfig {
+            seed,
+            position_noise: 0.01,
+            ..VehicleConfig::default()
+        });
+        run(&mut v, 300);
+        v.receive(&takeoff(0.5, 1.0));
+        run(&mut v, 1500);
+        v.body().p
+    };
+    assert_eq!(fly(3), fly(3));
+    assert_ne!(fly(3), fly(4));
+}

@@ -8,5 +8,6 @@
 pub mod control;
 pub mod crtp;
 pub mod firmware;
+pub mod link;
 pub mod physics;
 pub mod vehicle;

@@ -149,6 +149,11 @@ impl Vehicle {
         self.fw.handle(pkt);
     }
 
+    /// The radio link is up this tick (see [`Firmware::link_alive`]).
+    pub fn link_alive(&mut self) {
+        self.fw.link_alive();
+    }
+
     /// Packets for the ground.
     pub fn drain(&mut self, out: &mut Vec<Packet>) {
         self.fw.drain(out);

@@ -64,6 +64,41 @@ pub enum Setpoint {
     },
 }
 
+impl Setpoint {
+    /// True when every number in it is finite.
+    pub fn is_finite(&self) -> bool {
+        let v = |x: &Vector3<f64>| x.iter().all(|c| c.is_finite());
+        match self {
+            Setpoint::Off => true,
+            Setpoint::Position {
+                p,
+                v: vel,
+                a,
+                yaw_deg,
+            } => v(p) && v(vel) && v(a) && yaw_deg.is_finite(),
+            Setpoint::Velocity {
+                v: vel,
+                yaw_rate,
+                z,
+                ..
+            } => v(vel) && yaw_rate.is_finite() && z.is_none_or(f64::is_finite),
+            Setpoint::Attitude {
+                roll,
+                pitch,
+                yaw_rate,
+                vertical,
+            } => {
+                let vert = match vertical {
+                    Vertical::Thrust(x) | Vertical::Height(x) | Vertical::Rate(x) => *x,
+                };
+                [*roll, *pitch, *yaw_rate, vert]
+                    .iter()
+                    .all(|x| x.is_finite())
+            }
+        }
+    }
+}
+
 /// The estimate a controller reads (world frame).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Estimate {

@@ -194,6 +194,12 @@ impl Firmware {
         self.battery.voltage()
     }
 
+    /// The radio link is up (a real link polls the drone continuously with null packets, so
+    /// an open link counts as traffic).
+    pub fn link_alive(&mut self) {
+        self.last_rx_ms = Some(self.now_ms);
+    }
+
     /// Takes the packets waiting to go to the ground.
     pub fn drain(&mut self, out: &mut Vec<Packet>) {
         out.append(&mut self.outbox);
@@ -291,6 +297,11 @@ impl Firmware {
     }
 
     fn crtp_setpoint(&mut self, s: Setpoint) {
+        // The firmware would fly a NaN into the controllers; the simulator drops it instead
+        // so that the physics stays meaningful.
+        if !s.is_finite() {
+            return;
+        }
         if self.commander.offer(s, PRIORITY_CRTP, self.now_ms) {
             // Any CRTP setpoint stops the high-level planner.
             self.planner.stop();

@@ -148,6 +148,17 @@ fn malformed_setpoint_reboots_the_firmware() {
 }
 
 #[test]
+fn non_finite_setpoints_are_dropped() {
+    let mut v = vehicle(Model::PointMass);
+    run(&mut v, 500);
+    v.receive(&takeoff(0.5, 1.0));
+    run(&mut v, 1500);
+    v.receive(&position(f32::NAN, 0.0, 0.5));
+    run(&mut v, 20);
+    assert!(v.body().p.iter().all(|x| x.is_finite()));
+}
+
+#[test]
 fn same_seed_same_flight() {
     let fly = |seed| {
         let mut v = Vehicle::new(VehicleConfig {
@@ -162,4 +173,34 @@ fn same_seed_same_flight() {
     };
     assert_eq!(fly(3), fly(3));
     assert_ne!(fly(3), fly(4));
+}
+
+mod fuzz {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+        /// Random packets on every port, short, long or of unknown type, interleaved with
+        /// ticks: the firmware answers or stays silent, and never panics.
+        #[test]
+        fn random_packets_never_panic(
+            packets in prop::collection::vec(
+                (0u8..16, 0u8..4, prop::collection::vec(any::<u8>(), 0..31), 0u64..20),
+                1..200,
+            ),
+            model in prop_oneof![Just(Model::Quadrotor), Just(Model::PointMass)],
+        ) {
+            let mut v = vehicle(model);
+            run(&mut v, 300);
+            let mut out = Vec::new();
+            for (port, ch, data, gap) in packets {
+                v.receive(&Packet::new(port, ch, &data).unwrap());
+                run(&mut v, gap);
+                v.drain(&mut out);
+            }
+            prop_assert!(out.iter().all(|p| p.payload().len() <= 30));
+            prop_assert!(v.body().p.iter().all(|x| x.is_finite()));
+        }
+    }
 }

@@ -1,0 +1,11 @@
+//! Links to virtual Crazyflies: the radio model, the simulated world that steps every vehicle in
+//! (tokio) time, and the connections: crazyflie-link's `ConnectionTrait` for the unmodified
+//! crazyflie-lib, and raw packet links for the UDP endpoint.
+
+pub mod connection;
+pub mod radio;
+pub mod world;
+
+pub use connection::SimConnection;
+pub use radio::RadioModel;
+pub use world::{RawLink, SimAddress, World, WorldConfig, WorldError};

@@ -1,0 +1,152 @@
+//! The radio model, pure: each virtual Crazyradio carries one packet per slot (its packets-per-
+//! second budget is shared by every drone on it), a lost packet is retried in the next slot as
+//! the real link does, and a delivered packet arrives `latency` after its slot. Times are
+//! microseconds on the caller's clock.
+
+use rand::{RngExt, SeedableRng};
+use rand_pcg::Pcg64;
+
+/// The radio's behaviour.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RadioModel {
+    /// Packets per second one radio carries, both directions together.
+    pub packets_per_second: f64,
+    /// One-way latency after the slot, µs.
+    pub latency_us: u64,
+    /// Probability that one attempt is lost (and retried).
+    pub loss: f64,
+    /// Attempts before a packet is given up (the link layer then counts a failed ack).
+    pub max_attempts: u32,
+}
+
+impl Default for RadioModel {
+    fn default() -> Self {
+        RadioModel {
+            packets_per_second: 1000.0,
+            latency_us: 1000,
+            loss: 0.0,
+            max_attempts: 10,
+        }
+    }
+}
+
+/// Counters of one radio since it was made.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RadioCounters {
+    /// Attempts made.
+    pub attempts: u64,
+    /// Attempts acknowledged.
+    pub acks: u64,
+    /// Packets given up after `max_attempts`.
+    pub dropped: u64,
+}
+
+/// One virtual radio's schedule.
+#[derive(Debug, Clone)]
+pub struct Radio {
+    model: RadioModel,
+    next_free_us: u64,
+    rng: Pcg64,
+    counters: RadioCounters,
+}
+
+impl Radio {
+    /// A radio with `model`, its losses drawn from `seed`.
+    pub fn new(model: RadioModel, seed: u64) -> Self {
+        Radio {
+            model,
+            next_free_us: 0,
+            rng: Pcg64::seed_from_u64(seed),
+            counters: RadioCounters::default(),
+        }
+    }
+
+    /// The model.
+    pub fn model(&self) -> &RadioModel {
+        &self.model
+    }
+
+    /// Counters so far.
+    pub fn counters(&self) -> RadioCounters {
+        self.counters
+    }
+
+    /// A packet handed to the radio at `now_us`: when it arrives, or None when every attempt
+    /// was lost (or the link is cut, `reachable` false).
+    pub fn transmit(&mut self, now_us: u64, reachable: bool) -> Option<u64> {
+        let slot = (1e6 / self.model.packets_per_second.max(1.0))
+            .round()
+            .max(1.0) as u64;
+        let mut start = now_us.max(self.next_free_us);
+        for _ in 0..self.model.max_attempts.max(1) {
+            self.next_free_us = start + slot;
+            self.counters.attempts += 1;
+            let lost = !reachable
+                || (self.model.loss > 0.0 && self.rng.random_bool(self.model.loss.min(1.0)));
+            if !lost {
+                self.counters.acks += 1;
+                return Some(start + slot + self.model.latency_us);
+            }
+            start += slot;
+        }
+        self.counters.dropped += 1;
+        None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_budget_is_shared_and_packets_queue() {
+        let mut r = Radio::new(RadioModel::default(), 1);
+        // Three packets at once: 1 ms slots, then 1 ms latency.
+        assert_eq!(r.transmit(0, true), Some(2000));
+        assert_eq!(r.transmit(0, true), Some(3000));
+        assert_eq!(r.transmit(0, true), Some(4000));
+        // Later, the radio is free again.
+        assert_eq!(r.transmit(10_000, true), Some(12_000));
+        assert_eq!(r.counters().acks, 4);
+    }
+
+    #[test]
+    fn losses_are_retried_and_a_cut_link_drops() {
+        let model = RadioModel {
+            loss: 0.5,
+            ..RadioModel::default()
+        };
+        let mut r = Radio::new(model, 7);
+        let mut late = 0;
+        for k in 0..1000 {
+            let t = k * 100_000;
+            let at = r
+                .transmit(t, true)
+                .expect("ten attempts at 50 % nearly always pass");
+            late += u64::from(at > t + 2000);
+        }
+        assert!(
+            late > 400 && late < 600,
+            "about half needed a retry: {late}"
+        );
+        assert!(r.counters().attempts > 1500);
+        let mut cut = Radio::new(RadioModel::default(), 1);
+        assert_eq!(cut.transmit(0, false), None);
+        assert_eq!(cut.counters().dropped, 1);
+    }
+
+    #[test]
+    fn same_seed_same_losses() {
+        let model = RadioModel {
+            loss: 0.3,
+            ..RadioModel::default()
+        };
+        let run = |seed| {
+            let mut r = Radio::new(model, seed);
+            (0..100)
+                .map(|k| r.transmit(k * 5000, true))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(run(5), run(5));
+    }
+}

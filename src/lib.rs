@@ -3,11 +3,13 @@
 //!
 //! The pure core is [`law`] (the control law) and [`theorem`] (the gain check); [`mission`]
 //! reads and validates mission files and [`uri`] names the link to each drone. [`check`] and
-//! [`bench`] back the `cfbridge check` and `cfbridge bench` commands. See `ARCHITECTURE.md`.
+//! [`bench`] back the `cfbridge check` and `cfbridge bench` commands; [`sim_server`] runs
+//! virtual Crazyflies behind UDP endpoints. See `ARCHITECTURE.md`.
 
 pub mod bench;
 pub mod check;
 pub mod law;
 pub mod mission;
+pub mod sim_server;
 pub mod theorem;
 pub mod uri;

@@ -4,12 +4,14 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use tracing_subscriber::EnvFilter;
 
 use cfbridge::bench;
 use cfbridge::check::CheckOutcome;
+use cfbridge::mission::Mission;
+use cfbridge::sim_server::{self, SimServerOptions};
 
 /// Ground station for swarms of Crazyflies flying a collision-free formation.
 #[derive(Debug, Parser)]
@@ -31,11 +33,46 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Run the mission's Crazyflies as virtual ones, each behind a UDP endpoint that cflib
+    /// (>= 0.1.32) and CrazySim clients speak: drone k at udp://HOST:(BASE + k).
+    SimServer {
+        /// The mission file (TOML).
+        mission: PathBuf,
+        /// Port of the first drone (0: an ephemeral port for each).
+        #[arg(long, default_value_t = 19850)]
+        base_port: u16,
+        /// Address to listen on.
+        #[arg(long, default_value = "127.0.0.1")]
+        host: std::net::IpAddr,
+        /// Physics of the virtual Crazyflies.
+        #[arg(long, value_enum, default_value_t = Physics::Quadrotor)]
+        physics: Physics,
+        /// Seed of the sensor noise and the radio.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
     /// Measure how fast cfbridge's parts run.
     Bench {
         #[command(subcommand)]
         target: BenchTarget,
     },
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum Physics {
+    /// 6-DOF quadrotor with the onboard controller.
+    Quadrotor,
+    /// The paper's double integrator.
+    PointMass,
+}
+
+impl From<Physics> for cfbridge_sim::vehicle::Model {
+    fn from(p: Physics) -> Self {
+        match p {
+            Physics::Quadrotor => cfbridge_sim::vehicle::Model::Quadrotor,
+            Physics::PointMass => cfbridge_sim::vehicle::Model::PointMass,
+        }
+    }
 }
 
 #[derive(Debug, Subcommand)]
@@ -79,6 +116,50 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 print!("{}", outcome.text());
             }
             Ok(ExitCode::from(outcome.exit_code()))
+        }
+        Command::SimServer {
+            mission,
+            base_port,
+            host,
+            physics,
+            seed,
+        } => {
+            let mission = Mission::load(&mission)?;
+            let runtime = tokio::runtime::Builder::new_multi_thread()
+                .enable_all()
+                .build()
+                .context("cannot start the async runtime")?;
+            runtime.block_on(async {
+                let opts = SimServerOptions {
+                    host,
+                    base_port,
+                    model: physics.into(),
+                    seed,
+                };
+                let server = sim_server::start(&mission, &opts).await?;
+                for (name, ep) in &server.endpoints {
+                    println!("{name} udp://{}", ep.local);
+                }
+                println!(
+                    "serving {} virtual Crazyflies; Ctrl-C stops",
+                    server.endpoints.len()
+                );
+                use std::io::Write as _;
+                std::io::stdout().flush()?;
+                tokio::signal::ctrl_c()
+                    .await
+                    .context("waiting for Ctrl-C")?;
+                for (name, ep) in &server.endpoints {
+                    if ep.garbage() > 0 {
+                        eprintln!(
+                            "{name}: dropped {} datagrams that were not CRTP packets",
+                            ep.garbage()
+                        );
+                    }
+                }
+                anyhow::Ok(())
+            })?;
+            Ok(ExitCode::SUCCESS)
         }
         Command::Bench {
             target: BenchTarget::Law { json, budget_ms },

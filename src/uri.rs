@@ -181,6 +181,32 @@ impl LinkUri {
     }
 }
 
+impl RadioAddress {
+    /// The simulator's address with the same parts.
+    pub fn to_sim(&self) -> cfbridge_sim::link::SimAddress {
+        cfbridge_sim::link::SimAddress {
+            radio: self.dongle,
+            channel: self.channel,
+            address: self.address,
+        }
+    }
+}
+
+impl LinkUri {
+    /// Where the simulator puts the drone this URI names: the address parts of a `radio://`
+    /// or `sim://` URI; for `udp://` (no address of its own) E7E7E7E7xx with xx = `index`.
+    pub fn sim_address(&self, index: u8) -> cfbridge_sim::link::SimAddress {
+        match self {
+            LinkUri::Radio(a) | LinkUri::Sim(a) => a.to_sim(),
+            LinkUri::Udp { .. } => cfbridge_sim::link::SimAddress {
+                radio: 0,
+                channel: 80,
+                address: [0xE7, 0xE7, 0xE7, 0xE7, index],
+            },
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -4,6 +4,7 @@
 
 pub mod connection;
 pub mod radio;
+pub mod udp;
 pub mod world;
 
 pub use connection::SimConnection;

@@ -1,0 +1,183 @@
+//! The UDP endpoint cflib (>= 0.1.32) and CrazySim clients speak: one CRTP packet per
+//! datagram (header byte + up to 30 payload bytes, no checksum, no handshake), replies sent from
+//! the listening socket to the last sender. A lone `0xFF` (cflib's scan probe) is answered with
+//! `0xFF`. Datagrams that are not CRTP packets are counted and dropped.
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use tokio::net::UdpSocket;
+use tokio::task::JoinHandle;
+
+use super::world::{SimAddress, World, WorldError};
+use crate::crtp::Packet;
+
+/// Why an endpoint could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum UdpError {
+    /// The socket could not be bound.
+    #[error("cannot bind UDP {addr}: {source}")]
+    Bind {
+        /// Address asked for.
+        addr: SocketAddr,
+        /// The error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// No vehicle at the address.
+    #[error(transparent)]
+    World(#[from] WorldError),
+}
+
+/// A running endpoint.
+pub struct UdpEndpoint {
+    /// Where it listens.
+    pub local: SocketAddr,
+    /// The vehicle it serves.
+    pub vehicle: SimAddress,
+    garbage: Arc<AtomicU64>,
+    packets: Arc<AtomicU64>,
+    task: JoinHandle<()>,
+}
+
+impl UdpEndpoint {
+    /// Datagrams dropped because they were not CRTP packets.
+    pub fn garbage(&self) -> u64 {
+        self.garbage.load(Ordering::Relaxed)
+    }
+
+    /// CRTP packets received.
+    pub fn packets(&self) -> u64 {
+        self.packets.load(Ordering::Relaxed)
+    }
+}
+
+impl Drop for UdpEndpoint {
+    fn drop(&mut self) {
+        self.task.abort();
+    }
+}
+
+/// Serves the vehicle at `vehicle` on `bind` until the endpoint is dropped.
+pub async fn serve(
+    world: &World,
+    vehicle: SimAddress,
+    bind: SocketAddr,
+) -> Result<UdpEndpoint, UdpError> {
+    let socket = UdpSocket::bind(bind)
+        .await
+        .map_err(|source| UdpError::Bind { addr: bind, source })?;
+    let local = socket
+        .local_addr()
+        .map_err(|source| UdpError::Bind { addr: bind, source })?;
+    let mut link = world.open(&vehicle)?;
+    let garbage = Arc::new(AtomicU64::new(0));
+    let packets = Arc::new(AtomicU64::new(0));
+    let (g, n, world) = (garbage.clone(), packets.clone(), world.clone());
+    let task = tokio::spawn(async move {
+        let mut peer: Option<SocketAddr> = None;
+        let mut buf = [0u8; 1500];
+        loop {
+            tokio::select! {
+                r = socket.recv_from(&mut buf) => {
+                    // Errors here are ICMP echoes of an earlier send to a client that has gone:
+                    // nothing to do but keep listening.
+                    let Ok((len, from)) = r else { continue };
+                    let data = &buf[..len];
+                    if data == [0xFF] {
+                        let _ = socket.send_to(&[0xFF], from).await;
+                        continue;
+                    }
+                    match Packet::from_bytes(data) {
+                        Ok(pkt) => {
+                            n.fetch_add(1, Ordering::Relaxed);
+                            peer = Some(from);
+                            if !link.send(&pkt) {
+                                // The link was replaced or the world restarted it: reopen.
+                                if let Ok(l) = world.open(&vehicle) {
+                                    link = l;
+                                    link.send(&pkt);
+                                }
+                            }
+                        }
+                        Err(_) => {
+                            g.fetch_add(1, Ordering::Relaxed);
+                        }
+                    }
+                }
+                p = link.rx.recv() => {
+                    match p {
+                        Some(pkt) => {
+                            if let Some(to) = peer {
+                                let _ = socket.send_to(&pkt.to_bytes(), to).await;
+                            }
+                        }
+                        None => {
+                            match world.open(&vehicle) {
+                                Ok(l) => link = l,
+                                Err(_) => return,
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    });
+    Ok(UdpEndpoint {
+        local,
+        vehicle,
+        garbage,
+        packets,
+        task,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::link::WorldConfig;
+    use crate::vehicle::VehicleConfig;
+    use std::time::Duration;
+
+    const ADDR: SimAddress = SimAddress {
+        radio: 0,
+        channel: 80,
+        address: [0xE7; 5],
+    };
+
+    async fn ask(sock: &UdpSocket, data: &[u8]) -> Vec<u8> {
+        sock.send(data).await.unwrap();
+        let mut buf = [0u8; 64];
+        let n = tokio::time::timeout(Duration::from_secs(2), sock.recv(&mut buf))
+            .await
+            .expect("an answer")
+            .unwrap();
+        buf[..n].to_vec()
+    }
+
+    #[tokio::test]
+    async fn answers_scan_link_check_and_counts_garbage() {
+        let world = World::new(WorldConfig::default());
+        world.add(ADDR, VehicleConfig::default()).unwrap();
+        let ep = serve(&world, ADDR, "127.0.0.1:0".parse().unwrap())
+            .await
+            .unwrap();
+        let client = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        client.connect(ep.local).await.unwrap();
+        assert_eq!(ask(&client, &[0xFF]).await, vec![0xFF]);
+        // cflib sets bits 2-3 of the header: 0xFD is link service channel 1.
+        let r = ask(&client, &[0xFD, 0x00]).await;
+        assert_eq!(&r[1..19], b"Bitcraze Crazyflie");
+        assert_eq!(r.len(), 31);
+        client.send(&[]).await.unwrap();
+        client.send(&[0u8; 40]).await.unwrap();
+        // Protocol version, to be sure the garbage did no harm.
+        assert_eq!(
+            ask(&client, &[0xDD, 0x00]).await,
+            vec![0xD1, 0, 12, 0, 0, 0]
+        );
+        assert_eq!(ep.garbage(), 2);
+        assert_eq!(ep.packets(), 2);
+    }
+}

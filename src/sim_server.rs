@@ -1,0 +1,131 @@
+//! `cfbridge sim-server`: the mission's Crazyflies as virtual ones in real time, each answering
+//! cflib's UDP protocol (as CrazySim does) at `udp://HOST:(base + k)`, so that a ground station
+//! in another process (cflib, cfbridge over `udp://`) can fly them. Drones come first in file
+//! order, then the obstacles that are Crazyflies.
+
+use std::net::{IpAddr, SocketAddr};
+
+use cfbridge_sim::link::udp::{self, UdpEndpoint, UdpError};
+use cfbridge_sim::link::{World, WorldConfig, WorldError};
+use cfbridge_sim::vehicle::{Model, VehicleConfig};
+
+use crate::mission::{Mission, ObstacleKind};
+
+/// Why the server could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum SimServerError {
+    /// A UDP port could not be bound.
+    #[error("{name}: {source}")]
+    Udp {
+        /// The drone.
+        name: String,
+        /// Why.
+        #[source]
+        source: UdpError,
+    },
+    /// Two drones of the mission map to one simulated address.
+    #[error("{name}: {source}")]
+    World {
+        /// The drone.
+        name: String,
+        /// Why.
+        #[source]
+        source: WorldError,
+    },
+    /// base + k does not fit in a port number.
+    #[error("base port {base} + {count} drones runs past 65535")]
+    Ports {
+        /// The base port.
+        base: u16,
+        /// Drones.
+        count: usize,
+    },
+}
+
+/// How to run the server.
+#[derive(Debug, Clone)]
+pub struct SimServerOptions {
+    /// Address to bind.
+    pub host: IpAddr,
+    /// Port of the first drone; 0 gives each drone an ephemeral port.
+    pub base_port: u16,
+    /// Physics.
+    pub model: Model,
+    /// Seed of the noise and the radio.
+    pub seed: u64,
+}
+
+/// A running server: one endpoint per Crazyflie.
+pub struct SimServer {
+    /// The world.
+    pub world: World,
+    /// (name, endpoint), in port order.
+    pub endpoints: Vec<(String, UdpEndpoint)>,
+}
+
+/// Starts the virtual Crazyflies of `mission` and their UDP endpoints (inside a tokio
+/// runtime; real time unless the runtime's clock is paused).
+pub async fn start(
+    mission: &Mission,
+    opts: &SimServerOptions,
+) -> Result<SimServer, SimServerError> {
+    let world = World::new(WorldConfig {
+        seed: opts.seed,
+        ..WorldConfig::default()
+    });
+    let crazyflies: Vec<(String, crate::uri::LinkUri, nalgebra::Vector3<f64>)> = mission
+        .drones
+        .iter()
+        .map(|d| (d.name.clone(), d.uri.clone(), d.initial_position))
+        .chain(mission.obstacles.iter().filter_map(|o| match &o.kind {
+            ObstacleKind::Drone {
+                uri,
+                initial_position,
+                ..
+            } => Some((o.name.clone(), uri.clone(), *initial_position)),
+            ObstacleKind::Fixed { .. } => None,
+        }))
+        .collect();
+    if opts.base_port != 0 && opts.base_port as usize + crazyflies.len() > 65536 {
+        return Err(SimServerError::Ports {
+            base: opts.base_port,
+            count: crazyflies.len(),
+        });
+    }
+    let mut endpoints = Vec::new();
+    for (k, (name, uri, start)) in crazyflies.into_iter().enumerate() {
+        let addr = uri.sim_address(k as u8);
+        let firmware = cfbridge_sim::firmware::system::FirmwareConfig {
+            address: addr.address,
+            ..Default::default()
+        };
+        world
+            .add(
+                addr,
+                VehicleConfig {
+                    model: opts.model,
+                    start,
+                    firmware,
+                    seed: opts.seed.wrapping_add(k as u64),
+                    ..VehicleConfig::default()
+                },
+            )
+            .map_err(|source| SimServerError::World {
+                name: name.clone(),
+                source,
+            })?;
+        let port = if opts.base_port == 0 {
+            0
+        } else {
+            opts.base_port + k as u16
+        };
+        let ep = udp::serve(&world, addr, SocketAddr::new(opts.host, port))
+            .await
+            .map_err(|source| SimServerError::Udp {
+                name: name.clone(),
+                source,
+            })?;
+        endpoints.push((name, ep));
+    }
+    Ok(SimServer { world, endpoints })
+}

@@ -1,0 +1,87 @@
+//! Bitcraze's Python client cflib (>= 0.1.32) against `cfbridge sim-server` over UDP: TOCs,
+//! every param, a param write, a 100 Hz log of the state estimate, take-off and landing with
+//! the high-level commander (the checks are in `tests/cflib/fly.py`).
+//!
+//! Runs when the Python named by `CFBRIDGE_PYTHON` (default `python3`) has cflib >= 0.1.32;
+//! `.ci/run` installs it in a virtual environment and sets `CFBRIDGE_REQUIRE_CFLIB=1`, which
+//! makes a missing cflib a failure rather than a skip.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+struct Server(Child);
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn python() -> String {
+    std::env::var("CFBRIDGE_PYTHON").unwrap_or_else(|_| "python3".to_string())
+}
+
+fn cflib_available(py: &str) -> bool {
+    let probe = "import sys\nfrom importlib.metadata import version\nimport cflib\n\
+                 v = tuple(int(x) for x in version('cflib').split('.')[:3])\n\
+                 sys.exit(0 if v >= (0, 1, 32) else 1)";
+    Command::new(py)
+        .args(["-c", probe])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+#[test]
+fn cflib_connects_logs_and_flies_over_udp() {
+    let py = python();
+    if !cflib_available(&py) {
+        assert!(
+            std::env::var("CFBRIDGE_REQUIRE_CFLIB").is_err(),
+            "cflib >= 0.1.32 is required (CFBRIDGE_REQUIRE_CFLIB is set) but {py} has none"
+        );
+        eprintln!("skipped: {py} has no cflib >= 0.1.32 (pip install 'cflib>=0.1.32')");
+        return;
+    }
+    let mission = concat!(env!("CARGO_MANIFEST_DIR"), "/config/paper.toml");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+        .args(["sim-server", mission, "--base-port", "0"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("start sim-server");
+    let stdout = child.stdout.take().unwrap();
+    let server = Server(child);
+    let mut uris = Vec::new();
+    for line in BufReader::new(stdout).lines() {
+        let line = line.unwrap();
+        if line.starts_with("serving") {
+            break;
+        }
+        uris.push(line.split_whitespace().nth(1).unwrap().to_string());
+    }
+    assert_eq!(
+        uris.len(),
+        5,
+        "four agents and the obstacle drone: {uris:?}"
+    );
+    let started = Instant::now();
+    let out = Command::new(&py)
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/cflib/fly.py"))
+        .arg(&uris[1])
+        .output()
+        .expect("run python");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success() && stdout.contains("all checks passed"),
+        "cflib run failed ({:?}, {:?}):\n{stdout}\n{}",
+        out.status,
+        started.elapsed(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(started.elapsed() < Duration::from_secs(60));
+    drop(server);
+}

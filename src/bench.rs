@@ -167,9 +167,160 @@ mod tests {
     }
 
     #[test]
+    fn sim_figures_are_measured() {
+        assert!(drone_steps_per_s(2, Duration::from_millis(5)) > 0.0);
+        let factor = full_stack_factor(2, 1.0).unwrap();
+        assert!(factor > 0.0 && factor.is_finite());
+    }
+
+    #[test]
     fn bench_reports_every_size() {
         let r = law_bench(&[4, 10], Duration::from_millis(5));
         assert_eq!(r.law_step_us.len(), 2);
         assert!(r.direct_step_us[&10] > 0.0);
     }
+}
+
+/// Drone counts of the simulator benchmark.
+pub const SIM_SIZES: [usize; 4] = [1, 10, 100, 1000];
+
+/// The figures of `cfbridge bench sim`.
+#[derive(Debug, Clone, Serialize)]
+pub struct SimBench {
+    /// Firmware ticks with quadrotor physics per second of wall time, one core, no radio.
+    pub drone_steps_per_s: BTreeMap<usize, f64>,
+    /// Virtual seconds per wall second: 10 hovering drones through crazyflie-lib over the
+    /// loopback radio, each logging its state at 100 Hz and sent setpoints at 100 Hz.
+    pub realtime_factor_10_drones_full_stack: f64,
+}
+
+fn takeoff_packet(height: f32, duration: f32) -> cfbridge_sim::crtp::Packet {
+    let mut d = vec![7u8, 0];
+    d.extend(height.to_le_bytes());
+    d.extend(0f32.to_le_bytes());
+    d.push(1);
+    d.extend(duration.to_le_bytes());
+    cfbridge_sim::crtp::Packet::new(cfbridge_sim::crtp::port::HIGH_LEVEL_COMMANDER, 0, &d)
+        .expect("15 bytes")
+}
+
+/// Drone-steps per second for `n` hovering quadrotors.
+pub fn drone_steps_per_s(n: usize, budget: Duration) -> f64 {
+    use cfbridge_sim::vehicle::{Vehicle, VehicleConfig};
+    let mut fleet: Vec<Vehicle> = (0..n)
+        .map(|k| {
+            let mut v = Vehicle::new(VehicleConfig {
+                seed: k as u64,
+                start: Vector3::new(k as f64, 0.0, 0.0),
+                ..VehicleConfig::default()
+            });
+            for _ in 0..300 {
+                v.step();
+            }
+            v.receive(&takeoff_packet(0.5, 1.0));
+            for _ in 0..1500 {
+                v.step();
+            }
+            v
+        })
+        .collect();
+    let mut out = Vec::new();
+    let per_call = time_per_call(budget, || {
+        for v in &mut fleet {
+            v.step();
+            v.drain(&mut out);
+            out.clear();
+        }
+    });
+    n as f64 / per_call.as_secs_f64()
+}
+
+/// The full-stack real-time factor (see [`SimBench`]), over `virtual_s` virtual seconds.
+pub fn full_stack_factor(drones: usize, virtual_s: f64) -> Result<f64, String> {
+    use cfbridge_sim::link::{SimAddress, SimConnection, World, WorldConfig};
+    use cfbridge_sim::vehicle::VehicleConfig;
+    use crazyflie_lib::subsystems::log::LogPeriod;
+    use crazyflie_lib::{Crazyflie, NoTocCache};
+
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .start_paused(true)
+        .build()
+        .map_err(|e| e.to_string())?;
+    rt.block_on(async move {
+        let world = World::new(WorldConfig::default());
+        let addrs: Vec<SimAddress> = (0..drones)
+            .map(|k| SimAddress {
+                radio: (k / 3) as u8,
+                channel: 80,
+                address: [0xE7, 0xE7, 0xE7, 0xE7, k as u8],
+            })
+            .collect();
+        for (k, a) in addrs.iter().enumerate() {
+            world
+                .add(
+                    *a,
+                    VehicleConfig {
+                        start: Vector3::new(k as f64 * 0.5, 0.0, 0.0),
+                        seed: k as u64,
+                        ..VehicleConfig::default()
+                    },
+                )
+                .map_err(|e| e.to_string())?;
+        }
+        let mut flights = Vec::new();
+        for (k, a) in addrs.iter().enumerate() {
+            let link =
+                SimConnection::new(world.open(a).map_err(|e| e.to_string())?).into_connection();
+            let cf = Crazyflie::connect_from_link(link, NoTocCache)
+                .await
+                .map_err(|e| e.to_string())?;
+            flights.push(tokio::spawn(async move {
+                let mut block = cf.log.create_block().await?;
+                for v in ["stateEstimate.x", "stateEstimate.y", "stateEstimate.z"] {
+                    block.add_variable(v).await?;
+                }
+                let stream = block.start(LogPeriod::from_millis(10)?).await?;
+                cf.high_level_commander
+                    .take_off(0.5, None, 1.0, None)
+                    .await?;
+                tokio::time::sleep(Duration::from_millis(1500)).await;
+                let start = tokio::time::Instant::now();
+                let x = k as f32 * 0.5;
+                while start.elapsed().as_secs_f64() < virtual_s {
+                    let _ = stream.next().await?;
+                    cf.commander
+                        .setpoint_full_state(
+                            [x, 0.0, 0.5],
+                            [0.0; 3],
+                            [0.0; 3],
+                            [0.0, 0.0, 0.0, 1.0],
+                            [0.0; 3],
+                        )
+                        .await?;
+                }
+                cf.disconnect().await;
+                Ok::<(), crazyflie_lib::Error>(())
+            }));
+        }
+        let wall = Instant::now();
+        for f in flights {
+            f.await
+                .map_err(|e| e.to_string())?
+                .map_err(|e| e.to_string())?;
+        }
+        Ok(virtual_s / wall.elapsed().as_secs_f64())
+    })
+}
+
+/// Runs the simulator benchmark.
+pub fn sim_bench(budget: Duration) -> Result<SimBench, String> {
+    let mut steps = BTreeMap::new();
+    for n in SIM_SIZES {
+        steps.insert(n, drone_steps_per_s(n, budget).round());
+    }
+    Ok(SimBench {
+        drone_steps_per_s: steps,
+        realtime_factor_10_drones_full_stack: (full_stack_factor(10, 10.0)? * 10.0).round() / 10.0,
+    })
 }

@@ -77,6 +77,16 @@ impl From<Physics> for cfbridge_sim::vehicle::Model {
 
 #[derive(Debug, Subcommand)]
 enum BenchTarget {
+    /// Virtual Crazyflies: drone-steps per second (1 to 1000 drones, quadrotor physics and
+    /// firmware, no radio) and the real-time factor of 10 drones through crazyflie-lib.
+    Sim {
+        /// Print JSON: {"drone_steps_per_s": {N: ..}, "realtime_factor_10_drones_full_stack": ..}.
+        #[arg(long)]
+        json: bool,
+        /// Wall time to spend on each drone-steps measurement, milliseconds.
+        #[arg(long, default_value_t = 300)]
+        budget_ms: u64,
+    },
     /// One law step (grid and direct double sum) for 4 to 10 000 drones.
     Law {
         /// Print JSON: {"law_step_us": {N: us}, "direct_step_us": {N: us}}.
@@ -159,6 +169,25 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 }
                 anyhow::Ok(())
             })?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Bench {
+            target: BenchTarget::Sim { json, budget_ms },
+        } => {
+            let r =
+                bench::sim_bench(Duration::from_millis(budget_ms)).map_err(anyhow::Error::msg)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                println!("{:>7}  {:>16}", "drones", "drone-steps/s");
+                for (n, s) in &r.drone_steps_per_s {
+                    println!("{n:>7}  {s:>16.0}");
+                }
+                println!(
+                    "10 drones through crazyflie-lib, virtual time: {:.1}x real time",
+                    r.realtime_factor_10_drones_full_stack
+                );
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Bench {

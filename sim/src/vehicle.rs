@@ -88,6 +88,7 @@ pub struct Vehicle {
     tick: u64,
     pwm: [u16; 4],
     mass: f64,
+    rpy_deg: Vector3<f64>,
 }
 
 fn rpy_deg(q: &UnitQuaternion<f64>) -> Vector3<f64> {
@@ -123,6 +124,7 @@ impl Vehicle {
             tick: 0,
             pwm: [0; 4],
             mass: cfg.quad.mass,
+            rpy_deg: Vector3::zeros(),
         }
     }
 
@@ -161,11 +163,15 @@ impl Vehicle {
 
     fn sense(&mut self) -> Sensed {
         let truth = *self.body();
-        self.history.push_back(truth);
-        while self.history.len() > self.delay + 1 {
-            self.history.pop_front();
-        }
-        let seen = self.history.front().copied().unwrap_or(truth);
+        let seen = if self.delay == 0 {
+            truth
+        } else {
+            self.history.push_back(truth);
+            while self.history.len() > self.delay + 1 {
+                self.history.pop_front();
+            }
+            self.history.front().copied().unwrap_or(truth)
+        };
         let mut noise = |d: &Option<Normal<f64>>| match d {
             Some(d) => Vector3::new(
                 d.sample(&mut self.rng),
@@ -176,6 +182,11 @@ impl Vehicle {
         };
         let p = seen.p + noise(&self.pos_noise.clone());
         let v = seen.v + noise(&self.vel_noise.clone());
+        // Euler angles at 500 Hz, the attitude loops' rate (odd ticks reuse the last ones).
+        if self.tick.is_multiple_of(2) || self.tick == 1 {
+            self.rpy_deg = rpy_deg(&seen.q);
+        }
+        let rpy_deg = self.rpy_deg;
         // The accelerometer reads specific force: acceleration plus gravity, in body axes.
         let acc_body = truth
             .q
@@ -185,7 +196,7 @@ impl Vehicle {
             estimate: Estimate {
                 p,
                 v,
-                rpy_deg: rpy_deg(&seen.q),
+                rpy_deg,
                 rates_deg: seen.w.map(f64::to_degrees),
             },
             accel: seen.a,

@@ -191,6 +191,11 @@ impl Logging {
         Some(Writer::new(port::LOG, 1).u8(cmd).u8(id).u8(ret).build())
     }
 
+    /// Whether some block sends data at `now_ms`.
+    pub fn due(&self, now_ms: u64) -> bool {
+        self.blocks.iter().any(|b| b.running && now_ms >= b.next_ms)
+    }
+
     /// The log data packets due at `now_ms`, sampled from `t`.
     pub fn tick(&mut self, now_ms: u64, t: &Telemetry, out: &mut Vec<Packet>) {
         for b in &mut self.blocks {

@@ -127,6 +127,7 @@ pub struct Firmware {
     motors: [u16; 4],
     outbox: Vec<Packet>,
     reboots: u32,
+    controller: u8,
 }
 
 fn yaw_rad(s: &Sensed) -> f64 {
@@ -161,6 +162,7 @@ impl Firmware {
             motors: [0; 4],
             outbox: Vec::new(),
             reboots: 0,
+            controller: 1,
         }
     }
 
@@ -309,6 +311,9 @@ impl Firmware {
     }
 
     fn param_written(&mut self, name: &str) {
+        if name == "stabilizer.controller" {
+            self.controller = self.params.f(name) as u8;
+        }
         if name == "kalman.resetEstimation" && self.params.f(name) != 0.0 {
             self.kalman_reset_ms = self.now_ms;
             self.params.set(name, 0.0);
@@ -763,8 +768,10 @@ impl Firmware {
             .last_rx_ms
             .is_some_and(|t| now.saturating_sub(t) <= LINK_TIMEOUT_MS);
         let before = self.outbox.len();
-        let telemetry = self.telemetry();
-        self.log.tick(now, &telemetry, &mut self.outbox);
+        if self.log.due(now) {
+            let telemetry = self.telemetry();
+            self.log.tick(now, &telemetry, &mut self.outbox);
+        }
         if !linked && self.outbox.len() > before {
             // A block fired with no link: the firmware drops every block and the queue.
             self.outbox.truncate(before);
@@ -772,7 +779,7 @@ impl Firmware {
         }
         Control {
             setpoint,
-            controller: self.params.f("stabilizer.controller") as u8,
+            controller: self.controller,
         }
     }
 }

@@ -93,6 +93,8 @@ pub struct Quadrotor {
     pub params: QuadParams,
     body: BodyState,
     motor: [f64; 4],
+    /// (dt, 1 - exp(-dt / tau)) of the last step: the lag's blend, computed once per dt.
+    blend: (f64, f64),
 }
 
 impl Quadrotor {
@@ -102,6 +104,7 @@ impl Quadrotor {
             params,
             body: BodyState::at_rest(p),
             motor: [0.0; 4],
+            blend: (0.0, 0.0),
         }
     }
 
@@ -122,9 +125,12 @@ impl Quadrotor {
 
     /// Advances by `dt` seconds with motor commands `pwm` held constant.
     pub fn step(&mut self, pwm: [u16; 4], dt: f64) {
+        if self.blend.0 != dt {
+            self.blend = (dt, 1.0 - (-dt / self.params.motor_tau).exp());
+        }
         let par = &self.params;
         // Exact first-order lag over dt.
-        let blend = 1.0 - (-dt / par.motor_tau).exp();
+        let blend = self.blend.1;
         for (f, &cmd) in self.motor.iter_mut().zip(&pwm) {
             let target = par.thrust.thrust(cmd as f64);
             *f += (target - *f) * blend;
@@ -140,9 +146,10 @@ impl Quadrotor {
         let rotor_speed: f64 = self.motor.iter().map(|f| (f / par.k_thrust).sqrt()).sum();
 
         let b = &mut self.body;
-        let v_body = b.q.inverse_transform_vector(&b.v);
+        let r = b.q.to_rotation_matrix();
+        let v_body = r.inverse_transform_vector(&b.v);
         let drag_body = par.drag.component_mul(&v_body) * rotor_speed;
-        let force = b.q * (Vector3::new(0.0, 0.0, total) + drag_body);
+        let force = r * (Vector3::new(0.0, 0.0, total) + drag_body);
         let a = force / par.mass - Vector3::new(0.0, 0.0, G);
 
         // Semi-implicit Euler: velocities first, then positions with the new velocities.
@@ -152,9 +159,10 @@ impl Quadrotor {
         let jw = par.inertia.component_mul(&b.w);
         let dw = (torque - b.w.cross(&jw)).component_div(&par.inertia);
         b.w += dw * dt;
+        // First-order exponential map, renormalised once.
         let half = b.w * (0.5 * dt);
-        let dq = UnitQuaternion::from_quaternion(Quaternion::new(1.0, half.x, half.y, half.z));
-        b.q = UnitQuaternion::new_normalize((b.q * dq).into_inner());
+        let dq = Quaternion::new(1.0, half.x, half.y, half.z);
+        b.q = UnitQuaternion::new_normalize(b.q.into_inner() * dq);
 
         // The ground: no sinking, no sliding, no tipping while pressed onto it.
         if b.p.z <= 0.0 {

@@ -11,5 +11,6 @@ pub mod check;
 pub mod law;
 pub mod mission;
 pub mod sim_server;
+pub mod station;
 pub mod theorem;
 pub mod uri;

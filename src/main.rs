@@ -12,6 +12,11 @@ use cfbridge::bench;
 use cfbridge::check::CheckOutcome;
 use cfbridge::mission::Mission;
 use cfbridge::sim_server::{self, SimServerOptions};
+use cfbridge::station::flight::{FlightOptions, FlightSummary, fly};
+use cfbridge::station::output::OutputMode;
+use cfbridge::station::transport::Transport;
+use cfbridge::uri::{LinkUri, RadioAddress};
+use std::sync::Arc;
 
 /// Ground station for swarms of Crazyflies flying a collision-free formation.
 #[derive(Debug, Parser)]
@@ -32,6 +37,30 @@ enum Command {
         /// Print JSON: {"ok", "eigenvalues", "conditions", "errors"}.
         #[arg(long)]
         json: bool,
+    },
+    /// Fly a mission with the Crazyflies at its URIs (Crazyradio, or udp:// simulators).
+    Fly {
+        /// The mission file (TOML).
+        mission: PathBuf,
+        #[command(flatten)]
+        flight: FlightArgs,
+    },
+    /// Fly a mission against virtual Crazyflies in this process (each radio:// URI becomes
+    /// the sim:// one with the same address), in virtual time unless --realtime.
+    Sim {
+        /// The mission file (TOML).
+        mission: PathBuf,
+        /// Run on the wall clock instead of virtual time.
+        #[arg(long)]
+        realtime: bool,
+        /// Physics of the virtual Crazyflies.
+        #[arg(long, value_enum, default_value_t = Physics::Quadrotor)]
+        physics: Physics,
+        /// Seed of the sensor noise and the radio.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[command(flatten)]
+        flight: FlightArgs,
     },
     /// Run the mission's Crazyflies as virtual ones, each behind a UDP endpoint that cflib
     /// (>= 0.1.32) and CrazySim clients speak: drone k at udp://HOST:(BASE + k).
@@ -56,6 +85,95 @@ enum Command {
         #[command(subcommand)]
         target: BenchTarget,
     },
+}
+
+#[derive(Debug, Clone, clap::Args)]
+struct FlightArgs {
+    /// Output mode (overrides the mission's).
+    #[arg(long, value_enum)]
+    mode: Option<Mode>,
+    /// Seconds allowed to connect each Crazyflie.
+    #[arg(long, default_value_t = 10.0)]
+    connect_timeout: f64,
+    /// Folder of the TOC cache.
+    #[arg(long, default_value = "cache/toc")]
+    toc_cache: PathBuf,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum Mode {
+    /// Full-state setpoints (Mellinger controller).
+    FullState,
+    /// Velocity-world setpoints.
+    Velocity,
+    /// Roll, pitch, yaw rate and thrust.
+    Attitude,
+}
+
+impl From<Mode> for OutputMode {
+    fn from(m: Mode) -> Self {
+        match m {
+            Mode::FullState => OutputMode::FullState,
+            Mode::Velocity => OutputMode::Velocity,
+            Mode::Attitude => OutputMode::Attitude,
+        }
+    }
+}
+
+impl FlightArgs {
+    fn options(&self) -> Result<FlightOptions> {
+        anyhow::ensure!(
+            self.connect_timeout.is_finite() && self.connect_timeout > 0.0,
+            "--connect-timeout must be a positive number of seconds"
+        );
+        Ok(FlightOptions {
+            output: self.mode.map(OutputMode::from).unwrap_or_default(),
+            connect_timeout: Duration::from_secs_f64(self.connect_timeout),
+            toc_cache: Some(self.toc_cache.clone()),
+            ..FlightOptions::default()
+        })
+    }
+}
+
+fn print_summary(s: &FlightSummary, json: bool) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(s)?);
+        return Ok(());
+    }
+    println!(
+        "mission `{}` flown ({}; {} Crazyflies, {} law ticks)",
+        s.mission, s.output, s.connected, s.ticks
+    );
+    println!(
+        "  smallest pair distance   {:.3} m ({} - {} at {:.2} s)",
+        s.min_pair_distance_m, s.min_pair.0, s.min_pair.1, s.min_pair.2
+    );
+    println!(
+        "  smallest obstacle dist.  {:.3} m",
+        s.min_obstacle_distance_m
+    );
+    match s.formation_time_s {
+        Some(t) => println!("  in formation (0.05 m)    at {t:.2} s"),
+        None => println!("  in formation (0.05 m)    never"),
+    }
+    if let Some(e) = s.error_before_first_move_m {
+        println!("  error before first move  {e:.3} m");
+    }
+    println!(
+        "  final formation error    {:.3} m",
+        s.final_formation_error_m
+    );
+    println!("  lowest battery           {:.2} V", s.lowest_battery_v);
+    if s.safety_events.is_empty() {
+        println!("  safety events            none");
+    }
+    for e in &s.safety_events {
+        println!("  safety: {e}");
+    }
+    Ok(())
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -126,6 +244,60 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 print!("{}", outcome.text());
             }
             Ok(ExitCode::from(outcome.exit_code()))
+        }
+        Command::Fly { mission, flight } => {
+            let mission = Mission::load(&mission)?;
+            let opts = flight.options()?;
+            let runtime = tokio::runtime::Builder::new_multi_thread()
+                .enable_all()
+                .build()
+                .context("cannot start the async runtime")?;
+            let summary = runtime.block_on(fly(&mission, Arc::new(Transport::new(None)), &opts))?;
+            print_summary(&summary, flight.json)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Sim {
+            mission,
+            realtime,
+            physics,
+            seed,
+            flight,
+        } => {
+            let mut mission = Mission::load(&mission)?;
+            let opts = flight.options()?;
+            let runtime = if realtime {
+                tokio::runtime::Builder::new_multi_thread()
+                    .enable_all()
+                    .build()
+            } else {
+                tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .start_paused(true)
+                    .build()
+            }
+            .context("cannot start the async runtime")?;
+            let wall = std::time::Instant::now();
+            let summary = runtime.block_on(async {
+                let (world, placed) = sim_server::build_world(&mission, physics.into(), seed)?;
+                // Every Crazyflie now answers at its simulator address.
+                for (cf, addr) in &placed {
+                    let uri = LinkUri::Sim(RadioAddress {
+                        dongle: addr.radio,
+                        channel: addr.channel,
+                        rate: cfbridge::uri::DataRate::R2M,
+                        address: addr.address,
+                    });
+                    mission.set_uri(cf.object, uri);
+                }
+                anyhow::Ok(fly(&mission, Arc::new(Transport::new(Some(world))), &opts).await?)
+            })?;
+            print_summary(&summary, flight.json)?;
+            tracing::info!(
+                "simulated {:.1} s in {:.2} s of wall time",
+                mission.duration(),
+                wall.elapsed().as_secs_f64()
+            );
+            Ok(ExitCode::SUCCESS)
         }
         Command::SimServer {
             mission,

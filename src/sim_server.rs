@@ -6,10 +6,10 @@
 use std::net::{IpAddr, SocketAddr};
 
 use cfbridge_sim::link::udp::{self, UdpEndpoint, UdpError};
-use cfbridge_sim::link::{World, WorldConfig, WorldError};
+use cfbridge_sim::link::{SimAddress, World, WorldConfig, WorldError};
 use cfbridge_sim::vehicle::{Model, VehicleConfig};
 
-use crate::mission::{Mission, ObstacleKind};
+use crate::mission::{Crazyflie, Mission};
 
 /// Why the server could not start.
 #[derive(Debug, thiserror::Error)]
@@ -63,38 +63,21 @@ pub struct SimServer {
     pub endpoints: Vec<(String, UdpEndpoint)>,
 }
 
-/// Starts the virtual Crazyflies of `mission` and their UDP endpoints (inside a tokio
-/// runtime; real time unless the runtime's clock is paused).
-pub async fn start(
+/// A world with a virtual Crazyflie for every Crazyflie of `mission`, each on the ground at
+/// its initial position, at the simulator address of its URI (see
+/// [`LinkUri::sim_address`](crate::uri::LinkUri::sim_address); k counts the Crazyflies).
+pub fn build_world(
     mission: &Mission,
-    opts: &SimServerOptions,
-) -> Result<SimServer, SimServerError> {
+    model: Model,
+    seed: u64,
+) -> Result<(World, Vec<(Crazyflie, SimAddress)>), SimServerError> {
     let world = World::new(WorldConfig {
-        seed: opts.seed,
+        seed,
         ..WorldConfig::default()
     });
-    let crazyflies: Vec<(String, crate::uri::LinkUri, nalgebra::Vector3<f64>)> = mission
-        .drones
-        .iter()
-        .map(|d| (d.name.clone(), d.uri.clone(), d.initial_position))
-        .chain(mission.obstacles.iter().filter_map(|o| match &o.kind {
-            ObstacleKind::Drone {
-                uri,
-                initial_position,
-                ..
-            } => Some((o.name.clone(), uri.clone(), *initial_position)),
-            ObstacleKind::Fixed { .. } => None,
-        }))
-        .collect();
-    if opts.base_port != 0 && opts.base_port as usize + crazyflies.len() > 65536 {
-        return Err(SimServerError::Ports {
-            base: opts.base_port,
-            count: crazyflies.len(),
-        });
-    }
-    let mut endpoints = Vec::new();
-    for (k, (name, uri, start)) in crazyflies.into_iter().enumerate() {
-        let addr = uri.sim_address(k as u8);
+    let mut placed = Vec::new();
+    for (k, cf) in mission.crazyflies().into_iter().enumerate() {
+        let addr = cf.uri.sim_address(k as u8);
         let firmware = cfbridge_sim::firmware::system::FirmwareConfig {
             address: addr.address,
             ..Default::default()
@@ -103,17 +86,37 @@ pub async fn start(
             .add(
                 addr,
                 VehicleConfig {
-                    model: opts.model,
-                    start,
+                    model,
+                    start: cf.initial_position,
                     firmware,
-                    seed: opts.seed.wrapping_add(k as u64),
+                    seed: seed.wrapping_add(k as u64),
                     ..VehicleConfig::default()
                 },
             )
             .map_err(|source| SimServerError::World {
-                name: name.clone(),
+                name: cf.name.clone(),
                 source,
             })?;
+        placed.push((cf, addr));
+    }
+    Ok((world, placed))
+}
+
+/// Starts the virtual Crazyflies of `mission` and their UDP endpoints (inside a tokio
+/// runtime; real time unless the runtime's clock is paused).
+pub async fn start(
+    mission: &Mission,
+    opts: &SimServerOptions,
+) -> Result<SimServer, SimServerError> {
+    let (world, placed) = build_world(mission, opts.model, opts.seed)?;
+    if opts.base_port != 0 && opts.base_port as usize + placed.len() > 65536 {
+        return Err(SimServerError::Ports {
+            base: opts.base_port,
+            count: placed.len(),
+        });
+    }
+    let mut endpoints = Vec::new();
+    for (k, (cf, addr)) in placed.into_iter().enumerate() {
         let port = if opts.base_port == 0 {
             0
         } else {
@@ -122,10 +125,10 @@ pub async fn start(
         let ep = udp::serve(&world, addr, SocketAddr::new(opts.host, port))
             .await
             .map_err(|source| SimServerError::Udp {
-                name: name.clone(),
+                name: cf.name.clone(),
                 source,
             })?;
-        endpoints.push((name, ep));
+        endpoints.push((cf.name, ep));
     }
     Ok(SimServer { world, endpoints })
 }

@@ -72,6 +72,7 @@ enum Airframe {
     },
     PointMass {
         body: BodyState,
+        last: Option<Setpoint>,
     },
 }
 
@@ -110,6 +111,7 @@ impl Vehicle {
             },
             Model::PointMass => Airframe::PointMass {
                 body: BodyState::at_rest(cfg.start),
+                last: None,
             },
         };
         let normal = |s: f64| (s > 0.0).then(|| Normal::new(0.0, s).expect("positive sigma"));
@@ -132,7 +134,7 @@ impl Vehicle {
     pub fn body(&self) -> &BodyState {
         match &self.air {
             Airframe::Quad { body, .. } => body.state(),
-            Airframe::PointMass { body } => body,
+            Airframe::PointMass { body, .. } => body,
         }
     }
 
@@ -230,16 +232,22 @@ impl Vehicle {
                 body.step(pwm, 0.0005);
                 pwm
             }
-            Airframe::PointMass { body } => point_mass_step(body, &setpoint, mass, 0.001),
+            Airframe::PointMass { body, last } => {
+                let fresh = *last != Some(setpoint);
+                *last = Some(setpoint);
+                point_mass_step(body, &setpoint, fresh, mass, 0.001)
+            }
         };
         self.fw.set_motors(self.pwm);
     }
 }
 
-/// The point mass executes the setpoint: positions and velocities exactly, attitude and
-/// thrust through the paper's model, motors off as a fall. Returns nominal motor commands
-/// (36 000 each while it flies) so that the firmware sees it flying.
-fn point_mass_step(b: &mut BodyState, sp: &Setpoint, mass: f64, dt: f64) -> [u16; 4] {
+/// The point mass executes the setpoint: a new position setpoint puts it exactly at its
+/// position and velocity, and it then moves under the setpoint's acceleration until the next;
+/// velocities exactly; attitude and thrust through the paper's model; motors off as a fall.
+/// Returns nominal motor commands (36 000 each while it flies) so that the firmware sees it
+/// flying.
+fn point_mass_step(b: &mut BodyState, sp: &Setpoint, fresh: bool, mass: f64, dt: f64) -> [u16; 4] {
     let hover = [36000u16; 4];
     let gravity = Vector3::new(0.0, 0.0, -G);
     let (a, pwm) = match *sp {
@@ -252,10 +260,14 @@ fn point_mass_step(b: &mut BodyState, sp: &Setpoint, mass: f64, dt: f64) -> [u16
             (gravity, [0; 4])
         }
         Setpoint::Position { p, v, a, yaw_deg } => {
-            b.p = p;
-            b.v = v;
+            if fresh {
+                b.p = p;
+                b.v = v;
+                b.q = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw_deg.to_radians());
+            }
+            b.p += b.v * dt + a * (0.5 * dt * dt);
+            b.v += a * dt;
             b.a = a;
-            b.q = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw_deg.to_radians());
             return hover;
         }
         Setpoint::Velocity {

@@ -76,6 +76,23 @@ impl Obstacle {
     }
 }
 
+/// One Crazyflie of a mission, agent or obstacle.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Crazyflie {
+    /// Index in the law's object order (drones, then obstacles).
+    pub object: usize,
+    /// Name.
+    pub name: String,
+    /// Link.
+    pub uri: LinkUri,
+    /// Where it stands before take-off.
+    pub initial_position: Vector3<f64>,
+    /// An agent of the formation (else an obstacle).
+    pub agent: bool,
+    /// Taken off, hovered and landed by cfbridge (else only tracked).
+    pub flown: bool,
+}
+
 /// How the graph was given (for display; the law holds the graph itself).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum GraphKind {
@@ -162,6 +179,58 @@ impl Mission {
             .map(|d| d.initial_position)
             .chain(self.obstacles.iter().map(Obstacle::initial_position))
             .collect()
+    }
+
+    /// Every Crazyflie of the mission, agents first, then obstacle drones, each with its
+    /// index in the law's object order.
+    pub fn crazyflies(&self) -> Vec<Crazyflie> {
+        let n = self.drones.len();
+        self.drones
+            .iter()
+            .enumerate()
+            .map(|(k, d)| Crazyflie {
+                object: k,
+                name: d.name.clone(),
+                uri: d.uri.clone(),
+                initial_position: d.initial_position,
+                agent: true,
+                flown: true,
+            })
+            .chain(
+                self.obstacles
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(k, o)| match &o.kind {
+                        ObstacleKind::Drone {
+                            uri,
+                            initial_position,
+                            fly,
+                        } => Some(Crazyflie {
+                            object: n + k,
+                            name: o.name.clone(),
+                            uri: uri.clone(),
+                            initial_position: *initial_position,
+                            agent: false,
+                            flown: *fly,
+                        }),
+                        ObstacleKind::Fixed { .. } => None,
+                    }),
+            )
+            .collect()
+    }
+
+    /// Points object `object` (the law's order) at another link.
+    pub fn set_uri(&mut self, object: usize, uri: LinkUri) {
+        let n = self.drones.len();
+        if object < n {
+            self.drones[object].uri = uri;
+        } else if let Some(Obstacle {
+            kind: ObstacleKind::Drone { uri: u, .. },
+            ..
+        }) = self.obstacles.get_mut(object - n)
+        {
+            *u = uri;
+        }
     }
 
     /// Seconds from the start of take-off to the end of landing.

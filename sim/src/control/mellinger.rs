@@ -195,7 +195,7 @@ impl MellingerController {
         };
         let rm = r.matrix();
         let rd = r_des.matrix();
-        let e_r = vee(&(rd.transpose() * rm - rm.transpose() * rd)) * 0.5;
+        let e_r = vee(&(rd.transpose() * rm - rm.transpose() * rd));
         let w = est.rates_deg.map(f64::to_radians);
         let dw = (w - self.prev_rates) / dt;
         self.prev_rates = w;

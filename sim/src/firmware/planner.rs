@@ -310,7 +310,7 @@ impl Planner {
         yaw: Option<f64>,
         duration_s: f64,
     ) -> Result<(), PlannerError> {
-        if self.state == PlannerState::Idle {
+        if self.state == PlannerState::Landing {
             return Err(PlannerError::Busy);
         }
         let to = Vector3::new(here.x, here.y, height);
@@ -430,12 +430,17 @@ mod tests {
         assert_eq!(top.p, Vector3::new(1.0, 2.0, 0.5));
         assert_eq!(p.state(), PlannerState::Flying);
         p.land(4000, top.p, 0.0, 0.0, None, 1.0).unwrap();
+        assert_eq!(
+            p.land(4100, top.p, 0.0, 0.0, None, 1.0),
+            Err(PlannerError::Busy),
+            "refused while landing"
+        );
         assert!(p.sample(4500).unwrap().p.z < 0.5);
         assert_eq!(p.sample(5000), None);
         assert_eq!(p.state(), PlannerState::Idle);
-        assert_eq!(
-            p.land(6000, top.p, 0.0, 0.0, None, 1.0),
-            Err(PlannerError::Busy)
+        assert!(
+            p.land(6000, top.p, 0.0, 0.0, None, 1.0).is_ok(),
+            "allowed from Idle"
         );
     }
 

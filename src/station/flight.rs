@@ -1,0 +1,640 @@
+//! Flying a mission: connect every Crazyflie in parallel, apply the firmware parameters, check
+//! that each can fly, take off with the high-level commander, run the law phase (every tick:
+//! the latest sample of every drone and obstacle into the law, each u into a setpoint of the
+//! output mode), then hand back to the high-level commander and land. The clock is tokio's:
+//! real for flights, paused (virtual) for fast dry runs.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use crazyflie_lib::subsystems::log::LogPeriod;
+use crazyflie_lib::{Crazyflie, Value};
+use nalgebra::Vector3;
+use serde::Serialize;
+use tokio::task::JoinSet;
+use tokio::time::{Instant, MissedTickBehavior, sleep, timeout};
+use tracing::{info, warn};
+
+use super::output::{self, AccelLimits, OutputMode, ReferenceState, ThrustMap};
+use super::position::{OnboardEstimate, PositionError, PositionSource, Sample};
+use super::toc_cache::DiskTocCache;
+use super::transport::{Transport, TransportError};
+use crate::law::{Command, DroneState, LawError, Snapshot, Workspace};
+use crate::mission::{Crazyflie as MissionCrazyflie, Mission};
+
+/// How to fly.
+#[derive(Debug, Clone)]
+pub struct FlightOptions {
+    /// Output mode.
+    pub output: OutputMode,
+    /// Time allowed to connect each Crazyflie.
+    pub connect_timeout: Duration,
+    /// Folder of the TOC cache (None: no cache).
+    pub toc_cache: Option<std::path::PathBuf>,
+    /// Lowest battery voltage to take off with, V.
+    pub min_battery: f64,
+    /// Largest Kalman position variance to take off with, m^2.
+    pub max_variance: f64,
+    /// Time allowed for the pre-flight checks to pass.
+    pub preflight_timeout: Duration,
+    /// Thrust map of the attitude mode.
+    pub thrust: ThrustMap,
+    /// What the airframe can do: commands beyond are clipped (and counted).
+    pub limits: AccelLimits,
+    /// Full-state mode: time constants (horizontal, vertical) with which the reference is
+    /// pulled towards the measured state, s. Short horizontally, so that the reference cannot
+    /// run away from a drone that lags behind it (tilting takes time); long vertically, so
+    /// that the onboard controller's integral corrects a thrust bias the law alone would
+    /// leave (its common mode is soft).
+    pub reference_tau: (f64, f64),
+    /// Velocity mode: acceleration per m/s of velocity error of the onboard velocity loop
+    /// (the firmware PID's, about 4 /s); the setpoint is v + u / gain.
+    pub velocity_gain: f64,
+}
+
+impl Default for FlightOptions {
+    fn default() -> Self {
+        FlightOptions {
+            output: OutputMode::FullState,
+            connect_timeout: Duration::from_secs(10),
+            toc_cache: None,
+            min_battery: 3.7,
+            max_variance: 1e-3,
+            preflight_timeout: Duration::from_secs(10),
+            thrust: ThrustMap::default(),
+            limits: AccelLimits::default(),
+            velocity_gain: 4.0,
+            reference_tau: (0.1, 2.0),
+        }
+    }
+}
+
+/// Why a flight could not be flown.
+#[derive(Debug, thiserror::Error)]
+pub enum FlightError {
+    /// A link could not be opened.
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    /// A Crazyflie did not finish connecting.
+    #[error("{name}: {detail}")]
+    Connect {
+        /// The drone.
+        name: String,
+        /// Why.
+        detail: String,
+    },
+    /// A parameter could not be set.
+    #[error("{name}: cannot set {param}: {detail}")]
+    Param {
+        /// The drone.
+        name: String,
+        /// The parameter.
+        param: String,
+        /// Why.
+        detail: String,
+    },
+    /// A pre-flight check failed.
+    #[error("{name}: pre-flight check `{check}` failed: {detail}")]
+    Preflight {
+        /// The drone.
+        name: String,
+        /// The check.
+        check: &'static str,
+        /// By how much.
+        detail: String,
+    },
+    /// The positioning system could not start.
+    #[error(transparent)]
+    Position(#[from] PositionError),
+    /// The law refused a snapshot.
+    #[error(transparent)]
+    Law(#[from] LawError),
+    /// A command could not be sent.
+    #[error("{name}: link lost: {detail}")]
+    Link {
+        /// The drone.
+        name: String,
+        /// Why.
+        detail: String,
+    },
+}
+
+/// What happened, for the operator and the report.
+#[derive(Debug, Clone, Serialize, Default)]
+pub struct FlightSummary {
+    /// Mission name.
+    pub mission: String,
+    /// Output mode.
+    pub output: String,
+    /// Crazyflies connected.
+    pub connected: usize,
+    /// Law ticks run.
+    pub ticks: u64,
+    /// Smallest distance between two agents during the law phase, m.
+    pub min_pair_distance_m: f64,
+    /// That pair and the law time, s.
+    pub min_pair: (String, String, f64),
+    /// Smallest distance from an agent to an obstacle, m.
+    pub min_obstacle_distance_m: f64,
+    /// First law time at which every agent was within 0.05 m of its spot, s.
+    pub formation_time_s: Option<f64>,
+    /// Largest agent error just before the reference first moves, m.
+    pub error_before_first_move_m: Option<f64>,
+    /// Largest agent error at the end of the law phase, m.
+    pub final_formation_error_m: f64,
+    /// Lowest battery voltage seen, V.
+    pub lowest_battery_v: f64,
+    /// Commands clipped to the airframe's limits (drone-ticks).
+    pub saturated_commands: u64,
+    /// Safety events, in order.
+    pub safety_events: Vec<String>,
+}
+
+struct Flyer {
+    spec: MissionCrazyflie,
+    cf: Arc<Crazyflie>,
+}
+
+async fn connect_all(
+    mission: &Mission,
+    transport: &Arc<Transport>,
+    opts: &FlightOptions,
+) -> Result<Vec<Flyer>, FlightError> {
+    let mut set = JoinSet::new();
+    for (k, spec) in mission.crazyflies().into_iter().enumerate() {
+        let (transport, cache, wait) = (
+            transport.clone(),
+            opts.toc_cache.clone(),
+            opts.connect_timeout,
+        );
+        set.spawn(async move {
+            let name = spec.name.clone();
+            let attempt = async {
+                let link = transport.open(&spec.uri).await?;
+                let cf = match cache {
+                    Some(dir) => Crazyflie::connect_from_link(link, DiskTocCache::new(dir)).await,
+                    None => Crazyflie::connect_from_link(link, crazyflie_lib::NoTocCache).await,
+                };
+                cf.map_err(|e| FlightError::Connect {
+                    name: name.clone(),
+                    detail: e.to_string(),
+                })
+            };
+            let r = match timeout(wait, attempt).await {
+                Ok(r) => r,
+                Err(_) => Err(FlightError::Connect {
+                    name: name.clone(),
+                    detail: format!("no answer within {:.1} s", wait.as_secs_f64()),
+                }),
+            };
+            (k, spec, r)
+        });
+    }
+    let mut flyers: Vec<(usize, Flyer)> = Vec::new();
+    let mut first_error = None;
+    while let Some(joined) = set.join_next().await {
+        let Ok((k, spec, r)) = joined else { continue };
+        match r {
+            Ok(cf) => {
+                info!(drone = %spec.name, uri = %spec.uri, "connected");
+                flyers.push((
+                    k,
+                    Flyer {
+                        spec,
+                        cf: Arc::new(cf),
+                    },
+                ));
+            }
+            Err(e) => {
+                warn!(drone = %spec.name, "{e}");
+                // Report the first failing Crazyflie in mission order, whatever finished first.
+                if first_error.as_ref().is_none_or(|(j, _)| k < *j) {
+                    first_error = Some((k, e));
+                }
+            }
+        }
+    }
+    if let Some((_, e)) = first_error {
+        for (_, f) in flyers {
+            f.cf.disconnect().await;
+        }
+        return Err(e);
+    }
+    flyers.sort_by_key(|(k, _)| *k);
+    Ok(flyers.into_iter().map(|(_, f)| f).collect())
+}
+
+async fn set_param(f: &Flyer, name: &str, value: impl Into<Value>) -> Result<(), FlightError> {
+    let err = |detail: String| FlightError::Param {
+        name: f.spec.name.clone(),
+        param: name.to_string(),
+        detail,
+    };
+    if !f
+        .cf
+        .param
+        .is_writable(name)
+        .map_err(|e| err(e.to_string()))?
+    {
+        return Err(err("read-only".into()));
+    }
+    match timeout(Duration::from_secs(2), f.cf.param.set(name, value.into())).await {
+        Ok(r) => r.map_err(|e| err(e.to_string())),
+        Err(_) => Err(err("no answer within 2 s".into())),
+    }
+}
+
+/// Battery voltage, supervisor.info and the largest Kalman position variance of one drone.
+type HealthSample = (f64, u16, f64);
+
+/// Battery, supervisor and Kalman health of every Crazyflie, logged at 10 Hz.
+struct Health {
+    slots: Arc<Vec<std::sync::Mutex<Option<HealthSample>>>>,
+    tasks: Vec<tokio::task::JoinHandle<()>>,
+}
+
+impl Drop for Health {
+    fn drop(&mut self) {
+        for t in &self.tasks {
+            t.abort();
+        }
+    }
+}
+
+impl Health {
+    async fn start(flyers: &[Flyer]) -> Result<Self, FlightError> {
+        let slots: Arc<Vec<std::sync::Mutex<Option<HealthSample>>>> = Arc::new(
+            (0..flyers.len())
+                .map(|_| std::sync::Mutex::new(None))
+                .collect(),
+        );
+        let mut tasks = Vec::new();
+        for (k, f) in flyers.iter().enumerate() {
+            let err = |e: crazyflie_lib::Error| FlightError::Connect {
+                name: f.spec.name.clone(),
+                detail: format!("cannot log battery and estimator health: {e}"),
+            };
+            let mut block = f.cf.log.create_block().await.map_err(err)?;
+            for v in [
+                "pm.vbat",
+                "supervisor.info",
+                "kalman.varX",
+                "kalman.varY",
+                "kalman.varZ",
+            ] {
+                block.add_variable(v).await.map_err(err)?;
+            }
+            let stream = block
+                .start(LogPeriod::from_millis(100).map_err(err)?)
+                .await
+                .map_err(err)?;
+            let slots = slots.clone();
+            tasks.push(tokio::spawn(async move {
+                let num = |v: Option<&Value>| match v {
+                    Some(Value::F32(x)) => *x as f64,
+                    Some(Value::U16(x)) => *x as f64,
+                    _ => f64::NAN,
+                };
+                while let Ok(d) = stream.next().await {
+                    let var = ["kalman.varX", "kalman.varY", "kalman.varZ"]
+                        .iter()
+                        .map(|n| num(d.data.get(*n)))
+                        .fold(0.0, f64::max);
+                    if let Ok(mut s) = slots[k].lock() {
+                        *s = Some((
+                            num(d.data.get("pm.vbat")),
+                            num(d.data.get("supervisor.info")) as u16,
+                            var,
+                        ));
+                    }
+                }
+            }));
+        }
+        Ok(Health { slots, tasks })
+    }
+
+    fn get(&self, k: usize) -> Option<HealthSample> {
+        self.slots.get(k)?.lock().ok().and_then(|s| *s)
+    }
+}
+
+/// Waits until every Crazyflie passes the pre-flight checks, or names the first that fails.
+async fn preflight(
+    flyers: &[Flyer],
+    health: &Health,
+    source: &dyn PositionSource,
+    opts: &FlightOptions,
+) -> Result<(), FlightError> {
+    let deadline = Instant::now() + opts.preflight_timeout;
+    loop {
+        let mut failing = None;
+        for (k, f) in flyers.iter().enumerate() {
+            let name = f.spec.name.clone();
+            let failure = match (health.get(k), source.latest(f.spec.object)) {
+                (None, _) => Some(("telemetry", "no battery and estimator log yet".to_string())),
+                (_, None) => Some((
+                    "position estimate present",
+                    "no position sample yet".to_string(),
+                )),
+                (Some((vbat, info, var)), Some(s)) => {
+                    // NaN readings fail the checks.
+                    if vbat.is_nan() || vbat < opts.min_battery {
+                        Some((
+                            "battery",
+                            format!("{vbat:.2} V, below {:.2} V", opts.min_battery),
+                        ))
+                    } else if info & (1 << 3) == 0 {
+                        Some((
+                            "supervisor can fly",
+                            format!("supervisor.info = {info:#06x}"),
+                        ))
+                    } else if var.is_nan() || var > opts.max_variance {
+                        Some((
+                            "position settled",
+                            format!("variance {var:.2e} m^2 above {:.1e}", opts.max_variance),
+                        ))
+                    } else if (s.p - f.spec.initial_position).norm() > 0.5 {
+                        Some((
+                            "at its start",
+                            format!(
+                                "estimate ({:.2}, {:.2}, {:.2}) is {:.2} m from the mission's initial position",
+                                s.p.x,
+                                s.p.y,
+                                s.p.z,
+                                (s.p - f.spec.initial_position).norm()
+                            ),
+                        ))
+                    } else {
+                        None
+                    }
+                }
+            };
+            if let Some((check, detail)) = failure {
+                failing = Some((name, check, detail));
+                break;
+            }
+        }
+        match failing {
+            None => return Ok(()),
+            Some((name, check, detail)) if Instant::now() >= deadline => {
+                return Err(FlightError::Preflight {
+                    name,
+                    check,
+                    detail,
+                });
+            }
+            Some(_) => sleep(Duration::from_millis(100)).await,
+        }
+    }
+}
+
+fn link_err(f: &Flyer) -> impl Fn(crazyflie_lib::Error) -> FlightError + '_ {
+    move |e| FlightError::Link {
+        name: f.spec.name.clone(),
+        detail: e.to_string(),
+    }
+}
+
+/// Flies `mission` over `transport`.
+pub async fn fly(
+    mission: &Mission,
+    transport: Arc<Transport>,
+    opts: &FlightOptions,
+) -> Result<FlightSummary, FlightError> {
+    let flyers = connect_all(mission, &transport, opts).await?;
+    let result = fly_connected(mission, &flyers, opts).await;
+    for f in &flyers {
+        f.cf.disconnect().await;
+    }
+    result
+}
+
+async fn fly_connected(
+    mission: &Mission,
+    flyers: &[Flyer],
+    opts: &FlightOptions,
+) -> Result<FlightSummary, FlightError> {
+    let law = &mission.law;
+    let n = law.drones();
+    let names = mission.object_names();
+    let mut summary = FlightSummary {
+        mission: mission.name.clone(),
+        output: format!("{:?}", opts.output),
+        connected: flyers.len(),
+        min_pair_distance_m: f64::INFINITY,
+        min_obstacle_distance_m: f64::INFINITY,
+        lowest_battery_v: f64::INFINITY,
+        ..FlightSummary::default()
+    };
+
+    // Firmware parameters: the controller the output mode needs, the estimator, and a Kalman
+    // reset at the mission's initial position.
+    for f in flyers {
+        set_param(f, "stabilizer.estimator", 2u8).await?;
+        set_param(f, "stabilizer.controller", opts.output.controller()).await?;
+        let p = f.spec.initial_position;
+        set_param(f, "kalman.initialX", p.x as f32).await?;
+        set_param(f, "kalman.initialY", p.y as f32).await?;
+        set_param(f, "kalman.initialZ", p.z as f32).await?;
+        set_param(f, "kalman.resetEstimation", 1u8).await?;
+    }
+    let estimate_drones: Vec<_> = flyers
+        .iter()
+        .map(|f| (f.spec.object, f.spec.name.clone(), f.cf.clone()))
+        .collect();
+    let source = OnboardEstimate::start(&estimate_drones, names.len(), 10).await?;
+    let health = Health::start(flyers).await?;
+    preflight(flyers, &health, &source, opts).await?;
+    info!("pre-flight checks passed");
+
+    // Take-off.
+    for f in flyers.iter().filter(|f| f.spec.flown) {
+        let z = f.spec.initial_position.z + mission.takeoff.height;
+        f.cf.high_level_commander
+            .take_off(z as f32, None, mission.takeoff.duration as f32, None)
+            .await
+            .map_err(link_err(f))?;
+    }
+    sleep(Duration::from_secs_f64(mission.takeoff.duration + 0.5)).await;
+    info!("take-off done; law phase");
+
+    // The law phase.
+    let dt = 1.0 / mission.rate_hz;
+    let duration = law.reference().duration();
+    let ticks = (duration * mission.rate_hz).round() as u64;
+    let first_move = law
+        .reference()
+        .legs()
+        .find(|(_, _, v)| v.norm() > 0.0)
+        .map(|(t0, _, _)| t0);
+    let agents: Vec<&Flyer> = (0..n)
+        .map(|i| {
+            flyers
+                .iter()
+                .find(|f| f.spec.object == i)
+                .expect("every agent is connected")
+        })
+        .collect();
+    let fixed: Vec<Option<Vector3<f64>>> = mission
+        .obstacles
+        .iter()
+        .map(|o| match &o.kind {
+            crate::mission::ObstacleKind::Fixed { position } => Some(*position),
+            _ => None,
+        })
+        .collect();
+    let mut states = vec![DroneState::default(); n];
+    let mut last_u = vec![Vector3::zeros(); n];
+    let mut refs: Vec<Option<ReferenceState>> = vec![None; n];
+    let mut obstacles = vec![Vector3::zeros(); law.obstacles()];
+    let (mut ws, mut cmds) = (Workspace::new(), Vec::<Command>::with_capacity(n));
+    let mut clock = tokio::time::interval(Duration::from_secs_f64(dt));
+    clock.set_missed_tick_behavior(MissedTickBehavior::Burst);
+    let latest = |k: usize| -> Option<Sample> { source.latest(k) };
+    for tick in 0..=ticks {
+        clock.tick().await;
+        let t = tick as f64 * dt;
+        let now = Instant::now();
+        for (i, s) in states.iter_mut().enumerate() {
+            if let Some(sample) = latest(i) {
+                // The sample is a few ms old: carry it to now under the last command.
+                let age = now.saturating_duration_since(sample.received).as_secs_f64();
+                let r = ReferenceState {
+                    p: sample.p,
+                    v: sample.v,
+                }
+                .ahead(&last_u[i], age);
+                *s = DroneState { p: r.p, v: r.v };
+            }
+        }
+        for (j, o) in obstacles.iter_mut().enumerate() {
+            if let Some(p) = fixed[j] {
+                *o = p;
+            } else if let Some(sample) = latest(n + j) {
+                *o = sample.p;
+            }
+        }
+        law.inputs(
+            &Snapshot {
+                t,
+                drones: &states,
+                obstacles: &obstacles,
+            },
+            &mut ws,
+            &mut cmds,
+        )?;
+        // Metrics from the positioning system's samples.
+        for i in 0..n {
+            for j in i + 1..n {
+                let d = (states[i].p - states[j].p).norm();
+                if d < summary.min_pair_distance_m {
+                    summary.min_pair_distance_m = d;
+                    summary.min_pair = (names[i].clone(), names[j].clone(), t);
+                }
+            }
+            for o in &obstacles {
+                summary.min_obstacle_distance_m = summary
+                    .min_obstacle_distance_m
+                    .min((states[i].p - o).norm());
+            }
+        }
+        let worst = (0..n)
+            .map(|i| (states[i].p - law.spot(i, t)).norm())
+            .fold(0.0, f64::max);
+        if worst <= 0.05 && summary.formation_time_s.is_none() {
+            summary.formation_time_s = Some(t);
+        }
+        if let Some(t_move) = first_move
+            && t < t_move
+        {
+            summary.error_before_first_move_m = Some(worst);
+        }
+        summary.final_formation_error_m = worst;
+        // Setpoints.
+        for (i, f) in agents.iter().enumerate() {
+            let (u, clipped) = opts.limits.apply(&cmds[i].u);
+            if clipped {
+                summary.saturated_commands += 1;
+            }
+            last_u[i] = u;
+            let sent = match opts.output {
+                OutputMode::FullState => {
+                    // A reference integrated from u, pulled towards the measured state so that
+                    // it cannot run away from a drone that lags (and filters the noise).
+                    let r = refs[i].get_or_insert(ReferenceState {
+                        p: states[i].p,
+                        v: states[i].v,
+                    });
+                    let (kh, kz) = (
+                        (dt / opts.reference_tau.0).min(1.0),
+                        (dt / opts.reference_tau.1).min(1.0),
+                    );
+                    let k = Vector3::new(kh, kh, kz);
+                    r.p += (states[i].p - r.p).component_mul(&k);
+                    r.v += (states[i].v - r.v).component_mul(&k);
+                    let r = *r;
+                    f.cf.commander
+                        .setpoint_full_state(
+                            [r.p.x as f32, r.p.y as f32, r.p.z as f32],
+                            [r.v.x as f32, r.v.y as f32, r.v.z as f32],
+                            [u.x as f32, u.y as f32, u.z as f32],
+                            [0.0, 0.0, 0.0, 1.0],
+                            [0.0; 3],
+                        )
+                        .await
+                }
+                OutputMode::Velocity => {
+                    let v = states[i].v + u / opts.velocity_gain;
+                    f.cf.commander
+                        .setpoint_velocity_world(v.x as f32, v.y as f32, v.z as f32, 0.0)
+                        .await
+                }
+                OutputMode::Attitude => {
+                    let (roll, pitch, thrust) = output::attitude(&u, 0.0, opts.thrust.mass);
+                    if tick == 0 {
+                        // The RPYT thrust lock opens with a zero-thrust packet.
+                        f.cf.commander
+                            .setpoint_rpyt(0.0, 0.0, 0.0, 0)
+                            .await
+                            .map_err(link_err(f))?;
+                    }
+                    f.cf.commander
+                        .setpoint_rpyt(roll as f32, pitch as f32, 0.0, opts.thrust.pwm(thrust))
+                        .await
+                }
+            };
+            sent.map_err(link_err(f))?;
+            if let Some(r) = &mut refs[i] {
+                r.advance(&u, dt);
+            }
+        }
+        summary.ticks += 1;
+    }
+    info!("law phase done; landing");
+
+    // Landing: the high-level commander takes over again at once.
+    for f in flyers.iter().filter(|f| f.spec.flown) {
+        if f.spec.agent {
+            f.cf.commander
+                .notify_setpoint_stop(0)
+                .await
+                .map_err(link_err(f))?;
+        }
+        f.cf.high_level_commander
+            .land(
+                f.spec.initial_position.z as f32,
+                None,
+                mission.land.duration as f32,
+                None,
+            )
+            .await
+            .map_err(link_err(f))?;
+    }
+    sleep(Duration::from_secs_f64(mission.land.duration + 0.5)).await;
+    for k in 0..flyers.len() {
+        if let Some((vbat, _, _)) = health.get(k) {
+            summary.lowest_battery_v = summary.lowest_battery_v.min(vbat);
+        }
+    }
+    Ok(summary)
+}

@@ -1,0 +1,11 @@
+//! The ground station: links to the drones, the positioning system, the outer loop that turns
+//! the law's inputs into setpoints, and the mission's phases.
+//!
+//! The same code flies `radio://`, `sim://` and `udp://` drones: only [`transport`] looks at
+//! the URI scheme.
+
+pub mod flight;
+pub mod output;
+pub mod position;
+pub mod toc_cache;
+pub mod transport;

@@ -1,0 +1,210 @@
+//! Output modes: how each drone's commanded acceleration u becomes a setpoint.
+//!
+//! - `full-state`: a reference state integrated from u (position, velocity, acceleration = u),
+//!   for the Mellinger controller, which uses the feed-forward.
+//! - `velocity`: the reference velocity, as velocity-world setpoints.
+//! - `attitude`: the paper's cascade, thrust and attitude from u (formation-law.md), sent as
+//!   roll / pitch / yaw-rate / thrust through a thrust map.
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+/// Standard gravity, m/s^2.
+pub const G: f64 = 9.81;
+
+/// How setpoints are sent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum OutputMode {
+    /// Full-state setpoints from a reference integrated from u.
+    #[default]
+    FullState,
+    /// Velocity-world setpoints.
+    Velocity,
+    /// Roll, pitch, yaw rate and thrust.
+    Attitude,
+}
+
+impl OutputMode {
+    /// The onboard controller the mode needs (stabilizer.controller): Mellinger for
+    /// full-state (it uses the feed-forward), PID otherwise (Mellinger has no velocity mode).
+    pub fn controller(self) -> u8 {
+        match self {
+            OutputMode::FullState => 2,
+            OutputMode::Velocity | OutputMode::Attitude => 1,
+        }
+    }
+}
+
+/// The reference state of one drone, integrated from u with a zero-order hold.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReferenceState {
+    /// Position, m.
+    pub p: Vector3<f64>,
+    /// Velocity, m/s.
+    pub v: Vector3<f64>,
+}
+
+impl ReferenceState {
+    /// Advances by `dt` under `u` (exact for constant u).
+    pub fn advance(&mut self, u: &Vector3<f64>, dt: f64) {
+        self.p += self.v * dt + u * (0.5 * dt * dt);
+        self.v += u * dt;
+    }
+
+    /// The state `dt` ahead under `u`: the full-state setpoint, anchored at the measured state
+    /// every tick so that the drone executes u and the law closes the loop.
+    pub fn ahead(&self, u: &Vector3<f64>, dt: f64) -> ReferenceState {
+        let mut r = *self;
+        r.advance(u, dt);
+        r
+    }
+}
+
+/// The accelerations an airframe can execute; the law's u is clipped to them.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct AccelLimits {
+    /// Largest horizontal acceleration, m/s^2.
+    pub horizontal: f64,
+    /// Largest upward acceleration, m/s^2.
+    pub up: f64,
+    /// Largest downward acceleration, m/s^2.
+    pub down: f64,
+}
+
+impl Default for AccelLimits {
+    /// A Crazyflie 2.1: about 30 degrees of tilt, and thrust-to-weight near 2.
+    fn default() -> Self {
+        AccelLimits {
+            horizontal: 6.0,
+            up: 5.0,
+            down: 5.0,
+        }
+    }
+}
+
+impl AccelLimits {
+    /// `u` clipped to the limits, and whether it had to be.
+    pub fn apply(&self, u: &Vector3<f64>) -> (Vector3<f64>, bool) {
+        let mut out = *u;
+        let h = u.xy().norm();
+        let mut clipped = false;
+        if h > self.horizontal {
+            out.x *= self.horizontal / h;
+            out.y *= self.horizontal / h;
+            clipped = true;
+        }
+        if out.z > self.up || out.z < -self.down {
+            out.z = out.z.clamp(-self.down, self.up);
+            clipped = true;
+        }
+        (out, clipped)
+    }
+}
+
+/// PWM to thrust of one motor: F = a pwm^2 + b pwm + c (N), and its inverse.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ThrustMap {
+    /// Vehicle mass, kg.
+    pub mass: f64,
+    /// N per pwm^2.
+    pub a: f64,
+    /// N per pwm.
+    pub b: f64,
+    /// N.
+    pub c: f64,
+}
+
+impl Default for ThrustMap {
+    /// The Crazyflie 2.1 (29 g) with Förster's curve.
+    fn default() -> Self {
+        ThrustMap {
+            mass: 0.029,
+            a: 2.130295e-11,
+            b: 1.032633e-6,
+            c: 5.484560e-4,
+        }
+    }
+}
+
+impl ThrustMap {
+    /// The per-motor PWM that gives a total thrust of `newtons`, clamped to 10 001..60 000
+    /// (the firmware caps RPYT thrust at 60 000).
+    pub fn pwm(&self, newtons: f64) -> u16 {
+        let f = newtons / 4.0;
+        let disc = self.b * self.b - 4.0 * self.a * (self.c - f);
+        let pwm = if disc > 0.0 && self.a > 0.0 {
+            (-self.b + disc.sqrt()) / (2.0 * self.a)
+        } else {
+            f / self.b.max(1e-12)
+        };
+        pwm.clamp(10001.0, 60000.0) as u16
+    }
+}
+
+/// The attitude setpoint for acceleration `u` at yaw `psi` (rad): (roll deg, pitch deg,
+/// thrust N), by formation-law.md's formula. Roll and pitch are right-handed about x and y
+/// (pitch positive = nose down), the convention crazyflie-lib's `setpoint_rpyt` takes.
+pub fn attitude(u: &Vector3<f64>, psi: f64, mass: f64) -> (f64, f64, f64) {
+    let (s, c) = psi.sin_cos();
+    let uz_g = (u.z + G).max(0.1);
+    let thrust = mass * (u.x * u.x + u.y * u.y + uz_g * uz_g).sqrt();
+    let roll = (mass * (u.x * s - u.y * c) / thrust)
+        .clamp(-1.0, 1.0)
+        .asin();
+    let pitch = ((u.x * c + u.y * s) / uz_g).atan();
+    (roll.to_degrees(), pitch.to_degrees(), thrust)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hover_and_tilts() {
+        let (r, p, t) = attitude(&Vector3::zeros(), 0.0, 0.029);
+        assert_eq!((r, p), (0.0, 0.0));
+        assert!((t - 0.029 * G).abs() < 1e-12);
+        // Accelerate along +x: pitch nose down (positive about y).
+        let (r, p, _) = attitude(&Vector3::new(1.0, 0.0, 0.0), 0.0, 0.029);
+        assert!(p > 0.0 && r.abs() < 1e-12);
+        // Along +y: roll left side down (negative about x).
+        let (r, _, _) = attitude(&Vector3::new(0.0, 1.0, 0.0), 0.0, 0.029);
+        assert!(r < 0.0);
+    }
+
+    #[test]
+    fn thrust_map_inverts_the_curve() {
+        let m = ThrustMap::default();
+        let pwm = m.pwm(0.029 * G);
+        let f = m.a * (pwm as f64).powi(2) + m.b * pwm as f64 + m.c;
+        assert!((4.0 * f - 0.029 * G).abs() < 1e-4, "pwm {pwm}");
+        assert_eq!(m.pwm(100.0), 60000);
+        assert_eq!(m.pwm(0.0), 10001);
+    }
+
+    #[test]
+    fn limits_clip_direction_preserving() {
+        let l = AccelLimits::default();
+        let (u, c) = l.apply(&Vector3::new(8.0, 6.0, -9.0));
+        assert!(c);
+        assert!((u.xy().norm() - 6.0).abs() < 1e-12 && (u.x / u.y - 8.0 / 6.0).abs() < 1e-12);
+        assert_eq!(u.z, -5.0);
+        assert_eq!(
+            l.apply(&Vector3::new(1.0, 0.0, 0.0)),
+            (Vector3::new(1.0, 0.0, 0.0), false)
+        );
+    }
+
+    #[test]
+    fn reference_integrates_exactly() {
+        let mut r = ReferenceState {
+            p: Vector3::zeros(),
+            v: Vector3::zeros(),
+        };
+        for _ in 0..100 {
+            r.advance(&Vector3::new(1.0, 0.0, 0.0), 0.01);
+        }
+        assert!((r.p.x - 0.5).abs() < 1e-12 && (r.v.x - 1.0).abs() < 1e-12);
+    }
+}

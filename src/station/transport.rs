@@ -1,0 +1,229 @@
+//! Opening a link by URI: `radio://` through crazyflie-link and a Crazyradio, `sim://` to the
+//! in-process simulator, `udp://` to a simulator in another process (cfbridge sim-server,
+//! CrazySim). This is the only place that looks at the scheme: the rest of the ground station
+//! sees a crazyflie-link `Connection`.
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+
+use async_trait::async_trait;
+use cfbridge_sim::link::{SimConnection, World};
+use crazyflie_lib::crazyflie_link::{
+    self, Connection, ConnectionStatus, ConnectionTrait, LinkContext, Packet, RadioLinkStatistics,
+};
+use tokio::net::UdpSocket;
+use tokio::sync::watch;
+
+use crate::uri::LinkUri;
+
+/// Why a link could not be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum TransportError {
+    /// No Crazyradio (or the USB stack could not be used at all).
+    #[error("{uri}: no Crazyradio found ({detail})")]
+    NoRadio {
+        /// The URI.
+        uri: String,
+        /// What the radio layer said.
+        detail: String,
+    },
+    /// The radio link failed otherwise.
+    #[error("{uri}: {detail}")]
+    Radio {
+        /// The URI.
+        uri: String,
+        /// What the radio layer said.
+        detail: String,
+    },
+    /// A `sim://` URI with no simulator running in this process.
+    #[error("{uri}: sim:// links need the simulator (cfbridge sim)")]
+    NoSimulator {
+        /// The URI.
+        uri: String,
+    },
+    /// No virtual Crazyflie at the address.
+    #[error("{uri}: {detail}")]
+    Sim {
+        /// The URI.
+        uri: String,
+        /// Why.
+        detail: String,
+    },
+    /// The UDP socket could not be set up.
+    #[error("{uri}: {source}")]
+    Udp {
+        /// The URI.
+        uri: String,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// Opens links. Holds the simulator world when the process runs one, and the radio context
+/// (opened on first use).
+pub struct Transport {
+    world: Option<World>,
+    radio: tokio::sync::OnceCell<Arc<LinkContext>>,
+}
+
+impl Transport {
+    /// A transport; `world` serves `sim://` URIs.
+    pub fn new(world: Option<World>) -> Self {
+        Transport {
+            world,
+            radio: tokio::sync::OnceCell::new(),
+        }
+    }
+
+    /// The simulator world, if any.
+    pub fn world(&self) -> Option<&World> {
+        self.world.as_ref()
+    }
+
+    /// Opens the link `uri` names.
+    pub async fn open(&self, uri: &LinkUri) -> Result<Connection, TransportError> {
+        let text = uri.to_string();
+        match uri {
+            LinkUri::Sim(a) => {
+                let world = self
+                    .world
+                    .as_ref()
+                    .ok_or(TransportError::NoSimulator { uri: text.clone() })?;
+                let raw = world.open(&a.to_sim()).map_err(|e| TransportError::Sim {
+                    uri: text,
+                    detail: e.to_string(),
+                })?;
+                Ok(SimConnection::new(raw).into_connection())
+            }
+            LinkUri::Udp { host, port } => {
+                let conn = UdpConnection::open(host, *port)
+                    .await
+                    .map_err(|source| TransportError::Udp { uri: text, source })?;
+                Ok(Connection::new(Box::new(conn)))
+            }
+            LinkUri::Radio(_) => {
+                // Without a USB bus the radio layer would panic inside libusb's set-up.
+                if cfg!(target_os = "linux") && !std::path::Path::new("/dev/bus/usb").exists() {
+                    return Err(TransportError::NoRadio {
+                        uri: text,
+                        detail: "this machine has no USB bus (/dev/bus/usb is missing)".into(),
+                    });
+                }
+                let ctx = self
+                    .radio
+                    .get_or_init(|| async { Arc::new(LinkContext::new()) })
+                    .await
+                    .clone();
+                let target = text.clone();
+                // Without a USB stack the radio layer panics instead of failing; keep that
+                // panic in its task and report it as "no radio".
+                let opened = tokio::spawn(async move { ctx.open_link(&target).await }).await;
+                match opened {
+                    Ok(Ok(c)) => Ok(c),
+                    Ok(Err(crazyflie_link::Error::CrazyradioError(e))) => {
+                        Err(TransportError::NoRadio {
+                            uri: text,
+                            detail: e.to_string(),
+                        })
+                    }
+                    Ok(Err(e)) => Err(TransportError::Radio {
+                        uri: text,
+                        detail: e.to_string(),
+                    }),
+                    Err(join) => Err(TransportError::NoRadio {
+                        uri: text,
+                        detail: format!("the USB stack failed: {join}"),
+                    }),
+                }
+            }
+        }
+    }
+}
+
+/// cflib's UDP link from the ground side: one CRTP packet per datagram.
+struct UdpConnection {
+    socket: UdpSocket,
+    status: watch::Sender<ConnectionStatus>,
+}
+
+impl UdpConnection {
+    async fn open(host: &str, port: u16) -> std::io::Result<Self> {
+        let peer: SocketAddr = tokio::net::lookup_host((host, port))
+            .await?
+            .next()
+            .ok_or_else(|| std::io::Error::other(format!("{host} has no address")))?;
+        let local: SocketAddr = if peer.is_ipv4() {
+            "0.0.0.0:0".parse().expect("literal")
+        } else {
+            "[::]:0".parse().expect("literal")
+        };
+        let socket = UdpSocket::bind(local).await?;
+        socket.connect(peer).await?;
+        Ok(UdpConnection {
+            socket,
+            status: watch::channel(ConnectionStatus::Connected).0,
+        })
+    }
+}
+
+#[async_trait]
+impl ConnectionTrait for UdpConnection {
+    async fn wait_close(&self) -> String {
+        let mut rx = self.status.subscribe();
+        loop {
+            if let ConnectionStatus::Disconnected(why) = &*rx.borrow() {
+                return why.clone();
+            }
+            if rx.changed().await.is_err() {
+                return "closed".into();
+            }
+        }
+    }
+
+    async fn close(&self) {
+        let _ = self
+            .status
+            .send(ConnectionStatus::Disconnected("closed".into()));
+    }
+
+    async fn status(&self) -> ConnectionStatus {
+        self.status.borrow().clone()
+    }
+
+    async fn wait_disconnect(&self) {
+        self.wait_close().await;
+    }
+
+    async fn send_packet(&self, packet: Packet) -> crazyflie_link::error::Result<()> {
+        if matches!(*self.status.borrow(), ConnectionStatus::Disconnected(_)) {
+            return Err(crazyflie_link::Error::Timeout);
+        }
+        let mut d = vec![packet.get_header()];
+        d.extend_from_slice(packet.get_data());
+        // A datagram the peer refuses (nobody listening yet) is a lost packet, as on a radio.
+        let _ = self.socket.send(&d).await;
+        Ok(())
+    }
+
+    async fn recv_packet(&self) -> crazyflie_link::error::Result<Packet> {
+        let mut buf = [0u8; 64];
+        let mut rx = self.status.subscribe();
+        loop {
+            tokio::select! {
+                r = self.socket.recv(&mut buf) => {
+                    match r {
+                        Ok(n) if (1..=32).contains(&n) => return Ok(Packet::from(buf[..n].to_vec())),
+                        // Empty or oversized datagrams, and refusals of earlier sends: ignore.
+                        _ => continue,
+                    }
+                }
+                _ = rx.changed() => return Err(crazyflie_link::Error::Timeout),
+            }
+        }
+    }
+
+    async fn link_statistics(&self) -> Option<RadioLinkStatistics> {
+        None
+    }
+}

@@ -1,0 +1,87 @@
+//! The whole paper mission against the simulator, end to end through the binary: five drones
+//! take off, the four agents reach their spots before the line leg, pass the obstacle drone
+//! and land, in virtual time, in every output mode and with both physics; and `fly` with no
+//! Crazyradio fails at once, naming the radio. (How fast a dry run is belongs to the
+//! benchmarks; here it runs in a debug build.)
+
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+const PAPER: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/config/paper.toml");
+
+fn sim(extra: &[&str]) -> serde_json::Value {
+    let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+        .args(["sim", PAPER, "--json", "--toc-cache"])
+        .arg(std::env::temp_dir().join(format!("cfbridge-toc-{}", std::process::id())))
+        .args(extra)
+        .output()
+        .expect("run cfbridge sim");
+    assert!(
+        out.status.success(),
+        "cfbridge sim {extra:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("a JSON summary")
+}
+
+fn check(extra: &[&str]) {
+    let s = sim(extra);
+    let f = |k: &str| s[k].as_f64().unwrap_or_else(|| panic!("{k} in {s}"));
+    assert_eq!(s["connected"], 5, "{s}");
+    assert_eq!(s["ticks"], 2801);
+    assert!(
+        f("error_before_first_move_m") < 0.1,
+        "{extra:?}: an agent is {} m from its spot before the line leg",
+        f("error_before_first_move_m")
+    );
+    assert!(f("final_formation_error_m") < 0.1, "{extra:?}: {s}");
+    assert!(f("min_obstacle_distance_m") > 0.15, "{extra:?}: {s}");
+    assert!(f("min_pair_distance_m") > 0.0, "{extra:?}: {s}");
+    assert!(
+        s["formation_time_s"].as_f64().is_some(),
+        "{extra:?}: never in formation"
+    );
+    assert!(f("lowest_battery_v") > 3.5);
+}
+
+#[test]
+fn paper_mission_full_state_quadrotor() {
+    check(&[]);
+}
+
+#[test]
+fn paper_mission_point_mass() {
+    check(&["--physics", "point-mass"]);
+}
+
+#[test]
+fn paper_mission_velocity_mode() {
+    check(&["--mode", "velocity"]);
+}
+
+#[test]
+fn paper_mission_attitude_mode() {
+    check(&["--mode", "attitude"]);
+}
+
+#[test]
+fn same_seed_same_flight() {
+    assert_eq!(sim(&["--seed", "3"]), sim(&["--seed", "3"]));
+}
+
+#[test]
+fn fly_without_a_crazyradio_fails_fast_naming_it() {
+    let started = Instant::now();
+    let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+        .args(["fly", PAPER])
+        .output()
+        .expect("run cfbridge fly");
+    // Not a speed test: a guard that it fails instead of hanging (it takes milliseconds).
+    assert!(started.elapsed() < Duration::from_secs(10));
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("error: radio://0/80/2M/E7E7E7E701: no Crazyradio"),
+        "{stderr}"
+    );
+}

@@ -194,12 +194,14 @@ impl RadioAddress {
 
 impl LinkUri {
     /// Where the simulator puts the drone this URI names: the address parts of a `radio://`
-    /// or `sim://` URI; for `udp://` (no address of its own) E7E7E7E7xx with xx = `index`.
+    /// or `sim://` URI; for `udp://` (no address of its own) E7E7E7E7xx with xx = `index`, on
+    /// virtual radio `index`.
     pub fn sim_address(&self, index: u8) -> cfbridge_sim::link::SimAddress {
         match self {
             LinkUri::Radio(a) | LinkUri::Sim(a) => a.to_sim(),
+            // A UDP endpoint has no radio to share: each gets a radio of its own.
             LinkUri::Udp { .. } => cfbridge_sim::link::SimAddress {
-                radio: 0,
+                radio: index,
                 channel: 80,
                 address: [0xE7, 0xE7, 0xE7, 0xE7, index],
             },

@@ -176,7 +176,13 @@ async fn connect_params_log_fly_land() {
         .land(0.0, None, 2.0, None)
         .await
         .unwrap();
-    sleep(Duration::from_secs(3)).await;
+    // A controlled descent, not a fall: a 2 s landing from 0.5 m peaks near 0.55 m/s.
+    let mut fastest: f64 = 0.0;
+    for _ in 0..60 {
+        sleep(Duration::from_millis(50)).await;
+        fastest = fastest.max(-w.body(&ADDR).unwrap().v.z);
+    }
+    assert!(fastest < 0.8, "came down at {fastest:.2} m/s");
     assert!(w.body(&ADDR).unwrap().p.z < 0.02);
     cf.disconnect().await;
 }

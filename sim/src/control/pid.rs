@@ -180,6 +180,9 @@ impl PidController {
             self.attitude_rate(sp, est, 0.002);
         }
         if self.thrust <= 0.0 {
+            // Thrust 0 resets every loop, as the firmware does.
+            self.reset();
+            self.yaw_sp = est.rpy_deg.z;
             return [0; 4];
         }
         mix(self.thrust, &self.torque)

@@ -86,10 +86,8 @@ pub fn decode_generic(payload: &[u8]) -> Result<Generic, CrtpError> {
     };
     let mut r = Reader::new("generic setpoint", body);
     let out = match kind {
-        0 => {
-            exact(0, "stop setpoint")?;
-            Generic::Stop
-        }
+        // The firmware's stop decoder does not check the length.
+        0 => Generic::Stop,
         1 | 8 => {
             exact(16, "velocity world setpoint")?;
             let [vx, vy, vz, yr] = f32s::<4>(&mut r)?;

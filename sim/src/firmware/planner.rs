@@ -169,6 +169,12 @@ pub struct Planner {
     hold: PlanPoint,
 }
 
+/// The signed turn from `from` to `to` (rad) the short way round, in [-pi, pi).
+pub fn shortest_turn(from: f64, to: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    (to - from + PI).rem_euclid(TAU) - PI
+}
+
 /// s(t), s'(t), s''(t) of the rest-to-rest 7th-order polynomial on t in [0, 1].
 pub fn smooth_step(t: f64) -> (f64, f64, f64) {
     let t = t.clamp(0.0, 1.0);
@@ -213,7 +219,7 @@ impl Planner {
             return t.sample(now_ms).1;
         }
         self.segment
-            .is_none_or(|s| now_ms >= s.start_ms + s.duration_ms)
+            .is_none_or(|s| now_ms >= s.start_ms.saturating_add(s.duration_ms))
     }
 
     /// Flies `pieces` from now, shifted by `offset` and `yaw_offset`, `time_scale` times
@@ -263,7 +269,8 @@ impl Planner {
         self.trajectory = None;
         self.segment = Some(Segment {
             start_ms: now_ms,
-            duration_ms: (duration_s * 1000.0).round().max(1.0) as u64,
+            // At most a day: the sums of times below stay far from overflow.
+            duration_ms: (duration_s * 1000.0).round().clamp(1.0, 86_400_000.0) as u64,
             from,
             to,
             yaw_from,
@@ -371,7 +378,7 @@ impl Planner {
                 p: seg.to,
                 v: Vector3::zeros(),
                 a: Vector3::zeros(),
-                yaw: seg.yaw_to,
+                yaw: seg.yaw_from + shortest_turn(seg.yaw_from, seg.yaw_to),
             };
             if self.state == PlannerState::Landing {
                 self.stop();
@@ -386,7 +393,7 @@ impl Planner {
             p: seg.from + delta * s,
             v: delta * (ds / dur),
             a: delta * (dds / (dur * dur)),
-            yaw: seg.yaw_from + (seg.yaw_to - seg.yaw_from) * s,
+            yaw: seg.yaw_from + shortest_turn(seg.yaw_from, seg.yaw_to) * s,
         })
     }
 }
@@ -442,6 +449,32 @@ mod tests {
             p.land(6000, top.p, 0.0, 0.0, None, 1.0).is_ok(),
             "allowed from Idle"
         );
+    }
+
+    #[test]
+    fn yaw_turns_the_short_way() {
+        let d = 170f64.to_radians();
+        assert!((shortest_turn(d, -d) - 20f64.to_radians()).abs() < 1e-12);
+        assert!((shortest_turn(-d, d) + 20f64.to_radians()).abs() < 1e-12);
+        let mut p = Planner::new();
+        p.takeoff(0, Vector3::zeros(), d, 1.0, Some(-d), 1.0)
+            .unwrap();
+        let mid = p.sample(500).unwrap();
+        assert!(
+            (mid.yaw - 180f64.to_radians()).abs() < 1e-9,
+            "{}",
+            mid.yaw.to_degrees()
+        );
+    }
+
+    #[test]
+    fn huge_durations_do_not_overflow() {
+        let mut p = Planner::new();
+        p.takeoff(u64::MAX / 2, Vector3::zeros(), 0.0, 1.0, None, 1e30)
+            .unwrap();
+        assert!(!p.finished(u64::MAX / 2 + 1000));
+        assert!(p.finished(u64::MAX));
+        assert!(p.sample(u64::MAX).is_some());
     }
 
     #[test]

@@ -137,6 +137,11 @@ impl Supervisor {
         matches!(self.state, State::Flying | State::WarningLevelOut)
     }
 
+    /// Whether the motors are armed.
+    pub fn is_armed(&self) -> bool {
+        self.armed
+    }
+
     /// Latched emergency stop (CRTP command or lapsed watchdog).
     pub fn emergency_stop(&mut self) {
         self.estop = true;

@@ -425,7 +425,7 @@ impl Firmware {
             (0, [1, rest @ ..]) => {
                 let (ok, armed) = match rest.first() {
                     Some(&a) => self.supervisor.arm(a != 0),
-                    None => (false, self.supervisor.arm(false).1),
+                    None => (false, self.supervisor.is_armed()),
                 };
                 self.reply(
                     Writer::new(port::PLATFORM, 0)
@@ -509,6 +509,11 @@ impl Firmware {
                 }
                 None => hlc::ENOEXEC,
             },
+            // The firmware answers EBUSY before it looks at the group.
+            _ if blocked => {
+                self.planner.stop();
+                hlc::EBUSY
+            }
             HlCommand::Takeoff { group, .. }
             | HlCommand::Land { group, .. }
             | HlCommand::GoTo { group, .. }
@@ -517,10 +522,6 @@ impl Firmware {
                 if !in_group(group) =>
             {
                 hlc::OK
-            }
-            _ if blocked => {
-                self.planner.stop();
-                hlc::EBUSY
             }
             HlCommand::Takeoff {
                 height,
@@ -620,6 +621,9 @@ impl Firmware {
                 let Some(Some(def)) = self.trajectories.get(id as usize).copied() else {
                     return hlc::OK;
                 };
+                if def.pieces == 0 {
+                    return hlc::ENOEXEC;
+                }
                 if def.kind != 0 {
                     // Compressed trajectories are not emulated.
                     return hlc::ENOEXEC;
@@ -637,17 +641,17 @@ impl Firmware {
                     return hlc::ENOEXEC;
                 }
                 let (here, yaw_now) = self.plan_origin();
+                let Some(first) = pieces.first().copied() else {
+                    return hlc::ENOEXEC;
+                };
                 let offset = if relative_position {
-                    here - Vector3::new(
-                        pieces[0].x[0] as f64,
-                        pieces[0].y[0] as f64,
-                        pieces[0].z[0] as f64,
-                    )
+                    here - Vector3::new(first.x[0] as f64, first.y[0] as f64, first.z[0] as f64)
                 } else {
                     Vector3::zeros()
                 };
-                let yaw_offset = if relative_yaw {
-                    yaw_now - pieces[0].yaw[0] as f64
+                // As in the firmware, the yaw is relative only with the position.
+                let yaw_offset = if relative_position && relative_yaw {
+                    yaw_now - first.yaw[0] as f64
                 } else {
                     0.0
                 };

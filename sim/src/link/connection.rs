@@ -87,9 +87,16 @@ impl ConnectionTrait for SimConnection {
     }
 
     async fn send_packet(&self, packet: LinkPacket) -> crazyflie_link::error::Result<()> {
-        let pkt = Packet::new(packet.get_port(), packet.get_channel(), packet.get_data())
-            .map_err(|_| Error::InvalidData)?;
-        if self.down().is_some() || !send_raw(&self.shared, self.slot, self.id, &pkt) {
+        if self.down().is_some() {
+            return Err(Error::Timeout);
+        }
+        // A payload the firmware cannot take (31 bytes on the app channel) is lost on the way,
+        // as on a radio; an error here would end crazyflie-lib's uplink for good.
+        let Ok(pkt) = Packet::new(packet.get_port(), packet.get_channel(), packet.get_data())
+        else {
+            return Ok(());
+        };
+        if !send_raw(&self.shared, self.slot, self.id, &pkt) {
             return Err(Error::Timeout);
         }
         if let Ok(mut c) = self.counters.lock() {

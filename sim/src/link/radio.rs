@@ -17,6 +17,9 @@ pub struct RadioModel {
     pub loss: f64,
     /// Attempts before a packet is given up (the link layer then counts a failed ack).
     pub max_attempts: u32,
+    /// Longest queue, µs of airtime: packets beyond are dropped, as the firmware's bounded
+    /// queues drop them.
+    pub max_backlog_us: u64,
 }
 
 impl Default for RadioModel {
@@ -25,7 +28,8 @@ impl Default for RadioModel {
             packets_per_second: 1000.0,
             latency_us: 1000,
             loss: 0.0,
-            max_attempts: 10,
+            max_attempts: 100,
+            max_backlog_us: 200_000,
         }
     }
 }
@@ -77,6 +81,10 @@ impl Radio {
         let slot = (1e6 / self.model.packets_per_second.max(1.0))
             .round()
             .max(1.0) as u64;
+        if self.next_free_us > now_us + self.model.max_backlog_us {
+            self.counters.dropped += 1;
+            return None;
+        }
         let mut start = now_us.max(self.next_free_us);
         for _ in 0..self.model.max_attempts.max(1) {
             self.next_free_us = start + slot;

@@ -408,15 +408,24 @@ async fn run(shared: Arc<Shared>) {
         tokio::time::sleep_until(next).await;
         let mut st = shared.lock();
         let now = st.now_us();
-        st.advance(now);
+        // A bug in a virtual Crazyflie must not leave every link "connected" to a world that
+        // no longer moves: report it on every link and stop.
+        let stepped = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| st.advance(now)));
+        if stepped.is_err() {
+            drop(st);
+            stop_links(&shared, "simulator fault: a virtual Crazyflie panicked");
+            return;
+        }
     }
-    // Tell every open link that the world is gone.
+    stop_links(&shared, "simulator stopped");
+}
+
+fn stop_links(shared: &Shared, why: &str) {
     let mut st = shared.lock();
+    st.shutdown = true;
     for s in &mut st.slots {
         if let Some(l) = s.link.take() {
-            let _ = l
-                .status
-                .send(ConnectionStatus::Disconnected("simulator stopped".into()));
+            let _ = l.status.send(ConnectionStatus::Disconnected(why.into()));
         }
     }
 }

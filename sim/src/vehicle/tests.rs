@@ -204,3 +204,93 @@ mod fuzz {
         }
     }
 }
+
+mod structured_fuzz {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// A high-level command with a valid command byte and arbitrary fields.
+    fn hl_packet() -> impl Strategy<Value = Packet> {
+        (
+            prop_oneof![
+                Just(0u8),
+                Just(3),
+                Just(6),
+                Just(7),
+                Just(8),
+                Just(9),
+                Just(10),
+                Just(12),
+                Just(13)
+            ],
+            prop::collection::vec(any::<u8>(), 0..29),
+            prop::collection::vec(
+                prop_oneof![
+                    any::<f32>(),
+                    -10.0f32..10.0,
+                    Just(0.0),
+                    Just(1e30),
+                    Just(f32::NAN)
+                ],
+                0..6,
+            ),
+        )
+            .prop_map(|(cmd, head, floats)| {
+                let mut d = vec![cmd];
+                d.extend(head.iter().take(3));
+                for f in floats {
+                    d.extend(f.to_le_bytes());
+                }
+                d.truncate(30);
+                Packet::new(port::HIGH_LEVEL_COMMANDER, 0, &d).unwrap()
+            })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(96))]
+        /// Valid high-level commands with arbitrary fields (zero-piece trajectories, huge
+        /// durations, NaN heights), with supervisor queries and ticks in between: no panic.
+        #[test]
+        fn high_level_commands_with_any_fields(
+            cmds in prop::collection::vec((hl_packet(), 0u64..50), 1..40),
+            model in prop_oneof![Just(Model::Quadrotor), Just(Model::PointMass)],
+        ) {
+            let mut v = vehicle(model);
+            run(&mut v, 300);
+            let info = packet(port::SUPERVISOR, 0, &[0x0C]);
+            for (p, gap) in cmds {
+                v.receive(&p);
+                v.receive(&info);
+                run(&mut v, gap);
+            }
+            let mut out = Vec::new();
+            v.drain(&mut out);
+            prop_assert!(v.body().p.iter().all(|x| x.is_finite()));
+        }
+    }
+
+    #[test]
+    fn zero_piece_trajectory_is_refused() {
+        let mut v = vehicle(Model::PointMass);
+        run(&mut v, 300);
+        v.receive(&packet(
+            port::HIGH_LEVEL_COMMANDER,
+            0,
+            &[6, 0, 1, 0, 0, 0, 0, 0, 0],
+        ));
+        let mut start = vec![13, 0, 1, 1, 0, 0];
+        start.extend(1.0f32.to_le_bytes());
+        v.receive(&packet(port::HIGH_LEVEL_COMMANDER, 0, &start));
+        let r = replies(&mut v);
+        assert_eq!(r.last().unwrap().payload()[3], crate::crtp::hlc::ENOEXEC);
+    }
+
+    #[test]
+    fn arm_request_without_its_byte_changes_nothing() {
+        let mut v = vehicle(Model::PointMass);
+        run(&mut v, 300);
+        v.receive(&packet(port::PLATFORM, 0, &[1]));
+        assert_eq!(replies(&mut v).last().unwrap().payload(), &[1, 0, 1]);
+        assert!(v.firmware().supervisor().is_armed());
+    }
+}

@@ -46,7 +46,7 @@ impl CheckOutcome {
             Ok(mission) => {
                 let report = theorem::check(
                     &mission.law,
-                    &mission.initial_positions(),
+                    &mission.law_start_positions(),
                     &mission.object_names(),
                 );
                 CheckOutcome::Checked {

@@ -63,8 +63,11 @@ fn eigenvalues(m: DMatrix<f64>) -> Vec<f64> {
     ev
 }
 
-/// Runs the check for `law` with the objects starting at `initial` (drones first, then
-/// obstacles, in the law's order); `names` names the same objects for the report.
+/// Largest graph whose Laplacian is decomposed densely for the connectivity margin.
+pub const DENSE_LIMIT: usize = 1000;
+
+/// Runs the check for `law` with the objects at `initial` when the law phase starts (drones
+/// first, then obstacles, in the law's order); `names` names the same objects for the report.
 pub fn check(law: &FormationLaw, initial: &[Vector3<f64>], names: &[String]) -> TheoremReport {
     let n = law.drones();
     let g = law.gains();
@@ -76,22 +79,28 @@ pub fn check(law: &FormationLaw, initial: &[Vector3<f64>], names: &[String]) -> 
     let eig = eigenvalues(m);
     let mut out = Vec::new();
 
+    // Connectivity is structural (the components); its margin is the algebraic connectivity
+    // (2nd eigenvalue of L) for graphs small enough to decompose densely.
     let components = law.graph().components();
-    let lap_eig = eigenvalues(laplacian);
-    let connectivity = if n == 1 {
-        1.0
-    } else if components.len() > 1 {
-        0.0
+    let (connectivity, how) = if components.len() != 1 {
+        (0.0, "not connected")
+    } else if n == 1 || n > DENSE_LIMIT {
+        (1.0, "connected (margin not computed for this size)")
     } else {
-        lap_eig.get(1).copied().unwrap_or(0.0)
+        let lap_eig = eigenvalues(laplacian);
+        (
+            lap_eig
+                .get(1)
+                .copied()
+                .unwrap_or(0.0)
+                .max(f64::MIN_POSITIVE),
+            "margin is the algebraic connectivity (2nd eigenvalue of L)",
+        )
     };
     out.push(condition(
         "graph connected",
         connectivity,
-        format!(
-            "{} component(s); margin is the algebraic connectivity (2nd eigenvalue of L)",
-            components.len()
-        ),
+        format!("{} component(s); {how}", components.len()),
     ));
     let leaders = law.delta().iter().filter(|&&d| d > 0.0).count();
     out.push(condition(
@@ -132,9 +141,18 @@ pub fn check(law: &FormationLaw, initial: &[Vector3<f64>], names: &[String]) -> 
             }
             let z = law.zones().get(i, j);
             let d = (initial[i] - p_j).norm();
-            let margin = z.mu - z.phi(d);
-            // The smallest margin; among equal margins (all pairs beyond d_c), the closest pair.
-            if worst.is_none_or(|w| margin < w.0 || (margin == w.0 && d < w.3)) {
+            // Phi(0) = mu exactly (A.7): coincident objects fail, whatever the rounding of f.
+            let margin = if d < crate::law::control::COINCIDENT {
+                0.0
+            } else {
+                z.mu - z.phi(d)
+            };
+            // The smallest margin (NaN counts as the worst); among equal margins (all pairs
+            // beyond d_c), the closest pair.
+            let worse = |w: &(f64, usize, usize, f64)| {
+                margin.is_nan() || margin < w.0 || (margin == w.0 && d < w.3)
+            };
+            if !worst.is_some_and(|w| w.0.is_nan()) && worst.is_none_or(|w| worse(&w)) {
                 worst = Some((margin, i, j, d));
             }
         }
@@ -242,6 +260,43 @@ mod tests {
         let failed: Vec<_> = r.failures().map(|c| c.name.as_str()).collect();
         assert_eq!(failed, vec!["gamma_p - theta_p > 0"]);
         assert!((r.conditions[5].margin + 0.3).abs() < 1e-12);
+    }
+
+    #[test]
+    fn coincident_start_fails_whatever_the_rounding() {
+        // d_r 0.5, mu 0.9: f(0) rounds to just below mu; the check must still fail.
+        let z = Zones {
+            d_r: 0.5,
+            d_c: 0.8,
+            mu: 0.9,
+            lambda: 1e-3,
+        };
+        let n = 2;
+        let l = FormationLaw::new(LawSpec {
+            graph: Graph::complete(n, 1.0).unwrap(),
+            knows_reference: vec![true, false],
+            offsets: vec![Vector3::zeros(); n],
+            shape: Shape::Constant,
+            reference: Reference::new(
+                [0.0; 3],
+                &[LegSpec {
+                    to: None,
+                    until: 1.0,
+                }],
+            )
+            .unwrap(),
+            zones: ZoneTable::uniform(n, z).unwrap(),
+            gains: Gains::PAPER,
+            obstacles: 0,
+        })
+        .unwrap();
+        let r = check(&l, &[Vector3::zeros(), Vector3::zeros()], &[]);
+        let mu = r
+            .conditions
+            .iter()
+            .find(|c| c.name.starts_with("mu"))
+            .unwrap();
+        assert!(!mu.holds, "{mu:?}");
     }
 
     #[test]

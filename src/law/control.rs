@@ -79,6 +79,12 @@ pub enum LawError {
         /// Obstacles the law was built for.
         obstacles: usize,
     },
+    /// A position or velocity in the snapshot is NaN or infinite.
+    #[error("object {object} of the snapshot has a position or velocity that is not finite")]
+    NotFinite {
+        /// The object (drones first, then obstacles).
+        object: usize,
+    },
     /// Zones that break 0 < d_r < d_c, 0 < lambda < mu.
     #[error("zones of {whom}: {problem}")]
     Zones {
@@ -407,6 +413,20 @@ impl FormationLaw {
                 drones: n,
                 obstacles: self.obstacles,
             });
+        }
+        let finite = |v: &Vector3<f64>| v.iter().all(|c| c.is_finite());
+        if let Some(object) = snap
+            .drones
+            .iter()
+            .position(|d| !finite(&d.p) || !finite(&d.v))
+            .or_else(|| {
+                snap.obstacles
+                    .iter()
+                    .position(|p| !finite(p))
+                    .map(|k| n + k)
+            })
+        {
+            return Err(LawError::NotFinite { object });
         }
         self.formation_errors(snap, ws);
         self.graph.consensus(&ws.e_p, &mut ws.l_p);

@@ -225,6 +225,14 @@ mod tests {
     }
 
     #[test]
+    fn branches_at_exactly_d_r_and_d_c() {
+        assert_eq!(Z.terms(Z.d_r), PairTerms { g: 0.0, dphi: 0.0 });
+        assert_eq!(Z.terms(Z.d_c), PairTerms { g: 1.0, dphi: 0.0 });
+        assert_eq!((Z.dphi(Z.d_r), Z.dphi(Z.d_c)), (0.0, 0.0));
+        assert_eq!((Z.g(Z.d_r), Z.g(Z.d_c)), (0.0, 1.0));
+    }
+
+    #[test]
     fn terms_agree_with_the_separate_functions() {
         for k in 0..=1000 {
             let d = k as f64 * 0.001;

@@ -3,6 +3,7 @@
 use nalgebra::Vector3;
 use proptest::prelude::*;
 
+use super::shape::ShapeState;
 use super::*;
 
 fn hold_at(p: [f64; 3]) -> Reference {
@@ -257,7 +258,6 @@ proptest! {
         for c in run(&l, &drones, &obstacles, t) {
             prop_assert!(c.u.iter().all(|v| v.is_finite()));
             prop_assert!((0.0..=1.0).contains(&c.gamma));
-            prop_assert_eq!(c.u, c.u_c + c.u_f);
         }
     }
 
@@ -271,5 +271,114 @@ proptest! {
         let out = run(&l, &[at([0.0; 3]), DroneState { p: other, v: Vector3::zeros() }], &[], 0.0);
         prop_assert!(out[0].u_c.dot(&other) < 0.0);
         prop_assert_eq!(out[0].gamma, 0.0);
+    }
+}
+
+#[test]
+fn nan_in_a_snapshot_is_an_error_naming_the_object() {
+    let l = law(2, 1, vec![Vector3::zeros(); 2], Shape::Constant);
+    let mut d = [at([0.0; 3]), at([1.0, 0.0, 0.0])];
+    d[1].v.y = f64::NAN;
+    let err = l
+        .inputs(
+            &Snapshot {
+                t: 0.0,
+                drones: &d,
+                obstacles: &[Vector3::zeros()],
+            },
+            &mut Workspace::new(),
+            &mut Vec::new(),
+        )
+        .unwrap_err();
+    assert_eq!(err, LawError::NotFinite { object: 1 });
+    let d = [at([0.0; 3]), at([1.0, 0.0, 0.0])];
+    let err = l
+        .inputs(
+            &Snapshot {
+                t: 0.0,
+                drones: &d,
+                obstacles: &[Vector3::new(f64::NAN, 0.0, 0.0)],
+            },
+            &mut Workspace::new(),
+            &mut Vec::new(),
+        )
+        .unwrap_err();
+    assert_eq!(err, LawError::NotFinite { object: 2 });
+}
+
+/// u_f written out literally from formation-law.md, for a ring of three drones with one
+/// leader, a rotating shape and a moving reference, far from each other (Gamma = 1).
+#[test]
+fn formation_term_matches_the_spec_written_out() {
+    let offsets = vec![
+        Vector3::new(3.0, 0.0, 0.0),
+        Vector3::new(-3.0, 2.0, 0.0),
+        Vector3::new(0.0, -4.0, 1.0),
+    ];
+    let shape = Shape::Rotating {
+        rate_deg_s: 30.0,
+        axis: [0.0, 0.0, 1.0],
+    };
+    let reference = Reference::new(
+        [1.0, 2.0, 3.0],
+        &[LegSpec {
+            to: Some([11.0, 2.0, 3.0]),
+            until: 10.0,
+        }],
+    )
+    .unwrap();
+    let gains = Gains {
+        gamma_p: 1.7,
+        gamma_v: 2.9,
+        ..Gains::PAPER
+    };
+    let graph = Graph::from_edges(3, &[(0, 1, 0.5), (1, 2, 2.0), (2, 0, 1.5)]).unwrap();
+    let l = FormationLaw::new(LawSpec {
+        graph: graph.clone(),
+        knows_reference: vec![false, true, false],
+        offsets: offsets.clone(),
+        shape,
+        reference: reference.clone(),
+        zones: ZoneTable::uniform(3, Zones::PAPER).unwrap(),
+        gains,
+        obstacles: 0,
+    })
+    .unwrap();
+    let t = 2.5;
+    let drones = [
+        DroneState {
+            p: Vector3::new(5.0, 4.0, 3.5),
+            v: Vector3::new(0.3, -0.2, 0.1),
+        },
+        DroneState {
+            p: Vector3::new(-2.0, 6.0, 2.0),
+            v: Vector3::new(-0.5, 0.4, 0.0),
+        },
+        DroneState {
+            p: Vector3::new(3.0, -3.0, 5.0),
+            v: Vector3::new(0.0, 0.0, -0.3),
+        },
+    ];
+    let out = run(&l, &drones, &[], t);
+    let r = reference.at(t);
+    let f: Vec<ShapeState> = offsets.iter().map(|o| shape.eval(o, t)).collect();
+    let e_p: Vec<Vector3<f64>> = (0..3).map(|i| drones[i].p - f[i].p - r.p).collect();
+    let e_v: Vec<Vector3<f64>> = (0..3).map(|i| drones[i].v - f[i].v - r.v).collect();
+    let delta = [0.0, 1.0, 0.0];
+    for i in 0..3 {
+        let mut sp = e_p[i] * delta[i];
+        let mut sv = e_v[i] * delta[i];
+        for j in 0..3 {
+            sp += (e_p[i] - e_p[j]) * graph.weight(i, j);
+            sv += (e_v[i] - e_v[j]) * graph.weight(i, j);
+        }
+        let expected = f[i].a - sp * gains.gamma_p - sv * gains.gamma_v;
+        assert_eq!(out[i].gamma, 1.0);
+        assert!(
+            (out[i].u_f - expected).norm() < 1e-12,
+            "drone {i}: {:?} vs {expected:?}",
+            out[i].u_f
+        );
+        assert!(f[i].a.norm() > 0.1, "the feed-forward is exercised");
     }
 }

@@ -140,9 +140,10 @@ impl<'a> Problems<'a> {
         self.list.is_empty()
     }
 
-    /// The problems in file order (stable for problems on one line).
+    /// The problems in file order (stable for problems on one line), each once.
     pub fn into_sorted(mut self) -> Vec<Problem> {
         self.list.sort_by_key(|p| (p.line, p.column));
+        self.list.dedup();
         self.list
     }
 }

@@ -5,7 +5,41 @@
 //! a [`super::Mission`] (and every check beyond types) happens in `super::validate`.
 
 use serde::Deserialize;
+use serde::de::{self, SeqAccess, Visitor};
 use toml::Spanned;
+
+/// Three numbers, exactly: `[x, y, z]`. (serde's `[f64; 3]` would silently drop a fourth.)
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Vec3(pub [f64; 3]);
+
+impl<'de> Deserialize<'de> for Vec3 {
+    fn deserialize<D: de::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = Vec3;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("an array of three numbers [x, y, z]")
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Vec3, A::Error> {
+                let mut out = [0.0; 3];
+                for (k, slot) in out.iter_mut().enumerate() {
+                    *slot = seq
+                        .next_element()?
+                        .ok_or_else(|| de::Error::invalid_length(k, &self))?;
+                }
+                let mut extra = 0;
+                while seq.next_element::<de::IgnoredAny>()?.is_some() {
+                    extra += 1;
+                }
+                if extra > 0 {
+                    return Err(de::Error::invalid_length(3 + extra, &self));
+                }
+                Ok(Vec3(out))
+            }
+        }
+        d.deserialize_seq(V)
+    }
+}
 
 /// The whole file.
 #[derive(Debug, Deserialize)]
@@ -116,7 +150,7 @@ pub struct FormationTable {
     /// rotating: degrees per second.
     pub rate_deg_s: Option<Spanned<f64>>,
     /// rotating: axis (default +z).
-    pub axis: Option<Spanned<[f64; 3]>>,
+    pub axis: Option<Spanned<Vec3>>,
     /// scaling: relative amplitude.
     pub amplitude: Option<Spanned<f64>>,
     /// scaling: period, s.
@@ -152,7 +186,7 @@ pub struct LawPhaseTable {
     /// Control ticks per second (default 100).
     pub rate_hz: Option<Spanned<f64>>,
     /// r(0), m.
-    pub start: Spanned<[f64; 3]>,
+    pub start: Spanned<Vec3>,
     /// The reference's legs, in order.
     pub legs: Spanned<Vec<Spanned<LegTable>>>,
 }
@@ -162,7 +196,7 @@ pub struct LawPhaseTable {
 #[serde(deny_unknown_fields)]
 pub struct LegTable {
     /// End point; absent for a hold.
-    pub to: Option<[f64; 3]>,
+    pub to: Option<Vec3>,
     /// Law-phase time at which the leg ends, s.
     pub until: f64,
 }
@@ -184,9 +218,9 @@ pub struct DroneTable {
     /// Link URI: radio://, sim:// or udp://.
     pub uri: Spanned<String>,
     /// Where it stands before take-off, m.
-    pub initial_position: Spanned<[f64; 3]>,
+    pub initial_position: Spanned<Vec3>,
     /// Its nominal offset in the formation, m.
-    pub offset: Spanned<[f64; 3]>,
+    pub offset: Spanned<Vec3>,
     /// delta_i: whether it knows r(t) (default false).
     #[serde(default)]
     pub knows_reference: bool,
@@ -212,9 +246,9 @@ pub struct ObstacleTable {
     /// drone: link URI.
     pub uri: Option<Spanned<String>>,
     /// drone: where it stands before take-off, m.
-    pub initial_position: Option<Spanned<[f64; 3]>>,
+    pub initial_position: Option<Spanned<Vec3>>,
     /// drone: whether cfbridge takes it off and hovers it (default true) or only tracks it.
     pub fly: Option<bool>,
     /// fixed: where it is, m.
-    pub position: Option<Spanned<[f64; 3]>>,
+    pub position: Option<Spanned<Vec3>>,
 }

@@ -181,6 +181,24 @@ impl Mission {
             .collect()
     }
 
+    /// Where every object is when the law phase starts: flown Crazyflies risen by the take-off
+    /// height, fixed and tracked-only obstacles where they are (drones first, then obstacles).
+    pub fn law_start_positions(&self) -> Vec<Vector3<f64>> {
+        let up = Vector3::new(0.0, 0.0, self.takeoff.height);
+        self.drones
+            .iter()
+            .map(|d| d.initial_position + up)
+            .chain(self.obstacles.iter().map(|o| match &o.kind {
+                ObstacleKind::Drone {
+                    initial_position,
+                    fly: true,
+                    ..
+                } => initial_position + up,
+                _ => o.initial_position(),
+            }))
+            .collect()
+    }
+
     /// Every Crazyflie of the mission, agents first, then obstacle drones, each with its
     /// index in the law's object order.
     pub fn crazyflies(&self) -> Vec<Crazyflie> {

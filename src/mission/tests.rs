@@ -157,7 +157,11 @@ fn lambda_not_below_mu() {
 fn per_drone_zones_are_checked_where_they_are_set() {
     let p = problems_with("name = \"cf2\"", "name = \"cf2\"\nd_c = 0.3");
     assert_eq!(p.len(), 1, "{p:?}");
-    assert_eq!(p[0].key, "drone[1].d_r");
+    assert_eq!(
+        p[0].key, "drone[1].d_c",
+        "the key the drone wrote is blamed"
+    );
+    assert_eq!(p[0].line, line_of(PAPER, "name = \"cf2\"") + 1);
     assert!(p[0].message.contains("smaller than d_c"));
 }
 
@@ -263,7 +267,11 @@ fn pair_overrides() {
         1,
     );
     let p = load(&text).unwrap_err().problems();
-    assert_eq!(p.len(), 2, "both directions of the pair fail: {p:?}");
+    assert_eq!(
+        p.len(),
+        1,
+        "both directions fail alike: reported once: {p:?}"
+    );
     assert_eq!(p[0].key, "law.pair[0].lambda");
 }
 
@@ -335,6 +343,76 @@ fn several_problems_are_all_reported_in_file_order() {
     let p = load(&text).unwrap_err().problems();
     assert_eq!(p.len(), 3, "{p:#?}");
     assert!(p.windows(2).all(|w| w[0].line <= w[1].line));
+}
+
+#[test]
+fn vectors_need_exactly_three_numbers() {
+    let p = problems_with(
+        "offset = [0.4, 0.45, 0.0]",
+        "offset = [0.4, 0.45, 0.0, 1.0]",
+    );
+    assert_one(
+        &p,
+        "drone[0].offset",
+        line_of(PAPER, "offset = [0.4, 0.45, 0.0]"),
+        "three numbers",
+    );
+    let p = problems_with("offset = [0.4, 0.45, 0.0]", "offset = [0.4, 0.45]");
+    assert_one(
+        &p,
+        "drone[0].offset",
+        line_of(PAPER, "offset = [0.4, 0.45, 0.0]"),
+        "three numbers",
+    );
+}
+
+#[test]
+fn absurd_sizes_are_refused() {
+    let p = problems_with(
+        "kind = \"complete\"\nweight = 1.0",
+        "kind = \"complete\"\nweight = 1e308",
+    );
+    assert_one(
+        &p,
+        "graph.weight",
+        line_of(PAPER, "kind = \"complete\"") + 1,
+        "out of range",
+    );
+    let p = problems_with("d_c = 0.7 ", "d_c = 1.7e308 ");
+    assert!(
+        p.iter()
+            .any(|x| x.key == "law.d_c" && x.message.contains("out of range")),
+        "{p:?}"
+    );
+    let p = problems_with("to = [1.5, 0.0, 1.0]", "to = [1e4, 0.0, 1.0]");
+    assert_one(
+        &p,
+        "phases.law.legs[1]",
+        line_of(PAPER, "to = [1.5, 0.0, 1.0]"),
+        "m/s",
+    );
+}
+
+#[test]
+fn the_check_uses_positions_after_take_off() {
+    // A fixed obstacle where cf1 will be after take-off: the start is not collision-free.
+    let text = PAPER.replacen(
+        "kind = \"drone\"\nuri = \"radio://0/80/2M/E7E7E7E705\"\ninitial_position = [0.2, 0.2, 0.0]",
+        "kind = \"fixed\"\nposition = [-2.0, -0.4, 1.0]",
+        1,
+    );
+    let m = load(&text).unwrap();
+    let start = m.law_start_positions();
+    assert_eq!(start[0], Vector3::new(-2.0, -0.4, 1.0));
+    assert_eq!(start[4], Vector3::new(-2.0, -0.4, 1.0));
+    let r = crate::theorem::check(&m.law, &start, &m.object_names());
+    assert!(!r.ok());
+    let paper = load(PAPER).unwrap();
+    assert_eq!(
+        paper.law_start_positions()[4],
+        Vector3::new(0.2, 0.2, 1.0),
+        "the flown obstacle rises"
+    );
 }
 
 #[test]

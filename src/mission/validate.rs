@@ -9,7 +9,9 @@ use nalgebra::Vector3;
 use toml::Spanned;
 
 use super::error::Problems;
-use super::file::{DroneTable, FormationTable, LegTable, MissionFile, ObstacleTable, PairTable};
+use super::file::{
+    DroneTable, FormationTable, LegTable, MissionFile, ObstacleTable, PairTable, Vec3,
+};
 use super::{Drone, GraphKind, Land, Mission, MissionError, Obstacle, ObstacleKind, Takeoff};
 use crate::law::{
     FormationLaw, Gains, Graph, LawSpec, LegSpec, Reference, ReferenceError, Shape, ZoneTable,
@@ -19,6 +21,15 @@ use crate::uri::LinkUri;
 
 /// Default law rate, Hz.
 pub const DEFAULT_RATE_HZ: f64 = 100.0;
+
+/// Largest coordinate a mission may use, m: an indoor (or field) swarm, not a typo.
+pub const MAX_COORDINATE: f64 = 10_000.0;
+/// Largest gain, weight or potential constant: beyond, the numbers mean a slip.
+pub const MAX_GAIN: f64 = 1e4;
+/// Largest zone radius, m.
+pub const MAX_RADIUS: f64 = 100.0;
+/// Fastest reference leg, m/s.
+pub const MAX_REFERENCE_SPEED: f64 = 50.0;
 
 pub(super) fn parse(text: &str, path: &Path) -> Result<Mission, MissionError> {
     let file = path.display().to_string();
@@ -78,31 +89,49 @@ fn span<T>(s: &Spanned<T>) -> Option<Range<usize>> {
     Some(s.span())
 }
 
-/// A finite number, else a problem at its place.
+/// A finite number of plausible size (|x| <= MAX_GAIN), else a problem at its place.
 fn finite(p: &mut Problems, v: &Spanned<f64>, key: &str) -> f64 {
     let x = *v.get_ref();
     if !x.is_finite() {
         p.at(span(v), key, format!("must be a finite number, got {x}"));
+    } else if x.abs() > MAX_GAIN {
+        p.at(
+            span(v),
+            key,
+            format!("{x} is out of range (at most {MAX_GAIN} in size)"),
+        );
     }
     x
 }
 
-/// A positive finite number, else a problem at its place.
+/// A positive finite number of plausible size, else a problem at its place.
 fn positive(p: &mut Problems, v: &Spanned<f64>, key: &str) -> f64 {
     let x = *v.get_ref();
     if !(x.is_finite() && x > 0.0) {
         p.at(span(v), key, format!("must be a positive number, got {x}"));
+    } else if x > MAX_GAIN {
+        p.at(
+            span(v),
+            key,
+            format!("{x} is out of range (at most {MAX_GAIN})"),
+        );
     }
     x
 }
 
-fn finite3(p: &mut Problems, v: &Spanned<[f64; 3]>, key: &str) -> Vector3<f64> {
-    let x = *v.get_ref();
+fn finite3(p: &mut Problems, v: &Spanned<Vec3>, key: &str) -> Vector3<f64> {
+    let x = v.get_ref().0;
     if !x.iter().all(|c| c.is_finite()) {
         p.at(
             span(v),
             key,
             format!("must be three finite numbers, got {x:?}"),
+        );
+    } else if x.iter().any(|c| c.abs() > MAX_COORDINATE) {
+        p.at(
+            span(v),
+            key,
+            format!("{x:?} is more than {MAX_COORDINATE} m from the origin on an axis"),
         );
     }
     Vector3::from(x)
@@ -159,13 +188,37 @@ fn check_zones(
     inherited_from: &str,
 ) {
     for (field, message) in zones.problems() {
-        match keys.get(field) {
-            Some(s) => p.at(span(s), format!("{prefix}.{field}"), message),
+        // Blame the key this table wrote: d_r >= d_c written as a small d_c is d_c's fault.
+        let partner = match field {
+            "d_r" => Some("d_c"),
+            "lambda" => Some("mu"),
+            _ => None,
+        };
+        let blamed = match (
+            keys.get(field),
+            partner.and_then(|f| keys.get(f).map(|s| (f, s))),
+        ) {
+            (Some(s), _) => Some((field, s)),
+            (None, Some((f, s))) => Some((f, s)),
+            (None, None) => None,
+        };
+        match blamed {
+            Some((f, s)) => p.at(span(s), format!("{prefix}.{f}"), message),
             None => p.at(
                 table.clone(),
                 format!("{prefix}.{field}"),
                 format!("{message} ({field} taken from {inherited_from})"),
             ),
+        }
+    }
+    for (field, v) in [("d_r", zones.d_r), ("d_c", zones.d_c)] {
+        if v > MAX_RADIUS {
+            let at = keys.get(field).map(span).unwrap_or(table.clone());
+            p.at(
+                at,
+                format!("{prefix}.{field}"),
+                format!("{v} m is out of range (at most {MAX_RADIUS} m)"),
+            );
         }
     }
 }
@@ -714,7 +767,7 @@ fn formation(p: &mut Problems, f: Option<&Spanned<FormationTable>>) -> Option<Sh
             forbid(p, f.period_s.is_some(), "period_s", "rotating");
             Shape::Rotating {
                 rate_deg_s: need(p, &f.rate_deg_s, "rate_deg_s"),
-                axis: f.axis.as_ref().map_or([0.0, 0.0, 1.0], |a| *a.get_ref()),
+                axis: f.axis.as_ref().map_or([0.0, 0.0, 1.0], |a| a.get_ref().0),
             }
         }
         "scaling" => {
@@ -756,12 +809,27 @@ fn reference(
         .get_ref()
         .iter()
         .map(|l| LegSpec {
-            to: l.get_ref().to,
+            to: l.get_ref().to.map(|v| v.0),
             until: l.get_ref().until,
         })
         .collect();
     match Reference::new(start.into(), &specs) {
-        Ok(r) => Some(r),
+        Ok(r) => {
+            for (k, (_, _, v)) in r.legs().enumerate() {
+                if v.norm() > MAX_REFERENCE_SPEED {
+                    p.at(
+                        legs.get_ref().get(k).map(|l| l.span()),
+                        format!("phases.law.legs[{k}]"),
+                        format!(
+                            "moves at {:.3} m/s, faster than {MAX_REFERENCE_SPEED} m/s",
+                            v.norm()
+                        ),
+                    );
+                    return None;
+                }
+            }
+            Some(r)
+        }
         Err(e) => {
             let (at, key) = match &e {
                 ReferenceError::NoLegs => (span(legs), "phases.law.legs".to_string()),

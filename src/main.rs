@@ -12,10 +12,9 @@ use cfbridge::bench;
 use cfbridge::check::CheckOutcome;
 use cfbridge::mission::Mission;
 use cfbridge::sim_server::{self, SimServerOptions};
-use cfbridge::station::flight::{FlightOptions, FlightSummary, fly};
+use cfbridge::station::flight::{FlightOptions, FlightSummary, Operator, fly};
 use cfbridge::station::output::OutputMode;
 use cfbridge::station::transport::Transport;
-use cfbridge::uri::{LinkUri, RadioAddress};
 use std::sync::Arc;
 
 /// Ground station for swarms of Crazyflies flying a collision-free formation.
@@ -138,6 +137,22 @@ impl FlightArgs {
     }
 }
 
+/// Ctrl-C once: land everyone; twice: emergency stop.
+fn operator_from_ctrl_c() -> tokio::sync::watch::Receiver<Operator> {
+    let (tx, rx) = tokio::sync::watch::channel(Operator::Fly);
+    tokio::spawn(async move {
+        if tokio::signal::ctrl_c().await.is_ok() {
+            eprintln!("Ctrl-C: landing every drone (Ctrl-C again: emergency stop)");
+            let _ = tx.send(Operator::Land);
+            if tokio::signal::ctrl_c().await.is_ok() {
+                eprintln!("Ctrl-C: EMERGENCY STOP");
+                let _ = tx.send(Operator::EmergencyStop);
+            }
+        }
+    });
+    rx
+}
+
 fn print_summary(s: &FlightSummary, json: bool) -> Result<()> {
     if json {
         println!("{}", serde_json::to_string_pretty(s)?);
@@ -252,7 +267,11 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 .enable_all()
                 .build()
                 .context("cannot start the async runtime")?;
-            let summary = runtime.block_on(fly(&mission, Arc::new(Transport::new(None)), &opts))?;
+            let summary = runtime.block_on(async {
+                let mut opts = opts;
+                opts.operator = Some(operator_from_ctrl_c());
+                fly(&mission, Arc::new(Transport::new(None)), &opts).await
+            })?;
             print_summary(&summary, flight.json)?;
             Ok(ExitCode::SUCCESS)
         }
@@ -278,17 +297,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
             .context("cannot start the async runtime")?;
             let wall = std::time::Instant::now();
             let summary = runtime.block_on(async {
-                let (world, placed) = sim_server::build_world(&mission, physics.into(), seed)?;
                 // Every Crazyflie now answers at its simulator address.
-                for (cf, addr) in &placed {
-                    let uri = LinkUri::Sim(RadioAddress {
-                        dongle: addr.radio,
-                        channel: addr.channel,
-                        rate: cfbridge::uri::DataRate::R2M,
-                        address: addr.address,
-                    });
-                    mission.set_uri(cf.object, uri);
-                }
+                let world = sim_server::simulate(&mut mission, physics.into(), seed)?;
+                let mut opts = opts;
+                opts.operator = Some(operator_from_ctrl_c());
                 anyhow::Ok(fly(&mission, Arc::new(Transport::new(Some(world))), &opts).await?)
             })?;
             print_summary(&summary, flight.json)?;

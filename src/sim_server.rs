@@ -10,6 +10,7 @@ use cfbridge_sim::link::{SimAddress, World, WorldConfig, WorldError};
 use cfbridge_sim::vehicle::{Model, VehicleConfig};
 
 use crate::mission::{Crazyflie, Mission};
+use crate::uri::{DataRate, LinkUri, RadioAddress};
 
 /// Why the server could not start.
 #[derive(Debug, thiserror::Error)]
@@ -100,6 +101,24 @@ pub fn build_world(
         placed.push((cf, addr));
     }
     Ok((world, placed))
+}
+
+/// Builds the world of `mission` (see [`build_world`]) and points every Crazyflie's URI at
+/// its virtual Crazyflie (`sim://`): what `cfbridge sim` flies.
+pub fn simulate(mission: &mut Mission, model: Model, seed: u64) -> Result<World, SimServerError> {
+    let (world, placed) = build_world(mission, model, seed)?;
+    for (cf, addr) in &placed {
+        mission.set_uri(
+            cf.object,
+            LinkUri::Sim(RadioAddress {
+                dongle: addr.radio,
+                channel: addr.channel,
+                rate: DataRate::R2M,
+                address: addr.address,
+            }),
+        );
+    }
+    Ok(world)
 }
 
 /// Starts the virtual Crazyflies of `mission` and their UDP endpoints (inside a tokio

@@ -383,7 +383,28 @@ impl FormationLaw {
         ws: &mut Workspace,
         out: &mut Vec<Command>,
     ) -> Result<(), LawError> {
-        self.run(snap, ws, out, true)
+        self.run(snap, &[], ws, out, true)
+    }
+
+    /// The same with some drones out of the formation (`active[i]` false: landed early, link
+    /// lost): they leave the consensus sums, and stay in everyone's collision terms as objects
+    /// at their positions in `snap`. An empty `active` means every drone is in. The inputs of
+    /// inactive drones are computed but mean nothing.
+    pub fn inputs_active(
+        &self,
+        snap: &Snapshot<'_>,
+        active: &[bool],
+        ws: &mut Workspace,
+        out: &mut Vec<Command>,
+    ) -> Result<(), LawError> {
+        if !active.is_empty() && active.len() != self.graph.len() {
+            return Err(LawError::Length {
+                what: "active",
+                got: active.len(),
+                drones: self.graph.len(),
+            });
+        }
+        self.run(snap, active, ws, out, true)
     }
 
     /// The same inputs by the literal double sum of the law over every pair (Phi' and g of every
@@ -395,12 +416,13 @@ impl FormationLaw {
         ws: &mut Workspace,
         out: &mut Vec<Command>,
     ) -> Result<(), LawError> {
-        self.run(snap, ws, out, false)
+        self.run(snap, &[], ws, out, false)
     }
 
     fn run(
         &self,
         snap: &Snapshot<'_>,
+        active: &[bool],
         ws: &mut Workspace,
         out: &mut Vec<Command>,
         use_grid: bool,
@@ -429,8 +451,8 @@ impl FormationLaw {
             return Err(LawError::NotFinite { object });
         }
         self.formation_errors(snap, ws);
-        self.graph.consensus(&ws.e_p, &mut ws.l_p);
-        self.graph.consensus(&ws.e_v, &mut ws.l_v);
+        self.graph.consensus_active(&ws.e_p, active, &mut ws.l_p);
+        self.graph.consensus_active(&ws.e_v, active, &mut ws.l_v);
 
         ws.positions.clear();
         ws.positions.extend(snap.drones.iter().map(|d| d.p));

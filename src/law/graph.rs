@@ -220,6 +220,40 @@ impl Graph {
         self.n > 0 && self.components().len() == 1
     }
 
+    /// The same over the drones with `active[j]` true only (an empty `active`: all).
+    pub fn consensus_active(
+        &self,
+        x: &[Vector3<f64>],
+        active: &[bool],
+        out: &mut Vec<Vector3<f64>>,
+    ) {
+        if active.is_empty() || active.iter().all(|&a| a) {
+            return self.consensus(x, out);
+        }
+        out.clear();
+        match &self.adj {
+            Adjacency::Complete { weight } => {
+                let (mut total, mut count) = (Vector3::zeros(), 0.0);
+                for (xi, _) in x.iter().zip(active).filter(|(_, a)| **a) {
+                    total += xi;
+                    count += 1.0;
+                }
+                out.extend(x.iter().map(|xi| (xi * count - total) * *weight));
+            }
+            Adjacency::Sparse { offsets, nbrs } => {
+                out.extend((0..self.n).map(|i| {
+                    let xi = x[i];
+                    nbrs[offsets[i]..offsets[i + 1]]
+                        .iter()
+                        .filter(|(j, _)| active[*j as usize])
+                        .fold(Vector3::zeros(), |acc, &(j, w)| {
+                            acc + (xi - x[j as usize]) * w
+                        })
+                }));
+            }
+        }
+    }
+
     /// Writes sum_j a_ij (x_i - x_j) for every drone i into `out` (cleared first).
     pub fn consensus(&self, x: &[Vector3<f64>], out: &mut Vec<Vector3<f64>>) {
         debug_assert_eq!(x.len(), self.n);
@@ -285,6 +319,29 @@ mod tests {
             Graph::from_edges(3, &[(0, 1, 1.0), (1, 0, 1.0)]),
             Err(GraphError::Duplicate { .. })
         ));
+    }
+
+    #[test]
+    fn inactive_drones_leave_the_sums() {
+        let x = vec![
+            Vector3::new(1.0, 0.0, 0.0),
+            Vector3::new(5.0, 0.0, 0.0),
+            Vector3::new(-2.0, 0.0, 0.0),
+        ];
+        let active = [true, false, true];
+        for g in [
+            Graph::complete(3, 2.0).unwrap(),
+            Graph::from_edges(3, &[(0, 1, 2.0), (1, 2, 2.0), (0, 2, 2.0)]).unwrap(),
+        ] {
+            let mut out = Vec::new();
+            g.consensus_active(&x, &active, &mut out);
+            assert_eq!(
+                out[0],
+                Vector3::new(6.0, 0.0, 0.0),
+                "only drone 2 counts: 2 (1 - -2)"
+            );
+            assert_eq!(out[2], Vector3::new(-6.0, 0.0, 0.0));
+        }
     }
 
     proptest! {

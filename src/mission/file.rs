@@ -57,6 +57,9 @@ pub struct MissionFile {
     pub formation: Option<Spanned<FormationTable>>,
     /// `[phases]`: take-off, law phase, landing.
     pub phases: PhasesTable,
+    /// `[safety]`: what to do when something goes wrong.
+    #[serde(default)]
+    pub safety: Option<Spanned<SafetyTable>>,
     /// `[[drone]]`: the agents, in order.
     #[serde(default)]
     pub drone: Vec<Spanned<DroneTable>>,
@@ -155,6 +158,25 @@ pub struct FormationTable {
     pub amplitude: Option<Spanned<f64>>,
     /// scaling: period, s.
     pub period_s: Option<Spanned<f64>>,
+}
+
+/// `[safety]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SafetyTable {
+    /// Lowest corner of the allowed box, m.
+    pub geofence_min: Option<Spanned<Vec3>>,
+    /// Highest corner of the allowed box, m.
+    pub geofence_max: Option<Spanned<Vec3>>,
+    /// "land-drone" or "land-all".
+    pub on_breach: Option<Spanned<String>>,
+    /// Oldest position sample the law may use, s.
+    pub max_sample_age: Option<Spanned<f64>>,
+    /// "obstacle" (the others go on, its last position an obstacle) or "land-all".
+    pub on_link_lost: Option<Spanned<String>>,
+    /// Send the supervisor's emergency-stop watchdog keepalive (the drones stop themselves
+    /// when the ground station goes silent for a second).
+    pub estop_keepalive: Option<bool>,
 }
 
 /// `[phases]`.

@@ -120,6 +120,51 @@ pub struct Land {
     pub duration: f64,
 }
 
+/// What to do when a drone leaves the geofence.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BreachAction {
+    /// That drone lands; the others go on.
+    LandDrone,
+    /// Everyone lands.
+    LandAll,
+}
+
+/// What to do when a drone's link is lost.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LinkLostAction {
+    /// The others go on, with its last position as an obstacle.
+    Obstacle,
+    /// Everyone lands.
+    LandAll,
+}
+
+/// The safety rules.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Safety {
+    /// The allowed box (lowest, highest corner), if any.
+    pub geofence: Option<(Vector3<f64>, Vector3<f64>)>,
+    /// Geofence breach.
+    pub on_breach: BreachAction,
+    /// Oldest sample the law uses, s; an older one makes that drone hold and land.
+    pub max_sample_age: f64,
+    /// Link loss.
+    pub on_link_lost: LinkLostAction,
+    /// Emergency-stop watchdog keepalive.
+    pub estop_keepalive: bool,
+}
+
+impl Default for Safety {
+    fn default() -> Self {
+        Safety {
+            geofence: None,
+            on_breach: BreachAction::LandDrone,
+            max_sample_age: 0.25,
+            on_link_lost: LinkLostAction::Obstacle,
+            estop_keepalive: false,
+        }
+    }
+}
+
 /// A validated mission.
 #[derive(Debug, Clone)]
 pub struct Mission {
@@ -145,6 +190,8 @@ pub struct Mission {
     pub takeoff: Takeoff,
     /// Landing.
     pub land: Land,
+    /// Safety rules.
+    pub safety: Safety,
 }
 
 impl Mission {

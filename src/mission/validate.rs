@@ -12,7 +12,10 @@ use super::error::Problems;
 use super::file::{
     DroneTable, FormationTable, LegTable, MissionFile, ObstacleTable, PairTable, Vec3,
 };
-use super::{Drone, GraphKind, Land, Mission, MissionError, Obstacle, ObstacleKind, Takeoff};
+use super::{
+    BreachAction, Drone, GraphKind, Land, LinkLostAction, Mission, MissionError, Obstacle,
+    ObstacleKind, Safety, Takeoff,
+};
 use crate::law::{
     FormationLaw, Gains, Graph, LawSpec, LegSpec, Reference, ReferenceError, Shape, ZoneTable,
     Zones,
@@ -510,6 +513,8 @@ fn build(raw: MissionFile, text: &str, path: &Path, p: &mut Problems) -> Option<
     let start = finite3(p, &lp.start, "phases.law.start");
     let reference = reference(p, start, &lp.legs);
 
+    let safety = safety(p, raw.safety.as_ref());
+
     let name = match raw.mission.as_ref().and_then(|m| m.name.as_ref()) {
         Some(s) if valid_name(s.get_ref()) => s.get_ref().clone(),
         Some(s) => {
@@ -566,7 +571,63 @@ fn build(raw: MissionFile, text: &str, path: &Path, p: &mut Problems) -> Option<
         rate_hz,
         takeoff,
         land,
+        safety,
     })
+}
+
+fn safety(p: &mut Problems, t: Option<&Spanned<super::file::SafetyTable>>) -> Safety {
+    let mut out = Safety::default();
+    let Some(st) = t else { return out };
+    let s = st.get_ref();
+    match (&s.geofence_min, &s.geofence_max) {
+        (Some(lo), Some(hi)) => {
+            let (a, b) = (
+                finite3(p, lo, "safety.geofence_min"),
+                finite3(p, hi, "safety.geofence_max"),
+            );
+            if (0..3).any(|k| a[k] >= b[k]) {
+                p.at(
+                    span(hi),
+                    "safety.geofence_max",
+                    "must be above geofence_min on every axis",
+                );
+            }
+            out.geofence = Some((a, b));
+        }
+        (None, None) => {}
+        (Some(one), None) | (None, Some(one)) => p.at(
+            span(one),
+            "safety.geofence",
+            "give both geofence_min and geofence_max",
+        ),
+    }
+    if let Some(a) = &s.on_breach {
+        match a.get_ref().as_str() {
+            "land-drone" => out.on_breach = BreachAction::LandDrone,
+            "land-all" => out.on_breach = BreachAction::LandAll,
+            other => p.at(
+                span(a),
+                "safety.on_breach",
+                format!("unknown action \"{other}\": expected \"land-drone\" or \"land-all\""),
+            ),
+        }
+    }
+    if let Some(a) = &s.on_link_lost {
+        match a.get_ref().as_str() {
+            "obstacle" => out.on_link_lost = LinkLostAction::Obstacle,
+            "land-all" => out.on_link_lost = LinkLostAction::LandAll,
+            other => p.at(
+                span(a),
+                "safety.on_link_lost",
+                format!("unknown action \"{other}\": expected \"obstacle\" or \"land-all\""),
+            ),
+        }
+    }
+    if let Some(v) = &s.max_sample_age {
+        out.max_sample_age = positive(p, v, "safety.max_sample_age");
+    }
+    out.estop_keepalive = s.estop_keepalive.unwrap_or(false);
+    out
 }
 
 type ClaimUri<'a> =

@@ -20,7 +20,7 @@ use super::position::{OnboardEstimate, PositionError, PositionSource, Sample};
 use super::toc_cache::DiskTocCache;
 use super::transport::{Transport, TransportError};
 use crate::law::{Command, DroneState, LawError, Snapshot, Workspace};
-use crate::mission::{Crazyflie as MissionCrazyflie, Mission};
+use crate::mission::{BreachAction, Crazyflie as MissionCrazyflie, LinkLostAction, Mission};
 
 /// How to fly.
 #[derive(Debug, Clone)]
@@ -47,6 +47,10 @@ pub struct FlightOptions {
     /// that the onboard controller's integral corrects a thrust bias the law alone would
     /// leave (its common mode is soft).
     pub reference_tau: (f64, f64),
+    /// Operator commands (Ctrl-C), if any.
+    pub operator: Option<tokio::sync::watch::Receiver<Operator>>,
+    /// Where the flight is reported, if anywhere.
+    pub progress: Option<tokio::sync::watch::Sender<Progress>>,
     /// Velocity mode: acceleration per m/s of velocity error of the onboard velocity loop
     /// (the firmware PID's, about 4 /s); the setpoint is v + u / gain.
     pub velocity_gain: f64,
@@ -65,6 +69,8 @@ impl Default for FlightOptions {
             limits: AccelLimits::default(),
             velocity_gain: 4.0,
             reference_tau: (0.1, 2.0),
+            operator: None,
+            progress: None,
         }
     }
 }
@@ -395,6 +401,203 @@ fn link_err(f: &Flyer) -> impl Fn(crazyflie_lib::Error) -> FlightError + '_ {
     }
 }
 
+/// What the operator asks for (Ctrl-C once: land; twice: emergency stop).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Operator {
+    /// Fly the mission.
+    #[default]
+    Fly,
+    /// Land everyone now.
+    Land,
+    /// Emergency stop: motors off everywhere.
+    EmergencyStop,
+}
+
+/// Where the flight is, for a status line or a test.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Progress {
+    /// The phase.
+    pub phase: Phase,
+    /// Law-phase time, s.
+    pub law_time: f64,
+}
+
+/// Phases of a flight.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Phase {
+    /// Connecting and checking.
+    #[default]
+    Preflight,
+    /// Taking off.
+    Takeoff,
+    /// The law phase.
+    Law,
+    /// Landing.
+    Landing,
+    /// Landed.
+    Done,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Status {
+    /// In the formation.
+    Flying,
+    /// Left it and landing; when the land command was last sent.
+    Landing(Option<Instant>),
+    /// Its link is gone: its last position is an obstacle.
+    Lost,
+}
+
+struct KeepAlive(tokio::task::JoinHandle<()>);
+
+impl Drop for KeepAlive {
+    fn drop(&mut self) {
+        self.0.abort();
+    }
+}
+
+fn operator(opts: &FlightOptions) -> Operator {
+    opts.operator
+        .as_ref()
+        .map_or(Operator::Fly, |o| *o.borrow())
+}
+
+fn report(opts: &FlightOptions, phase: Phase, law_time: f64) {
+    if let Some(p) = &opts.progress {
+        let _ = p.send(Progress { phase, law_time });
+    }
+}
+
+/// Sleeps `d`, or less if the operator asks for something more urgent than `current`.
+async fn wait_or_operator(opts: &FlightOptions, d: Duration, current: Operator) -> Operator {
+    let Some(rx) = &opts.operator else {
+        sleep(d).await;
+        return current;
+    };
+    let mut rx = rx.clone();
+    let deadline = Instant::now() + d;
+    let urgency = |o: Operator| match o {
+        Operator::Fly => 0,
+        Operator::Land => 1,
+        Operator::EmergencyStop => 2,
+    };
+    loop {
+        let now = *rx.borrow();
+        if urgency(now) > urgency(current) {
+            return now;
+        }
+        tokio::select! {
+            _ = tokio::time::sleep_until(deadline) => return current,
+            changed = rx.changed() => if changed.is_err() {
+                // Nobody can ask any more: just wait.
+                tokio::time::sleep_until(deadline).await;
+                return current;
+            },
+        }
+    }
+}
+
+/// Hands the drone back to the high-level commander and lands it where it is.
+async fn land(f: &Flyer, mission: &Mission) -> Result<(), crazyflie_lib::Error> {
+    if f.spec.agent {
+        f.cf.commander.notify_setpoint_stop(0).await?;
+    }
+    f.cf.high_level_commander
+        .land(
+            f.spec.initial_position.z as f32,
+            None,
+            mission.land.duration as f32,
+            None,
+        )
+        .await
+}
+
+/// One setpoint in the output mode.
+async fn send(
+    f: &Flyer,
+    opts: &FlightOptions,
+    u: &Vector3<f64>,
+    state: &DroneState,
+    reference: Option<ReferenceState>,
+    first: bool,
+) -> Result<(), crazyflie_lib::Error> {
+    match opts.output {
+        OutputMode::FullState => {
+            let r = reference.unwrap_or(ReferenceState {
+                p: state.p,
+                v: state.v,
+            });
+            f.cf.commander
+                .setpoint_full_state(
+                    [r.p.x as f32, r.p.y as f32, r.p.z as f32],
+                    [r.v.x as f32, r.v.y as f32, r.v.z as f32],
+                    [u.x as f32, u.y as f32, u.z as f32],
+                    [0.0, 0.0, 0.0, 1.0],
+                    [0.0; 3],
+                )
+                .await
+        }
+        OutputMode::Velocity => {
+            let v = state.v + u / opts.velocity_gain;
+            f.cf.commander
+                .setpoint_velocity_world(v.x as f32, v.y as f32, v.z as f32, 0.0)
+                .await
+        }
+        OutputMode::Attitude => {
+            let (roll, pitch, thrust) = output::attitude(u, 0.0, opts.thrust.mass);
+            if first {
+                // The RPYT thrust lock opens with a zero-thrust packet.
+                f.cf.commander.setpoint_rpyt(0.0, 0.0, 0.0, 0).await?;
+            }
+            f.cf.commander
+                .setpoint_rpyt(roll as f32, pitch as f32, 0.0, opts.thrust.pwm(thrust))
+                .await
+        }
+    }
+}
+
+/// Updates the summary's distances and formation errors from one tick's states.
+#[allow(clippy::too_many_arguments)]
+fn metrics(
+    summary: &mut FlightSummary,
+    law: &crate::law::FormationLaw,
+    states: &[DroneState],
+    obstacles: &[Vector3<f64>],
+    active: &[bool],
+    names: &[String],
+    t: f64,
+    first_move: Option<f64>,
+) {
+    let n = states.len();
+    for i in 0..n {
+        for j in i + 1..n {
+            let d = (states[i].p - states[j].p).norm();
+            if d < summary.min_pair_distance_m {
+                summary.min_pair_distance_m = d;
+                summary.min_pair = (names[i].clone(), names[j].clone(), t);
+            }
+        }
+        for o in obstacles {
+            summary.min_obstacle_distance_m = summary
+                .min_obstacle_distance_m
+                .min((states[i].p - o).norm());
+        }
+    }
+    let worst = (0..n)
+        .filter(|&i| active[i])
+        .map(|i| (states[i].p - law.spot(i, t)).norm())
+        .fold(0.0, f64::max);
+    if worst <= 0.05 && summary.formation_time_s.is_none() {
+        summary.formation_time_s = Some(t);
+    }
+    if let Some(t_move) = first_move
+        && t < t_move
+    {
+        summary.error_before_first_move_m = Some(worst);
+    }
+    summary.final_formation_error_m = worst;
+}
+
 /// Flies `mission` over `transport`.
 pub async fn fly(
     mission: &Mission,
@@ -448,6 +651,18 @@ async fn fly_connected(
     info!("pre-flight checks passed");
 
     // Take-off.
+    let keepalive = mission.safety.estop_keepalive.then(|| {
+        let cfs: Vec<Arc<Crazyflie>> = flyers.iter().map(|f| f.cf.clone()).collect();
+        KeepAlive(tokio::spawn(async move {
+            loop {
+                for cf in &cfs {
+                    let _ = cf.supervisor.send_emergency_stop_watchdog().await;
+                }
+                sleep(Duration::from_millis(250)).await;
+            }
+        }))
+    });
+    report(opts, Phase::Takeoff, 0.0);
     for f in flyers.iter().filter(|f| f.spec.flown) {
         let z = f.spec.initial_position.z + mission.takeoff.height;
         f.cf.high_level_commander
@@ -455,7 +670,12 @@ async fn fly_connected(
             .await
             .map_err(link_err(f))?;
     }
-    sleep(Duration::from_secs_f64(mission.takeoff.duration + 0.5)).await;
+    let mut order = wait_or_operator(
+        opts,
+        Duration::from_secs_f64(mission.takeoff.duration + 0.5),
+        Operator::Fly,
+    )
+    .await;
     info!("take-off done; law phase");
 
     // The law phase.
@@ -483,6 +703,8 @@ async fn fly_connected(
             _ => None,
         })
         .collect();
+    let safety = mission.safety;
+    let mut status = vec![Status::Flying; n];
     let mut states = vec![DroneState::default(); n];
     let mut last_u = vec![Vector3::zeros(); n];
     let mut refs: Vec<Option<ReferenceState>> = vec![None; n];
@@ -491,20 +713,44 @@ async fn fly_connected(
     let mut clock = tokio::time::interval(Duration::from_secs_f64(dt));
     clock.set_missed_tick_behavior(MissedTickBehavior::Burst);
     let latest = |k: usize| -> Option<Sample> { source.latest(k) };
-    for tick in 0..=ticks {
+    let mut tick = 0;
+    while order == Operator::Fly && tick <= ticks {
         clock.tick().await;
+        order = operator(opts);
         let t = tick as f64 * dt;
+        report(opts, Phase::Law, t);
         let now = Instant::now();
+        let mut land_all = None;
         for (i, s) in states.iter_mut().enumerate() {
-            if let Some(sample) = latest(i) {
-                // The sample is a few ms old: carry it to now under the last command.
-                let age = now.saturating_duration_since(sample.received).as_secs_f64();
-                let r = ReferenceState {
-                    p: sample.p,
-                    v: sample.v,
+            let Some(sample) = latest(i) else { continue };
+            let age = now.saturating_duration_since(sample.received).as_secs_f64();
+            // The sample is a few ms old: carry it to now under the last command.
+            let r = ReferenceState {
+                p: sample.p,
+                v: sample.v,
+            }
+            .ahead(&last_u[i], age.min(safety.max_sample_age));
+            *s = DroneState { p: r.p, v: r.v };
+            if status[i] != Status::Flying {
+                continue;
+            }
+            if age > safety.max_sample_age {
+                summary.safety_events.push(format!(
+                    "{:.2} s: {}: position sample {age:.2} s old: holding and landing",
+                    t, names[i]
+                ));
+                status[i] = Status::Landing(None);
+            } else if let Some((lo, hi)) = safety.geofence
+                && (0..3).any(|k| s.p[k] < lo[k] || s.p[k] > hi[k])
+            {
+                summary.safety_events.push(format!(
+                    "{:.2} s: {}: left the geofence at ({:.2}, {:.2}, {:.2})",
+                    t, names[i], s.p.x, s.p.y, s.p.z
+                ));
+                match safety.on_breach {
+                    BreachAction::LandDrone => status[i] = Status::Landing(None),
+                    BreachAction::LandAll => land_all = Some("geofence breach"),
                 }
-                .ahead(&last_u[i], age);
-                *s = DroneState { p: r.p, v: r.v };
             }
         }
         for (j, o) in obstacles.iter_mut().enumerate() {
@@ -514,123 +760,138 @@ async fn fly_connected(
                 *o = sample.p;
             }
         }
-        law.inputs(
+        let active: Vec<bool> = status.iter().map(|s| *s == Status::Flying).collect();
+        law.inputs_active(
             &Snapshot {
                 t,
                 drones: &states,
                 obstacles: &obstacles,
             },
+            &active,
             &mut ws,
             &mut cmds,
         )?;
-        // Metrics from the positioning system's samples.
-        for i in 0..n {
-            for j in i + 1..n {
-                let d = (states[i].p - states[j].p).norm();
-                if d < summary.min_pair_distance_m {
-                    summary.min_pair_distance_m = d;
-                    summary.min_pair = (names[i].clone(), names[j].clone(), t);
-                }
-            }
-            for o in &obstacles {
-                summary.min_obstacle_distance_m = summary
-                    .min_obstacle_distance_m
-                    .min((states[i].p - o).norm());
-            }
-        }
-        let worst = (0..n)
-            .map(|i| (states[i].p - law.spot(i, t)).norm())
-            .fold(0.0, f64::max);
-        if worst <= 0.05 && summary.formation_time_s.is_none() {
-            summary.formation_time_s = Some(t);
-        }
-        if let Some(t_move) = first_move
-            && t < t_move
-        {
-            summary.error_before_first_move_m = Some(worst);
-        }
-        summary.final_formation_error_m = worst;
-        // Setpoints.
+        metrics(
+            &mut summary,
+            law,
+            &states,
+            &obstacles,
+            &active,
+            &names,
+            t,
+            first_move,
+        );
+        // Setpoints to the drones in the formation; landing drones get their land repeated
+        // until it goes through (a lost radio packet is not acknowledged by crazyflie-lib).
         for (i, f) in agents.iter().enumerate() {
-            let (u, clipped) = opts.limits.apply(&cmds[i].u);
-            if clipped {
-                summary.saturated_commands += 1;
-            }
-            last_u[i] = u;
-            let sent = match opts.output {
-                OutputMode::FullState => {
-                    // A reference integrated from u, pulled towards the measured state so that
-                    // it cannot run away from a drone that lags (and filters the noise).
-                    let r = refs[i].get_or_insert(ReferenceState {
-                        p: states[i].p,
-                        v: states[i].v,
-                    });
-                    let (kh, kz) = (
-                        (dt / opts.reference_tau.0).min(1.0),
-                        (dt / opts.reference_tau.1).min(1.0),
-                    );
-                    let k = Vector3::new(kh, kh, kz);
-                    r.p += (states[i].p - r.p).component_mul(&k);
-                    r.v += (states[i].v - r.v).component_mul(&k);
-                    let r = *r;
-                    f.cf.commander
-                        .setpoint_full_state(
-                            [r.p.x as f32, r.p.y as f32, r.p.z as f32],
-                            [r.v.x as f32, r.v.y as f32, r.v.z as f32],
-                            [u.x as f32, u.y as f32, u.z as f32],
-                            [0.0, 0.0, 0.0, 1.0],
-                            [0.0; 3],
-                        )
-                        .await
-                }
-                OutputMode::Velocity => {
-                    let v = states[i].v + u / opts.velocity_gain;
-                    f.cf.commander
-                        .setpoint_velocity_world(v.x as f32, v.y as f32, v.z as f32, 0.0)
-                        .await
-                }
-                OutputMode::Attitude => {
-                    let (roll, pitch, thrust) = output::attitude(&u, 0.0, opts.thrust.mass);
-                    if tick == 0 {
-                        // The RPYT thrust lock opens with a zero-thrust packet.
-                        f.cf.commander
-                            .setpoint_rpyt(0.0, 0.0, 0.0, 0)
-                            .await
-                            .map_err(link_err(f))?;
+            let sent = match status[i] {
+                Status::Lost => continue,
+                Status::Landing(last) => {
+                    if last.is_some_and(|at| {
+                        now.saturating_duration_since(at) < Duration::from_millis(500)
+                    }) {
+                        continue;
                     }
-                    f.cf.commander
-                        .setpoint_rpyt(roll as f32, pitch as f32, 0.0, opts.thrust.pwm(thrust))
-                        .await
+                    status[i] = Status::Landing(Some(now));
+                    land(f, mission).await
+                }
+                Status::Flying => {
+                    let (u, clipped) = opts.limits.apply(&cmds[i].u);
+                    if clipped {
+                        summary.saturated_commands += 1;
+                    }
+                    last_u[i] = u;
+                    let r = if opts.output == OutputMode::FullState {
+                        // A reference integrated from u, pulled towards the measured state so
+                        // that it cannot run away from a drone that lags (and filters noise).
+                        let r = refs[i].get_or_insert(ReferenceState {
+                            p: states[i].p,
+                            v: states[i].v,
+                        });
+                        let (kh, kz) = (
+                            (dt / opts.reference_tau.0).min(1.0),
+                            (dt / opts.reference_tau.1).min(1.0),
+                        );
+                        let k = Vector3::new(kh, kh, kz);
+                        r.p += (states[i].p - r.p).component_mul(&k);
+                        r.v += (states[i].v - r.v).component_mul(&k);
+                        let now_ref = *r;
+                        r.advance(&u, dt);
+                        Some(now_ref)
+                    } else {
+                        None
+                    };
+                    send(f, opts, &u, &states[i], r, tick == 0).await
                 }
             };
-            sent.map_err(link_err(f))?;
-            if let Some(r) = &mut refs[i] {
-                r.advance(&u, dt);
+            if let Err(e) = sent {
+                summary
+                    .safety_events
+                    .push(format!("{t:.2} s: {}: link lost ({e})", names[i]));
+                status[i] = Status::Lost;
+                if safety.on_link_lost == LinkLostAction::LandAll {
+                    land_all = Some("link lost");
+                }
             }
         }
+        if let Some(why) = land_all {
+            summary
+                .safety_events
+                .push(format!("{t:.2} s: {why}: every drone lands"));
+            order = Operator::Land;
+        }
         summary.ticks += 1;
+        tick += 1;
     }
-    info!("law phase done; landing");
+    if order == Operator::Land && tick <= ticks {
+        summary.safety_events.push(format!(
+            "{:.2} s: landing before the end of the law phase",
+            tick as f64 * dt
+        ));
+    }
+
+    if order == Operator::EmergencyStop {
+        summary
+            .safety_events
+            .push("emergency stop sent to every drone".to_string());
+        for _ in 0..3 {
+            for f in flyers {
+                let _ = f.cf.supervisor.send_emergency_stop().await;
+            }
+            sleep(Duration::from_millis(20)).await;
+        }
+        drop(keepalive);
+        return Ok(summary);
+    }
 
     // Landing: the high-level commander takes over again at once.
-    for f in flyers.iter().filter(|f| f.spec.flown) {
-        if f.spec.agent {
-            f.cf.commander
-                .notify_setpoint_stop(0)
-                .await
-                .map_err(link_err(f))?;
+    info!("landing");
+    report(opts, Phase::Landing, duration);
+    for (k, f) in flyers.iter().enumerate().filter(|(_, f)| f.spec.flown) {
+        let lost = f.spec.agent && status[f.spec.object] == Status::Lost;
+        if !lost && land(f, mission).await.is_err() {
+            summary
+                .safety_events
+                .push(format!("{}: link lost while landing", flyers[k].spec.name));
         }
-        f.cf.high_level_commander
-            .land(
-                f.spec.initial_position.z as f32,
-                None,
-                mission.land.duration as f32,
-                None,
-            )
-            .await
-            .map_err(link_err(f))?;
     }
-    sleep(Duration::from_secs_f64(mission.land.duration + 0.5)).await;
+    if wait_or_operator(
+        opts,
+        Duration::from_secs_f64(mission.land.duration + 0.5),
+        Operator::Land,
+    )
+    .await
+        == Operator::EmergencyStop
+    {
+        for f in flyers {
+            let _ = f.cf.supervisor.send_emergency_stop().await;
+        }
+        summary
+            .safety_events
+            .push("emergency stop sent to every drone while landing".to_string());
+    }
+    drop(keepalive);
+    report(opts, Phase::Done, duration);
     for k in 0..flyers.len() {
         if let Some((vbat, _, _)) = health.get(k) {
             summary.lowest_battery_v = summary.lowest_battery_v.min(vbat);

@@ -1,0 +1,230 @@
+//! One test per safety rule, against the simulator in virtual time: geofence breach (that
+//! drone lands, or all), a stale position sample (that drone holds and lands), a lost link
+//! (the others go on around its last position, or all land), Ctrl-C (all land), a second
+//! Ctrl-C (emergency stop), and the emergency-stop watchdog keepalive.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use cfbridge::mission::Mission;
+use cfbridge::sim_server;
+use cfbridge::station::flight::{FlightOptions, FlightSummary, Operator, Phase, Progress, fly};
+use cfbridge::station::transport::Transport;
+use cfbridge_sim::firmware::supervisor::State;
+use cfbridge_sim::link::{SimAddress, World};
+use cfbridge_sim::vehicle::Model;
+use tokio::sync::watch;
+
+const PAPER: &str = include_str!("../config/paper.toml");
+
+fn mission(text: &str) -> Mission {
+    Mission::parse(text, "paper.toml").expect("valid mission")
+}
+
+fn addr(k: u8) -> SimAddress {
+    SimAddress {
+        radio: 0,
+        channel: 80,
+        address: [0xE7, 0xE7, 0xE7, 0xE7, k],
+    }
+}
+
+/// Flies `m` on point masses; `during` runs alongside with the world, the progress and the
+/// operator's channel.
+async fn flight<F, Fut>(mut m: Mission, during: F) -> (FlightSummary, World)
+where
+    F: FnOnce(World, watch::Receiver<Progress>, watch::Sender<Operator>) -> Fut,
+    Fut: std::future::Future<Output = ()> + Send + 'static,
+{
+    let world = sim_server::simulate(&mut m, Model::PointMass, 1).unwrap();
+    let (op_tx, op_rx) = watch::channel(Operator::Fly);
+    let (pr_tx, pr_rx) = watch::channel(Progress::default());
+    let side = tokio::spawn(during(world.clone(), pr_rx, op_tx));
+    let opts = FlightOptions {
+        operator: Some(op_rx),
+        progress: Some(pr_tx),
+        ..FlightOptions::default()
+    };
+    let summary = fly(&m, Arc::new(Transport::new(Some(world.clone()))), &opts)
+        .await
+        .expect("the flight itself succeeds");
+    side.abort();
+    (summary, world)
+}
+
+async fn law_time(p: &mut watch::Receiver<Progress>, t: f64) {
+    while !(p.borrow().phase == Phase::Law && p.borrow().law_time >= t) {
+        if p.changed().await.is_err() {
+            return;
+        }
+    }
+}
+
+fn z(w: &World, k: u8) -> f64 {
+    w.body(&addr(k)).unwrap().p.z
+}
+
+fn events(s: &FlightSummary, needle: &str) -> usize {
+    s.safety_events
+        .iter()
+        .filter(|e| e.contains(needle))
+        .count()
+}
+
+#[tokio::test(start_paused = true)]
+async fn geofence_breach_lands_that_drone_and_the_others_go_on() {
+    // The room ends at x = 0.5: the line leg takes the leading agents (cf1, cf3) out.
+    let text = PAPER.replace(
+        "geofence_max = [3.5, 2.5, 2.5]",
+        "geofence_max = [0.5, 2.5, 2.5]",
+    );
+    let (s, w) = flight(mission(&text), |_, _, _| async {}).await;
+    assert!(
+        events(&s, "left the geofence") >= 1,
+        "{:?}",
+        s.safety_events
+    );
+    assert!(
+        s.safety_events
+            .iter()
+            .any(|e| e.contains("cf1: left the geofence"))
+    );
+    assert_eq!(s.ticks, 2801, "the mission went on");
+    for k in 1..=4 {
+        assert!(z(&w, k) < 0.05, "cf{k} is down at the end");
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn geofence_breach_can_land_everyone() {
+    let text = PAPER
+        .replace(
+            "geofence_max = [3.5, 2.5, 2.5]",
+            "geofence_max = [0.5, 2.5, 2.5]",
+        )
+        .replace("on_breach = \"land-drone\"", "on_breach = \"land-all\"");
+    let (s, w) = flight(mission(&text), |_, _, _| async {}).await;
+    assert_eq!(events(&s, "every drone lands"), 1, "{:?}", s.safety_events);
+    assert!(s.ticks < 2801);
+    for k in 1..=5 {
+        assert!(z(&w, k) < 0.05, "drone {k} landed");
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn stale_positions_make_that_drone_hold_and_land() {
+    // cf3's radio goes quiet for 0.6 s at law time 5 s: its samples age past 0.25 s.
+    let (s, w) = flight(mission(PAPER), |w, mut p, _| async move {
+        law_time(&mut p, 5.0).await;
+        w.cut(&addr(3), true).unwrap();
+        tokio::time::sleep(Duration::from_millis(600)).await;
+        w.cut(&addr(3), false).unwrap();
+    })
+    .await;
+    assert!(
+        s.safety_events
+            .iter()
+            .any(|e| e.contains("cf3: position sample") && e.contains("holding and landing")),
+        "{:?}",
+        s.safety_events
+    );
+    assert_eq!(events(&s, "link lost"), 0, "0.6 s is not a lost link");
+    assert_eq!(s.ticks, 2801);
+    assert!(z(&w, 3) < 0.05, "cf3 landed");
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_lost_link_leaves_an_obstacle_and_the_others_go_on() {
+    let (s, w) = flight(mission(PAPER), |w, mut p, _| async move {
+        law_time(&mut p, 16.0).await;
+        w.cut(&addr(2), true).unwrap();
+    })
+    .await;
+    assert_eq!(events(&s, "cf2: link lost"), 1, "{:?}", s.safety_events);
+    assert_eq!(s.ticks, 2801, "the others flew the mission");
+    assert!(z(&w, 1) < 0.05 && z(&w, 3) < 0.05 && z(&w, 4) < 0.05);
+    // cf2's own firmware: setpoints stopped, so its watchdog cut it after 2 s.
+    let st = w
+        .with(&addr(2), |v| v.firmware().supervisor().state())
+        .unwrap();
+    assert_eq!(st, State::Locked);
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_lost_link_can_land_everyone() {
+    let text = PAPER.replace("on_link_lost = \"obstacle\"", "on_link_lost = \"land-all\"");
+    let (s, w) = flight(mission(&text), |w, mut p, _| async move {
+        law_time(&mut p, 16.0).await;
+        w.cut(&addr(2), true).unwrap();
+    })
+    .await;
+    assert_eq!(events(&s, "every drone lands"), 1, "{:?}", s.safety_events);
+    assert!(s.ticks < 2801);
+    for k in [1, 3, 4, 5] {
+        assert!(z(&w, k) < 0.05, "drone {k} landed");
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn ctrl_c_lands_everyone() {
+    let (s, w) = flight(mission(PAPER), |_, mut p, op| async move {
+        law_time(&mut p, 3.0).await;
+        let _ = op.send(Operator::Land);
+    })
+    .await;
+    assert!(s.ticks < 400, "stopped at about 3 s: {} ticks", s.ticks);
+    assert_eq!(events(&s, "landing before the end"), 1);
+    for k in 1..=5 {
+        assert!(z(&w, k) < 0.05, "drone {k} landed");
+        let st = w
+            .with(&addr(k), |v| v.firmware().supervisor().state())
+            .unwrap();
+        assert_ne!(st, State::Locked, "a landing, not a stop");
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn second_ctrl_c_stops_every_motor() {
+    let (s, w) = flight(mission(PAPER), |_, mut p, op| async move {
+        law_time(&mut p, 3.0).await;
+        let _ = op.send(Operator::Land);
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let _ = op.send(Operator::EmergencyStop);
+    })
+    .await;
+    assert!(events(&s, "emergency stop") >= 1, "{:?}", s.safety_events);
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    for k in 1..=5 {
+        let st = w
+            .with(&addr(k), |v| v.firmware().supervisor().state())
+            .unwrap();
+        assert_eq!(st, State::Locked, "drone {k}");
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn emergency_stop_keepalive() {
+    let text = PAPER.replace("estop_keepalive = false", "estop_keepalive = true");
+    let (s, w) = flight(mission(&text), |_, _, _| async {}).await;
+    assert_eq!(s.ticks, 2801, "the keepalive kept every drone flying");
+    assert!(s.safety_events.is_empty(), "{:?}", s.safety_events);
+    // The station falls silent: the watchdog's emergency stop takes effect once the landed
+    // drones leave Landed (3 s), and locks them until reboot.
+    tokio::time::sleep(Duration::from_secs(5)).await;
+    for k in 1..=5 {
+        let st = w
+            .with(&addr(k), |v| v.firmware().supervisor().state())
+            .unwrap();
+        assert_eq!(st, State::Locked, "drone {k}");
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn without_the_keepalive_a_silent_station_stops_nothing() {
+    let (_, w) = flight(mission(PAPER), |_, _, _| async {}).await;
+    tokio::time::sleep(Duration::from_secs(5)).await;
+    let st = w
+        .with(&addr(1), |v| v.firmware().supervisor().state())
+        .unwrap();
+    assert_eq!(st, State::ReadyToFly);
+}

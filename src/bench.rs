@@ -167,6 +167,15 @@ mod tests {
     }
 
     #[test]
+    fn grid_missions_are_valid_and_fit_their_radios() {
+        for n in [10, 50] {
+            let m = crate::mission::Mission::parse(&grid_mission(n, 3.0), "grid.toml").unwrap();
+            assert_eq!(m.drones.len(), n);
+            crate::station::flight::radio_budget(&m, &Default::default()).unwrap();
+        }
+    }
+
+    #[test]
     fn sim_figures_are_measured() {
         assert!(drone_steps_per_s(2, Duration::from_millis(5)) > 0.0);
         let factor = full_stack_factor(2, 1.0).unwrap();
@@ -323,4 +332,130 @@ pub fn sim_bench(budget: Duration) -> Result<SimBench, String> {
         drone_steps_per_s: steps,
         realtime_factor_10_drones_full_stack: (full_stack_factor(10, 10.0)? * 10.0).round() / 10.0,
     })
+}
+
+/// p50 and p99 of a set of times.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Percentiles {
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile.
+    pub p99: f64,
+}
+
+/// The figures of `cfbridge bench loop`.
+#[derive(Debug, Clone, Serialize)]
+pub struct LoopBench {
+    /// Wall-clock processing time of one control tick (latest samples, law, setpoints
+    /// queued), µs, by drone count.
+    pub tick_us: BTreeMap<usize, Percentiles>,
+    /// Seconds to connect 10 simulated drones in real time with the default radio model:
+    /// without ("cold") and with ("warm") the TOC cache.
+    pub connect_s: BTreeMap<&'static str, f64>,
+}
+
+/// A mission of `n` agents on a 1 m grid (beyond each other's d_c), four to a radio, holding
+/// their formation for `hold_s` seconds, with the paper's gains and zones.
+pub fn grid_mission(n: usize, hold_s: f64) -> String {
+    let side = (n as f64).sqrt().ceil() as usize;
+    let mut s = format!(
+        "[mission]\nname = \"grid{n}\"\n[law]\ngamma = 0.2\ngamma_p = 2.0\ngamma_v = 3.0\ntheta_p = 1.3\ntheta_v = 1.3\nd_r = 0.4\nd_c = 0.7\nmu = 0.5\nlambda = 1e-3\n[graph]\nkind = \"complete\"\n[phases.takeoff]\nheight = 1.0\nduration = 1.0\n[phases.law]\nstart = [0.0, 0.0, 1.0]\nlegs = [{{ until = {hold_s} }}]\n[phases.land]\nduration = 1.0\n"
+    );
+    for k in 0..n {
+        let (x, y) = ((k % side) as f64, (k / side) as f64);
+        s.push_str(&format!(
+            "[[drone]]\nname = \"d{k}\"\nuri = \"radio://{}/80/2M/E7E7E7{:04X}\"\ninitial_position = [{x}, {y}, 0.0]\noffset = [{x}, {y}, 0.0]\nknows_reference = {}\n",
+            k / 4,
+            k,
+            k == 0
+        ));
+    }
+    s
+}
+
+fn percentiles(mut v: Vec<f64>) -> Percentiles {
+    v.sort_by(f64::total_cmp);
+    let at = |q: f64| {
+        v.get(((v.len() as f64 - 1.0) * q).round() as usize)
+            .copied()
+            .unwrap_or(0.0)
+    };
+    Percentiles {
+        p50: (at(0.5) * 10.0).round() / 10.0,
+        p99: (at(0.99) * 10.0).round() / 10.0,
+    }
+}
+
+/// Runs the control-loop benchmark.
+pub fn loop_bench() -> Result<LoopBench, String> {
+    use crate::mission::Mission;
+    use crate::station::flight::{FlightOptions, connect_only, fly};
+    use crate::station::transport::Transport;
+    use std::sync::{Arc, Mutex};
+
+    let mut tick_us = BTreeMap::new();
+    for n in [10usize, 50] {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .start_paused(true)
+            .build()
+            .map_err(|e| e.to_string())?;
+        let times = Arc::new(Mutex::new(Vec::new()));
+        let t2 = times.clone();
+        rt.block_on(async move {
+            let mut m =
+                Mission::parse(&grid_mission(n, 3.0), "grid.toml").map_err(|e| e.to_string())?;
+            let world =
+                crate::sim_server::simulate(&mut m, cfbridge_sim::vehicle::Model::PointMass, 1)
+                    .map_err(|e| e.to_string())?;
+            let opts = FlightOptions {
+                tick_times: Some(t2),
+                preflight_timeout: Duration::from_secs(30),
+                ..FlightOptions::default()
+            };
+            fly(&m, Arc::new(Transport::new(Some(world))), &opts)
+                .await
+                .map_err(|e| e.to_string())
+                .map(|_| ())
+        })?;
+        let v = times.lock().map_err(|e| e.to_string())?.clone();
+        tick_us.insert(n, percentiles(v));
+    }
+
+    let mut connect_s = BTreeMap::new();
+    let cache = std::env::temp_dir().join(format!("cfbridge-bench-toc-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&cache);
+    for label in ["cold", "warm"] {
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .enable_all()
+            .build()
+            .map_err(|e| e.to_string())?;
+        let cache = cache.clone();
+        let secs = rt.block_on(async move {
+            let mut text = grid_mission(10, 1.0);
+            // All ten on one radio, as a small swarm flies.
+            for k in 0..10 {
+                text = text.replace(
+                    &format!("radio://{}/80/2M/E7E7E7{k:04X}", k / 4),
+                    &format!("radio://0/80/2M/E7E7E7{k:04X}"),
+                );
+            }
+            let mut m = Mission::parse(&text, "grid.toml").map_err(|e| e.to_string())?;
+            let world =
+                crate::sim_server::simulate(&mut m, cfbridge_sim::vehicle::Model::PointMass, 1)
+                    .map_err(|e| e.to_string())?;
+            let opts = FlightOptions {
+                toc_cache: Some(cache),
+                connect_timeout: Duration::from_secs(60),
+                ..FlightOptions::default()
+            };
+            let (_, took) = connect_only(&m, Arc::new(Transport::new(Some(world))), &opts)
+                .await
+                .map_err(|e| e.to_string())?;
+            Ok::<f64, String>(took.as_secs_f64())
+        })?;
+        connect_s.insert(label, (secs * 1000.0).round() / 1000.0);
+    }
+    let _ = std::fs::remove_dir_all(&cache);
+    Ok(LoopBench { tick_us, connect_s })
 }

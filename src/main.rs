@@ -12,7 +12,7 @@ use cfbridge::bench;
 use cfbridge::check::CheckOutcome;
 use cfbridge::mission::Mission;
 use cfbridge::sim_server::{self, SimServerOptions};
-use cfbridge::station::flight::{FlightOptions, FlightSummary, Operator, fly};
+use cfbridge::station::flight::{FlightOptions, FlightSummary, Operator, Phase, Progress, fly};
 use cfbridge::station::output::OutputMode;
 use cfbridge::station::transport::Transport;
 use std::sync::Arc;
@@ -79,11 +79,33 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+    /// List the Crazyradio dongles and the Crazyflies that answer. Exit 1 when there is no
+    /// dongle.
+    Scan {
+        /// Addresses to ask, 10 hex digits each (default E7E7E7E7E7).
+        #[arg(long = "address", value_parser = parse_address)]
+        addresses: Vec<[u8; 5]>,
+        /// Print JSON: {"radios": [..], "crazyflies": [..]}.
+        #[arg(long)]
+        json: bool,
+    },
     /// Measure how fast cfbridge's parts run.
     Bench {
         #[command(subcommand)]
         target: BenchTarget,
     },
+}
+
+fn parse_address(s: &str) -> std::result::Result<[u8; 5], String> {
+    let s = s.trim_start_matches("0x");
+    if s.len() != 10 || !s.chars().all(|c| c.is_ascii_hexdigit()) {
+        return Err(format!("`{s}` is not 10 hex digits"));
+    }
+    let mut a = [0u8; 5];
+    for (k, b) in a.iter_mut().enumerate() {
+        *b = u8::from_str_radix(&s[2 * k..2 * k + 2], 16).map_err(|e| e.to_string())?;
+    }
+    Ok(a)
 }
 
 #[derive(Debug, Clone, clap::Args)]
@@ -135,6 +157,42 @@ impl FlightArgs {
             ..FlightOptions::default()
         })
     }
+}
+
+/// A live status line on stderr (hidden when stderr is not a terminal): phase, mission time,
+/// drones connected, smallest distance so far, lowest battery.
+fn status_line() -> tokio::sync::watch::Sender<Progress> {
+    let (tx, mut rx) = tokio::sync::watch::channel(Progress::default());
+    let bar = indicatif::ProgressBar::new_spinner();
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} {elapsed_precise} {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
+    );
+    tokio::spawn(async move {
+        while rx.changed().await.is_ok() {
+            let p = *rx.borrow();
+            let dist = if p.min_distance.is_finite() {
+                format!("{:.3} m", p.min_distance)
+            } else {
+                "-".into()
+            };
+            let vbat = if p.lowest_battery.is_nan() {
+                "-".into()
+            } else {
+                format!("{:.2} V", p.lowest_battery)
+            };
+            bar.set_message(format!(
+                "{:?} | law t {:>5.1} s | {} connected | closest pair {dist} | lowest battery {vbat}",
+                p.phase, p.law_time, p.connected
+            ));
+            bar.tick();
+            if p.phase == Phase::Done {
+                bar.finish_and_clear();
+                break;
+            }
+        }
+    });
+    tx
 }
 
 /// Ctrl-C once: land everyone; twice: emergency stop.
@@ -210,6 +268,13 @@ impl From<Physics> for cfbridge_sim::vehicle::Model {
 
 #[derive(Debug, Subcommand)]
 enum BenchTarget {
+    /// The control loop: processing time of one tick at 10 and 50 drones, and the time to
+    /// connect 10 simulated drones in real time, without and with the TOC cache.
+    Loop {
+        /// Print JSON: {"tick_us": {N: {"p50", "p99"}}, "connect_s": {"cold", "warm"}}.
+        #[arg(long)]
+        json: bool,
+    },
     /// Virtual Crazyflies: drone-steps per second (1 to 1000 drones, quadrotor physics and
     /// firmware, no radio) and the real-time factor of 10 drones through crazyflie-lib.
     Sim {
@@ -270,6 +335,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let summary = runtime.block_on(async {
                 let mut opts = opts;
                 opts.operator = Some(operator_from_ctrl_c());
+                opts.progress = Some(status_line());
                 fly(&mission, Arc::new(Transport::new(None)), &opts).await
             })?;
             print_summary(&summary, flight.json)?;
@@ -301,6 +367,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 let world = sim_server::simulate(&mut mission, physics.into(), seed)?;
                 let mut opts = opts;
                 opts.operator = Some(operator_from_ctrl_c());
+                opts.progress = Some(status_line());
                 anyhow::Ok(fly(&mission, Arc::new(Transport::new(Some(world))), &opts).await?)
             })?;
             print_summary(&summary, flight.json)?;
@@ -310,6 +377,39 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 wall.elapsed().as_secs_f64()
             );
             Ok(ExitCode::SUCCESS)
+        }
+        Command::Scan { addresses, json } => {
+            let addresses = if addresses.is_empty() {
+                vec![[0xE7; 5]]
+            } else {
+                addresses
+            };
+            let runtime = tokio::runtime::Builder::new_multi_thread()
+                .enable_all()
+                .build()
+                .context("cannot start the async runtime")?;
+            match runtime.block_on(cfbridge::scan::scan(&addresses)) {
+                Ok(r) => {
+                    if json {
+                        println!("{}", serde_json::to_string_pretty(&r)?);
+                    } else {
+                        for s in &r.radios {
+                            println!("Crazyradio {s}");
+                        }
+                        for u in &r.crazyflies {
+                            println!("Crazyflie {u}");
+                        }
+                        if r.crazyflies.is_empty() {
+                            println!("no Crazyflie answered");
+                        }
+                    }
+                    Ok(ExitCode::SUCCESS)
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    Ok(ExitCode::from(1))
+                }
+            }
         }
         Command::SimServer {
             mission,
@@ -353,6 +453,25 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 }
                 anyhow::Ok(())
             })?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Bench {
+            target: BenchTarget::Loop { json },
+        } => {
+            let r = bench::loop_bench().map_err(anyhow::Error::msg)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                for (n, p) in &r.tick_us {
+                    println!(
+                        "{n:>3} drones: tick p50 {:.1} us, p99 {:.1} us",
+                        p.p50, p.p99
+                    );
+                }
+                for (k, s) in &r.connect_s {
+                    println!("connect 10 drones ({k}): {s:.3} s");
+                }
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Bench {

@@ -85,3 +85,45 @@ fn fly_without_a_crazyradio_fails_fast_naming_it() {
         "{stderr}"
     );
 }
+
+#[test]
+fn too_many_drones_on_one_radio_fail_the_budget_check() {
+    // Ten agents and the obstacle on one radio at 100 Hz: about 2200 packets/s, over 1000.
+    let mut text = std::fs::read_to_string(PAPER).unwrap();
+    for k in 6..12 {
+        text.push_str(&format!(
+            "\n[[drone]]\nname = \"x{k}\"\nuri = \"radio://0/80/2M/E7E7E7E7{k:02X}\"\ninitial_position = [{}, 2.0, 0.0]\noffset = [{}, 1.5, 0.0]\n",
+            k as f64 * 0.5 - 3.0,
+            k as f64 * 0.5 - 3.0
+        ));
+    }
+    let dir = std::env::temp_dir().join(format!("cfbridge-budget-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("crowded.toml");
+    std::fs::write(&path, text).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+        .arg("sim")
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("radio sim://0: 11 drones need about"),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn scan_without_a_dongle_says_so_and_exits_1() {
+    let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+        .arg("scan")
+        .output()
+        .unwrap();
+    if std::path::Path::new("/dev/bus/usb").exists() && out.status.success() {
+        return; // a machine with a dongle
+    }
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no Crazyradio found"));
+}

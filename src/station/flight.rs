@@ -33,6 +33,8 @@ pub struct FlightOptions {
     pub toc_cache: Option<std::path::PathBuf>,
     /// Lowest battery voltage to take off with, V.
     pub min_battery: f64,
+    /// Packets per second one radio carries (both directions): the pre-flight budget check.
+    pub radio_budget: f64,
     /// Largest Kalman position variance to take off with, m^2.
     pub max_variance: f64,
     /// Time allowed for the pre-flight checks to pass.
@@ -47,6 +49,8 @@ pub struct FlightOptions {
     /// that the onboard controller's integral corrects a thrust bias the law alone would
     /// leave (its common mode is soft).
     pub reference_tau: (f64, f64),
+    /// Where to record the wall-clock processing time of every law tick, µs (benchmarks).
+    pub tick_times: Option<Arc<std::sync::Mutex<Vec<f64>>>>,
     /// Operator commands (Ctrl-C), if any.
     pub operator: Option<tokio::sync::watch::Receiver<Operator>>,
     /// Where the flight is reported, if anywhere.
@@ -63,6 +67,7 @@ impl Default for FlightOptions {
             connect_timeout: Duration::from_secs(10),
             toc_cache: None,
             min_battery: 3.7,
+            radio_budget: 1000.0,
             max_variance: 1e-3,
             preflight_timeout: Duration::from_secs(10),
             thrust: ThrustMap::default(),
@@ -71,6 +76,7 @@ impl Default for FlightOptions {
             reference_tau: (0.1, 2.0),
             operator: None,
             progress: None,
+            tick_times: None,
         }
     }
 }
@@ -98,6 +104,20 @@ pub enum FlightError {
         param: String,
         /// Why.
         detail: String,
+    },
+    /// The drones on one radio need more packets per second than it carries.
+    #[error(
+        "radio {radio}: {drones} drones need about {needed:.0} packets/s (setpoints, position and health logs), more than its {budget:.0}: spread them over more radios or lower phases.law.rate_hz"
+    )]
+    RadioBudget {
+        /// The radio (dongle index, or the UDP endpoint).
+        radio: String,
+        /// Drones on it.
+        drones: usize,
+        /// Packets per second they need.
+        needed: f64,
+        /// What it carries.
+        budget: f64,
     },
     /// A pre-flight check failed.
     #[error("{name}: pre-flight check `{check}` failed: {detail}")]
@@ -420,6 +440,12 @@ pub struct Progress {
     pub phase: Phase,
     /// Law-phase time, s.
     pub law_time: f64,
+    /// Crazyflies connected.
+    pub connected: usize,
+    /// Smallest pair distance so far, m (infinite before the law phase).
+    pub min_distance: f64,
+    /// Lowest battery voltage now, V (NaN before the first reading).
+    pub lowest_battery: f64,
 }
 
 /// Phases of a flight.
@@ -462,9 +488,24 @@ fn operator(opts: &FlightOptions) -> Operator {
         .map_or(Operator::Fly, |o| *o.borrow())
 }
 
-fn report(opts: &FlightOptions, phase: Phase, law_time: f64) {
+fn report(
+    opts: &FlightOptions,
+    phase: Phase,
+    law_time: f64,
+    summary: &FlightSummary,
+    health: &Health,
+) {
     if let Some(p) = &opts.progress {
-        let _ = p.send(Progress { phase, law_time });
+        let lowest = (0..summary.connected)
+            .filter_map(|k| health.get(k).map(|h| h.0))
+            .fold(f64::NAN, f64::min);
+        let _ = p.send(Progress {
+            phase,
+            law_time,
+            connected: summary.connected,
+            min_distance: summary.min_pair_distance_m,
+            lowest_battery: lowest,
+        });
     }
 }
 
@@ -598,12 +639,65 @@ fn metrics(
     summary.final_formation_error_m = worst;
 }
 
+/// Packets per second a Crazyflie needs on its radio: setpoints at the law rate (agents),
+/// the 100 Hz estimate log, the 10 Hz health log.
+fn packets_per_second(agent: bool, rate_hz: f64) -> f64 {
+    (if agent { rate_hz } else { 0.0 }) + 100.0 + 10.0
+}
+
+/// The radio budget check: the Crazyflies sharing a radio must fit its packets per second.
+pub fn radio_budget(mission: &Mission, opts: &FlightOptions) -> Result<(), FlightError> {
+    let mut radios: std::collections::BTreeMap<String, (usize, f64)> = Default::default();
+    for cf in mission.crazyflies() {
+        let radio = match &cf.uri {
+            crate::uri::LinkUri::Radio(a) => format!("radio://{}", a.dongle),
+            crate::uri::LinkUri::Sim(a) => format!("sim://{}", a.dongle),
+            // A UDP endpoint is its own link.
+            crate::uri::LinkUri::Udp { host, port } => format!("udp://{host}:{port}"),
+        };
+        let e = radios.entry(radio).or_default();
+        e.0 += 1;
+        e.1 += packets_per_second(cf.agent, mission.rate_hz);
+    }
+    for (radio, (drones, needed)) in radios {
+        if needed > opts.radio_budget {
+            return Err(FlightError::RadioBudget {
+                radio,
+                drones,
+                needed,
+                budget: opts.radio_budget,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Connects every Crazyflie of `mission` (in parallel, as a flight does) and disconnects
+/// again: how many connected, and how long connecting took (not disconnecting).
+pub async fn connect_only(
+    mission: &Mission,
+    transport: Arc<Transport>,
+    opts: &FlightOptions,
+) -> Result<(usize, Duration), FlightError> {
+    let start = Instant::now();
+    let flyers = connect_all(mission, &transport, opts).await?;
+    let took = start.elapsed();
+    let count = flyers.len();
+    let mut set = JoinSet::new();
+    for f in flyers {
+        set.spawn(async move { f.cf.disconnect().await });
+    }
+    while set.join_next().await.is_some() {}
+    Ok((count, took))
+}
+
 /// Flies `mission` over `transport`.
 pub async fn fly(
     mission: &Mission,
     transport: Arc<Transport>,
     opts: &FlightOptions,
 ) -> Result<FlightSummary, FlightError> {
+    radio_budget(mission, opts)?;
     let flyers = connect_all(mission, &transport, opts).await?;
     let result = fly_connected(mission, &flyers, opts).await;
     for f in &flyers {
@@ -645,8 +739,23 @@ async fn fly_connected(
         .iter()
         .map(|f| (f.spec.object, f.spec.name.clone(), f.cf.clone()))
         .collect();
-    let source = OnboardEstimate::start(&estimate_drones, names.len(), 10).await?;
-    let health = Health::start(flyers).await?;
+    // crazyflie-lib's log set-up has no timeout of its own.
+    let setup_timeout = |what: &str| FlightError::Connect {
+        name: "every Crazyflie".into(),
+        detail: format!(
+            "{what} not set up within {:.1} s",
+            opts.connect_timeout.as_secs_f64()
+        ),
+    };
+    let source = timeout(
+        opts.connect_timeout,
+        OnboardEstimate::start(&estimate_drones, names.len(), 10),
+    )
+    .await
+    .map_err(|_| setup_timeout("the position log"))??;
+    let health = timeout(opts.connect_timeout, Health::start(flyers))
+        .await
+        .map_err(|_| setup_timeout("the health log"))??;
     preflight(flyers, &health, &source, opts).await?;
     info!("pre-flight checks passed");
 
@@ -662,7 +771,7 @@ async fn fly_connected(
             }
         }))
     });
-    report(opts, Phase::Takeoff, 0.0);
+    report(opts, Phase::Takeoff, 0.0, &summary, &health);
     for f in flyers.iter().filter(|f| f.spec.flown) {
         let z = f.spec.initial_position.z + mission.takeoff.height;
         f.cf.high_level_commander
@@ -716,9 +825,10 @@ async fn fly_connected(
     let mut tick = 0;
     while order == Operator::Fly && tick <= ticks {
         clock.tick().await;
+        let busy = std::time::Instant::now();
         order = operator(opts);
         let t = tick as f64 * dt;
-        report(opts, Phase::Law, t);
+        report(opts, Phase::Law, t, &summary, &health);
         let now = Instant::now();
         let mut land_all = None;
         for (i, s) in states.iter_mut().enumerate() {
@@ -781,6 +891,13 @@ async fn fly_connected(
             t,
             first_move,
         );
+        if tick % 10 == 0 {
+            for k in 0..flyers.len() {
+                if let Some((vbat, _, _)) = health.get(k) {
+                    summary.lowest_battery_v = summary.lowest_battery_v.min(vbat);
+                }
+            }
+        }
         // Setpoints to the drones in the formation; landing drones get their land repeated
         // until it goes through (a lost radio packet is not acknowledged by crazyflie-lib).
         for (i, f) in agents.iter().enumerate() {
@@ -842,6 +959,11 @@ async fn fly_connected(
         }
         summary.ticks += 1;
         tick += 1;
+        if let Some(times) = &opts.tick_times
+            && let Ok(mut v) = times.lock()
+        {
+            v.push(busy.elapsed().as_secs_f64() * 1e6);
+        }
     }
     if order == Operator::Land && tick <= ticks {
         summary.safety_events.push(format!(
@@ -866,7 +988,7 @@ async fn fly_connected(
 
     // Landing: the high-level commander takes over again at once.
     info!("landing");
-    report(opts, Phase::Landing, duration);
+    report(opts, Phase::Landing, duration, &summary, &health);
     for (k, f) in flyers.iter().enumerate().filter(|(_, f)| f.spec.flown) {
         let lost = f.spec.agent && status[f.spec.object] == Status::Lost;
         if !lost && land(f, mission).await.is_err() {
@@ -891,7 +1013,7 @@ async fn fly_connected(
             .push("emergency stop sent to every drone while landing".to_string());
     }
     drop(keepalive);
-    report(opts, Phase::Done, duration);
+    report(opts, Phase::Done, duration, &summary, &health);
     for k in 0..flyers.len() {
         if let Some((vbat, _, _)) = health.get(k) {
             summary.lowest_battery_v = summary.lowest_battery_v.min(vbat);

@@ -17,8 +17,10 @@ pub struct RadioModel {
     pub loss: f64,
     /// Attempts before a packet is given up (the link layer then counts a failed ack).
     pub max_attempts: u32,
-    /// Longest queue, µs of airtime: packets beyond are dropped, as the firmware's bounded
-    /// queues drop them.
+    /// Longest queue, µs of airtime: packets beyond are dropped. Unbounded by default:
+    /// crazyflie-link retries until a packet is acknowledged, and crazyflie-lib has no
+    /// timeouts of its own, so a dropped request would hang it; a full radio is slow, not
+    /// lossy.
     pub max_backlog_us: u64,
 }
 
@@ -29,7 +31,7 @@ impl Default for RadioModel {
             latency_us: 1000,
             loss: 0.0,
             max_attempts: 100,
-            max_backlog_us: 200_000,
+            max_backlog_us: u64::MAX,
         }
     }
 }
@@ -81,12 +83,19 @@ impl Radio {
         let slot = (1e6 / self.model.packets_per_second.max(1.0))
             .round()
             .max(1.0) as u64;
-        if self.next_free_us > now_us + self.model.max_backlog_us {
+        if self.next_free_us > now_us.saturating_add(self.model.max_backlog_us) {
             self.counters.dropped += 1;
             return None;
         }
         let mut start = now_us.max(self.next_free_us);
-        for _ in 0..self.model.max_attempts.max(1) {
+        // A drone out of reach costs the radio its hardware retries (3), not the link layer's
+        // patience: the others on the radio keep their share.
+        let attempts = if reachable {
+            self.model.max_attempts.max(1)
+        } else {
+            self.model.max_attempts.clamp(1, 3)
+        };
+        for _ in 0..attempts {
             self.next_free_us = start + slot;
             self.counters.attempts += 1;
             let lost = !reachable

@@ -113,9 +113,9 @@ struct FlightArgs {
     /// Output mode (overrides the mission's).
     #[arg(long, value_enum)]
     mode: Option<Mode>,
-    /// Seconds allowed to connect each Crazyflie.
-    #[arg(long, default_value_t = 10.0)]
-    connect_timeout: f64,
+    /// Seconds allowed to connect each Crazyflie (overrides the mission's; default 10).
+    #[arg(long)]
+    connect_timeout: Option<f64>,
     /// Folder of the TOC cache.
     #[arg(long, default_value = "cache/toc")]
     toc_cache: PathBuf,
@@ -145,16 +145,29 @@ impl From<Mode> for OutputMode {
 }
 
 impl FlightArgs {
-    fn options(&self) -> Result<FlightOptions> {
+    /// The flight options: the command line over the mission's [station] over the defaults.
+    fn options(&self, mission: &Mission) -> Result<FlightOptions> {
+        let defaults = FlightOptions::default();
+        let timeout = self
+            .connect_timeout
+            .or(mission.station.connect_timeout)
+            .unwrap_or(defaults.connect_timeout.as_secs_f64());
         anyhow::ensure!(
-            self.connect_timeout.is_finite() && self.connect_timeout > 0.0,
+            timeout.is_finite() && timeout > 0.0,
             "--connect-timeout must be a positive number of seconds"
         );
+        let output = match (self.mode, mission.station.output.as_deref()) {
+            (Some(m), _) => m.into(),
+            (None, Some("velocity")) => OutputMode::Velocity,
+            (None, Some("attitude")) => OutputMode::Attitude,
+            (None, _) => OutputMode::FullState,
+        };
         Ok(FlightOptions {
-            output: self.mode.map(OutputMode::from).unwrap_or_default(),
-            connect_timeout: Duration::from_secs_f64(self.connect_timeout),
+            output,
+            connect_timeout: Duration::from_secs_f64(timeout),
             toc_cache: Some(self.toc_cache.clone()),
-            ..FlightOptions::default()
+            min_battery: mission.station.min_battery.unwrap_or(defaults.min_battery),
+            ..defaults
         })
     }
 }
@@ -327,7 +340,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
         }
         Command::Fly { mission, flight } => {
             let mission = Mission::load(&mission)?;
-            let opts = flight.options()?;
+            let opts = flight.options(&mission)?;
             let runtime = tokio::runtime::Builder::new_multi_thread()
                 .enable_all()
                 .build()
@@ -349,7 +362,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             flight,
         } => {
             let mut mission = Mission::load(&mission)?;
-            let opts = flight.options()?;
+            let opts = flight.options(&mission)?;
             let runtime = if realtime {
                 tokio::runtime::Builder::new_multi_thread()
                     .enable_all()

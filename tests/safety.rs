@@ -228,3 +228,69 @@ async fn without_the_keepalive_a_silent_station_stops_nothing() {
         .unwrap();
     assert_eq!(st, State::ReadyToFly);
 }
+
+/// The paper's mission with cf4 pointed at an address where no Crazyflie answers.
+fn without_cf4(text: &str) -> (Mission, World) {
+    let mut m = mission(text);
+    let world = sim_server::simulate(&mut m, Model::PointMass, 1).unwrap();
+    m.set_uri(3, "sim://0/80/2M/E7E7E7E7AA".parse().unwrap());
+    (m, world)
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_missing_drone_aborts_by_default() {
+    let (m, world) = without_cf4(PAPER);
+    let err = fly(
+        &m,
+        Arc::new(Transport::new(Some(world))),
+        &FlightOptions::default(),
+    )
+    .await
+    .unwrap_err();
+    assert!(err.to_string().contains("E7E7E7E7AA"), "{err}");
+}
+
+#[tokio::test(start_paused = true)]
+async fn fly_without_leaves_a_missing_agent_as_an_obstacle() {
+    let text = PAPER.replace("on_missing = \"abort\"", "on_missing = \"fly-without\"");
+    let (m, world) = without_cf4(&text);
+    let s = fly(
+        &m,
+        Arc::new(Transport::new(Some(world.clone()))),
+        &FlightOptions::default(),
+    )
+    .await
+    .unwrap();
+    assert_eq!(s.connected, 4);
+    assert!(
+        s.safety_events[0].starts_with("cf4: not connected"),
+        "{:?}",
+        s.safety_events
+    );
+    assert_eq!(s.ticks, 2801);
+    // cf4 stood at (-1.0, 0.4, 0): the others kept clear of it.
+    assert!(s.min_pair_distance_m > 0.0);
+    assert_eq!(z(&world, 4), 0.0, "cf4 never flew");
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_drone_outside_the_geofence_fails_the_preflight_check() {
+    let text = PAPER.replace(
+        "geofence_min = [-3.5, -2.5, -0.1]",
+        "geofence_min = [-1.5, -2.5, -0.1]",
+    );
+    let mut m = mission(&text);
+    let world = sim_server::simulate(&mut m, Model::PointMass, 1).unwrap();
+    let err = fly(
+        &m,
+        Arc::new(Transport::new(Some(world))),
+        &FlightOptions::default(),
+    )
+    .await
+    .unwrap_err();
+    let e = err.to_string();
+    assert!(
+        e.contains("cf1: pre-flight check `inside the geofence` failed"),
+        "{e}"
+    );
+}

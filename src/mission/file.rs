@@ -57,6 +57,9 @@ pub struct MissionFile {
     pub formation: Option<Spanned<FormationTable>>,
     /// `[phases]`: take-off, law phase, landing.
     pub phases: PhasesTable,
+    /// `[station]`: how the ground station flies.
+    #[serde(default)]
+    pub station: Option<Spanned<StationTable>>,
     /// `[safety]`: what to do when something goes wrong.
     #[serde(default)]
     pub safety: Option<Spanned<SafetyTable>>,
@@ -158,6 +161,23 @@ pub struct FormationTable {
     pub amplitude: Option<Spanned<f64>>,
     /// scaling: period, s.
     pub period_s: Option<Spanned<f64>>,
+}
+
+/// `[station]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StationTable {
+    /// "full-state", "velocity" or "attitude".
+    pub output: Option<Spanned<String>>,
+    /// "abort" or "fly-without".
+    pub on_missing: Option<Spanned<String>>,
+    /// Seconds allowed to connect each Crazyflie.
+    pub connect_timeout: Option<Spanned<f64>>,
+    /// Lowest battery voltage to take off with, V.
+    pub min_battery: Option<Spanned<f64>>,
+    /// Firmware parameters set on every Crazyflie before take-off (name = number).
+    #[serde(default)]
+    pub params: std::collections::BTreeMap<String, Spanned<f64>>,
 }
 
 /// `[safety]`.

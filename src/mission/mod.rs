@@ -165,6 +165,31 @@ impl Default for Safety {
     }
 }
 
+/// What to do when a Crazyflie does not connect.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum OnMissing {
+    /// Do not fly.
+    #[default]
+    Abort,
+    /// Fly the others; a missing agent stays where it stands, as an obstacle.
+    FlyWithout,
+}
+
+/// How the ground station flies the mission.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Station {
+    /// The output mode ("full-state", "velocity", "attitude"); None: the default.
+    pub output: Option<String>,
+    /// Missing Crazyflies.
+    pub on_missing: OnMissing,
+    /// Seconds allowed to connect each Crazyflie (None: the command line's).
+    pub connect_timeout: Option<f64>,
+    /// Lowest battery to take off with, V (None: the default).
+    pub min_battery: Option<f64>,
+    /// Firmware parameters for every Crazyflie, in name order.
+    pub params: Vec<(String, f64)>,
+}
+
 /// A validated mission.
 #[derive(Debug, Clone)]
 pub struct Mission {
@@ -192,6 +217,8 @@ pub struct Mission {
     pub land: Land,
     /// Safety rules.
     pub safety: Safety,
+    /// How the ground station flies it.
+    pub station: Station,
 }
 
 impl Mission {

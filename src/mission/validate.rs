@@ -14,7 +14,7 @@ use super::file::{
 };
 use super::{
     BreachAction, Drone, GraphKind, Land, LinkLostAction, Mission, MissionError, Obstacle,
-    ObstacleKind, Safety, Takeoff,
+    ObstacleKind, OnMissing, Safety, Station, Takeoff,
 };
 use crate::law::{
     FormationLaw, Gains, Graph, LawSpec, LegSpec, Reference, ReferenceError, Shape, ZoneTable,
@@ -514,6 +514,7 @@ fn build(raw: MissionFile, text: &str, path: &Path, p: &mut Problems) -> Option<
     let reference = reference(p, start, &lp.legs);
 
     let safety = safety(p, raw.safety.as_ref());
+    let station = station(p, raw.station.as_ref());
 
     let name = match raw.mission.as_ref().and_then(|m| m.name.as_ref()) {
         Some(s) if valid_name(s.get_ref()) => s.get_ref().clone(),
@@ -572,7 +573,58 @@ fn build(raw: MissionFile, text: &str, path: &Path, p: &mut Problems) -> Option<
         takeoff,
         land,
         safety,
+        station,
     })
+}
+
+fn station(p: &mut Problems, t: Option<&Spanned<super::file::StationTable>>) -> Station {
+    let mut out = Station::default();
+    let Some(st) = t else { return out };
+    let s = st.get_ref();
+    if let Some(o) = &s.output {
+        match o.get_ref().as_str() {
+            "full-state" | "velocity" | "attitude" => out.output = Some(o.get_ref().clone()),
+            other => p.at(
+                span(o),
+                "station.output",
+                format!("unknown output mode \"{other}\": expected \"full-state\", \"velocity\" or \"attitude\""),
+            ),
+        }
+    }
+    if let Some(o) = &s.on_missing {
+        match o.get_ref().as_str() {
+            "abort" => out.on_missing = OnMissing::Abort,
+            "fly-without" => out.on_missing = OnMissing::FlyWithout,
+            other => p.at(
+                span(o),
+                "station.on_missing",
+                format!("unknown action \"{other}\": expected \"abort\" or \"fly-without\""),
+            ),
+        }
+    }
+    out.connect_timeout = s
+        .connect_timeout
+        .as_ref()
+        .map(|v| positive(p, v, "station.connect_timeout"));
+    out.min_battery = s
+        .min_battery
+        .as_ref()
+        .map(|v| positive(p, v, "station.min_battery"));
+    for (name, v) in &s.params {
+        let key = format!("station.params.\"{name}\"");
+        let ok = name
+            .split_once('.')
+            .is_some_and(|(g, n)| valid_name(g) && valid_name(n));
+        if !ok {
+            p.at(
+                span(v),
+                &key,
+                format!("`{name}` is not a parameter name (group.name)"),
+            );
+        }
+        out.params.push((name.clone(), finite(p, v, &key)));
+    }
+    out
 }
 
 fn safety(p: &mut Problems, t: Option<&Spanned<super::file::SafetyTable>>) -> Safety {

@@ -20,7 +20,9 @@ use super::position::{OnboardEstimate, PositionError, PositionSource, Sample};
 use super::toc_cache::DiskTocCache;
 use super::transport::{Transport, TransportError};
 use crate::law::{Command, DroneState, LawError, Snapshot, Workspace};
-use crate::mission::{BreachAction, Crazyflie as MissionCrazyflie, LinkLostAction, Mission};
+use crate::mission::{
+    BreachAction, Crazyflie as MissionCrazyflie, LinkLostAction, Mission, OnMissing,
+};
 
 /// How to fly.
 #[derive(Debug, Clone)]
@@ -185,7 +187,7 @@ async fn connect_all(
     mission: &Mission,
     transport: &Arc<Transport>,
     opts: &FlightOptions,
-) -> Result<Vec<Flyer>, FlightError> {
+) -> Result<(Vec<Flyer>, Vec<(MissionCrazyflie, FlightError)>), FlightError> {
     let mut set = JoinSet::new();
     for (k, spec) in mission.crazyflies().into_iter().enumerate() {
         let (transport, cache, wait) = (
@@ -193,31 +195,38 @@ async fn connect_all(
             opts.toc_cache.clone(),
             opts.connect_timeout,
         );
-        set.spawn(async move {
-            let name = spec.name.clone();
-            let attempt = async {
-                let link = transport.open(&spec.uri).await?;
-                let cf = match cache {
-                    Some(dir) => Crazyflie::connect_from_link(link, DiskTocCache::new(dir)).await,
-                    None => Crazyflie::connect_from_link(link, crazyflie_lib::NoTocCache).await,
+        let span = tracing::info_span!("connect", drone = %spec.name);
+        set.spawn(tracing::Instrument::instrument(
+            async move {
+                let name = spec.name.clone();
+                let attempt = async {
+                    let link = transport.open(&spec.uri).await?;
+                    let cf = match cache {
+                        Some(dir) => {
+                            Crazyflie::connect_from_link(link, DiskTocCache::new(dir)).await
+                        }
+                        None => Crazyflie::connect_from_link(link, crazyflie_lib::NoTocCache).await,
+                    };
+                    cf.map_err(|e| FlightError::Connect {
+                        name: name.clone(),
+                        detail: e.to_string(),
+                    })
                 };
-                cf.map_err(|e| FlightError::Connect {
-                    name: name.clone(),
-                    detail: e.to_string(),
-                })
-            };
-            let r = match timeout(wait, attempt).await {
-                Ok(r) => r,
-                Err(_) => Err(FlightError::Connect {
-                    name: name.clone(),
-                    detail: format!("no answer within {:.1} s", wait.as_secs_f64()),
-                }),
-            };
-            (k, spec, r)
-        });
+                let r = match timeout(wait, attempt).await {
+                    Ok(r) => r,
+                    Err(_) => Err(FlightError::Connect {
+                        name: name.clone(),
+                        detail: format!("no answer within {:.1} s", wait.as_secs_f64()),
+                    }),
+                };
+                (k, spec, r)
+            },
+            span,
+        ));
     }
     let mut flyers: Vec<(usize, Flyer)> = Vec::new();
     let mut first_error = None;
+    let mut missing = Vec::new();
     while let Some(joined) = set.join_next().await {
         let Ok((k, spec, r)) = joined else { continue };
         match r {
@@ -233,8 +242,13 @@ async fn connect_all(
             }
             Err(e) => {
                 warn!(drone = %spec.name, "{e}");
-                // Report the first failing Crazyflie in mission order, whatever finished first.
-                if first_error.as_ref().is_none_or(|(j, _)| k < *j) {
+                if mission.station.on_missing == OnMissing::FlyWithout
+                    && !matches!(e, FlightError::Transport(TransportError::NoRadio { .. }))
+                {
+                    missing.push((spec, e));
+                } else if first_error.as_ref().is_none_or(|(j, _)| k < *j) {
+                    // Report the first failing Crazyflie in mission order, whatever finished
+                    // first.
                     first_error = Some((k, e));
                 }
             }
@@ -247,7 +261,8 @@ async fn connect_all(
         return Err(e);
     }
     flyers.sort_by_key(|(k, _)| *k);
-    Ok(flyers.into_iter().map(|(_, f)| f).collect())
+    missing.sort_by_key(|(s, _)| s.object);
+    Ok((flyers.into_iter().map(|(_, f)| f).collect(), missing))
 }
 
 async fn set_param(f: &Flyer, name: &str, value: impl Into<Value>) -> Result<(), FlightError> {
@@ -349,6 +364,7 @@ async fn preflight(
     flyers: &[Flyer],
     health: &Health,
     source: &dyn PositionSource,
+    geofence: Option<(Vector3<f64>, Vector3<f64>)>,
     opts: &FlightOptions,
 ) -> Result<(), FlightError> {
     let deadline = Instant::now() + opts.preflight_timeout;
@@ -378,6 +394,16 @@ async fn preflight(
                         Some((
                             "position settled",
                             format!("variance {var:.2e} m^2 above {:.1e}", opts.max_variance),
+                        ))
+                    } else if let Some((lo, hi)) = geofence
+                        && (0..3).any(|k| s.p[k] < lo[k] || s.p[k] > hi[k])
+                    {
+                        Some((
+                            "inside the geofence",
+                            format!(
+                                "estimate ({:.2}, {:.2}, {:.2}) is outside it",
+                                s.p.x, s.p.y, s.p.z
+                            ),
                         ))
                     } else if (s.p - f.spec.initial_position).norm() > 0.5 {
                         Some((
@@ -680,7 +706,7 @@ pub async fn connect_only(
     opts: &FlightOptions,
 ) -> Result<(usize, Duration), FlightError> {
     let start = Instant::now();
-    let flyers = connect_all(mission, &transport, opts).await?;
+    let (flyers, _) = connect_all(mission, &transport, opts).await?;
     let took = start.elapsed();
     let count = flyers.len();
     let mut set = JoinSet::new();
@@ -698,8 +724,8 @@ pub async fn fly(
     opts: &FlightOptions,
 ) -> Result<FlightSummary, FlightError> {
     radio_budget(mission, opts)?;
-    let flyers = connect_all(mission, &transport, opts).await?;
-    let result = fly_connected(mission, &flyers, opts).await;
+    let (flyers, missing) = connect_all(mission, &transport, opts).await?;
+    let result = fly_connected(mission, &flyers, &missing, opts).await;
     for f in &flyers {
         f.cf.disconnect().await;
     }
@@ -709,6 +735,7 @@ pub async fn fly(
 async fn fly_connected(
     mission: &Mission,
     flyers: &[Flyer],
+    missing: &[(MissionCrazyflie, FlightError)],
     opts: &FlightOptions,
 ) -> Result<FlightSummary, FlightError> {
     let law = &mission.law;
@@ -724,8 +751,24 @@ async fn fly_connected(
         ..FlightSummary::default()
     };
 
-    // Firmware parameters: the controller the output mode needs, the estimator, and a Kalman
-    // reset at the mission's initial position.
+    for (spec, e) in missing {
+        summary.safety_events.push(format!(
+            "{}: not connected ({e}): flying without it, an obstacle where it stands",
+            spec.name
+        ));
+    }
+    let missing_agent = |i: usize| missing.iter().any(|(s, _)| s.object == i);
+    if !(0..n).any(|i| law.delta()[i] > 0.0 && !missing_agent(i)) {
+        return Err(FlightError::Connect {
+            name: missing
+                .first()
+                .map_or_else(String::new, |(s, _)| s.name.clone()),
+            detail: "cannot fly without it: no connected drone knows the reference".into(),
+        });
+    }
+
+    // Firmware parameters: the controller the output mode needs, the estimator, the
+    // mission's own, and a Kalman reset at the mission's initial position.
     for f in flyers {
         set_param(f, "stabilizer.estimator", 2u8).await?;
         set_param(f, "stabilizer.controller", opts.output.controller()).await?;
@@ -733,6 +776,25 @@ async fn fly_connected(
         set_param(f, "kalman.initialX", p.x as f32).await?;
         set_param(f, "kalman.initialY", p.y as f32).await?;
         set_param(f, "kalman.initialZ", p.z as f32).await?;
+        for (name, value) in &mission.station.params {
+            let err = |detail: String| FlightError::Param {
+                name: f.spec.name.clone(),
+                param: name.clone(),
+                detail,
+            };
+            if !f
+                .cf
+                .param
+                .is_writable(name)
+                .map_err(|e| err(e.to_string()))?
+            {
+                return Err(err("read-only".into()));
+            }
+            match timeout(Duration::from_secs(2), f.cf.param.set_lossy(name, *value)).await {
+                Ok(r) => r.map_err(|e| err(e.to_string()))?,
+                Err(_) => return Err(err("no answer within 2 s".into())),
+            }
+        }
         set_param(f, "kalman.resetEstimation", 1u8).await?;
     }
     let estimate_drones: Vec<_> = flyers
@@ -756,7 +818,7 @@ async fn fly_connected(
     let health = timeout(opts.connect_timeout, Health::start(flyers))
         .await
         .map_err(|_| setup_timeout("the health log"))??;
-    preflight(flyers, &health, &source, opts).await?;
+    preflight(flyers, &health, &source, mission.safety.geofence, opts).await?;
     info!("pre-flight checks passed");
 
     // Take-off.
@@ -796,13 +858,8 @@ async fn fly_connected(
         .legs()
         .find(|(_, _, v)| v.norm() > 0.0)
         .map(|(t0, _, _)| t0);
-    let agents: Vec<&Flyer> = (0..n)
-        .map(|i| {
-            flyers
-                .iter()
-                .find(|f| f.spec.object == i)
-                .expect("every agent is connected")
-        })
+    let agents: Vec<Option<&Flyer>> = (0..n)
+        .map(|i| flyers.iter().find(|f| f.spec.object == i))
         .collect();
     let fixed: Vec<Option<Vector3<f64>>> = mission
         .obstacles
@@ -813,11 +870,32 @@ async fn fly_connected(
         })
         .collect();
     let safety = mission.safety;
-    let mut status = vec![Status::Flying; n];
-    let mut states = vec![DroneState::default(); n];
+    // A missing agent stays where it stands: out of the formation, an obstacle.
+    let mut status: Vec<Status> = agents
+        .iter()
+        .map(|a| {
+            if a.is_some() {
+                Status::Flying
+            } else {
+                Status::Lost
+            }
+        })
+        .collect();
+    let mut states: Vec<DroneState> = mission
+        .drones
+        .iter()
+        .map(|d| DroneState {
+            p: d.initial_position,
+            v: Vector3::zeros(),
+        })
+        .collect();
     let mut last_u = vec![Vector3::zeros(); n];
     let mut refs: Vec<Option<ReferenceState>> = vec![None; n];
-    let mut obstacles = vec![Vector3::zeros(); law.obstacles()];
+    let mut obstacles: Vec<Vector3<f64>> = mission
+        .obstacles
+        .iter()
+        .map(|o| o.initial_position())
+        .collect();
     let (mut ws, mut cmds) = (Workspace::new(), Vec::<Command>::with_capacity(n));
     let mut clock = tokio::time::interval(Duration::from_secs_f64(dt));
     clock.set_missed_tick_behavior(MissedTickBehavior::Burst);
@@ -901,6 +979,7 @@ async fn fly_connected(
         // Setpoints to the drones in the formation; landing drones get their land repeated
         // until it goes through (a lost radio packet is not acknowledged by crazyflie-lib).
         for (i, f) in agents.iter().enumerate() {
+            let Some(f) = f else { continue };
             let sent = match status[i] {
                 Status::Lost => continue,
                 Status::Landing(last) => {

@@ -6,18 +6,10 @@
 //! `.ci/run` installs it in a virtual environment and sets `CFBRIDGE_REQUIRE_CFLIB=1`, which
 //! makes a missing cflib a failure rather than a skip.
 
-use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-struct Server(Child);
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
+mod common;
 
 fn python() -> String {
     std::env::var("CFBRIDGE_PYTHON").unwrap_or_else(|_| "python3".to_string())
@@ -47,22 +39,8 @@ fn cflib_connects_logs_and_flies_over_udp() {
         return;
     }
     let mission = concat!(env!("CARGO_MANIFEST_DIR"), "/config/paper.toml");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
-        .args(["sim-server", mission, "--base-port", "0"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .expect("start sim-server");
-    let stdout = child.stdout.take().unwrap();
-    let server = Server(child);
-    let mut uris = Vec::new();
-    for line in BufReader::new(stdout).lines() {
-        let line = line.unwrap();
-        if line.starts_with("serving") {
-            break;
-        }
-        uris.push(line.split_whitespace().nth(1).unwrap().to_string());
-    }
+    let server = common::SimServer::start(mission);
+    let uris = &server.uris;
     assert_eq!(
         uris.len(),
         5,

@@ -1,36 +1,15 @@
 //! A ground station in one process flies the paper mission against `cfbridge sim-server` in
 //! another, over `udp://`, in real time (about 40 s).
 
-use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 
-struct Server(Child);
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
+mod common;
 
 #[test]
 fn paper_mission_over_udp_against_sim_server() {
     let paper = concat!(env!("CARGO_MANIFEST_DIR"), "/config/paper.toml");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
-        .args(["sim-server", paper, "--base-port", "0"])
-        .stdout(Stdio::piped())
-        .spawn()
-        .expect("start sim-server");
-    let stdout = child.stdout.take().unwrap();
-    let _server = Server(child);
-    let mut uris = Vec::new();
-    for line in BufReader::new(stdout).lines() {
-        let line = line.unwrap();
-        if line.starts_with("serving") {
-            break;
-        }
-        uris.push(line.split_whitespace().nth(1).unwrap().to_string());
-    }
+    let server = common::SimServer::start(paper);
+    let uris = &server.uris;
     // The same mission, each Crazyflie at its UDP endpoint (same order: agents, obstacle).
     let mut text = std::fs::read_to_string(paper).unwrap();
     for (k, uri) in uris.iter().enumerate() {

@@ -265,7 +265,19 @@ async fn connect_all(
     Ok((flyers.into_iter().map(|(_, f)| f).collect(), missing))
 }
 
+/// How a parameter is written: in its own type, or converted from a number.
+enum ParamValue {
+    Typed(Value),
+    Lossy(f64),
+}
+
 async fn set_param(f: &Flyer, name: &str, value: impl Into<Value>) -> Result<(), FlightError> {
+    write_param(f, name, ParamValue::Typed(value.into())).await
+}
+
+/// Writes a parameter, refusing read-only ones up front (the firmware would never answer,
+/// and crazyflie-lib would wait for ever) and giving up after 2 s.
+async fn write_param(f: &Flyer, name: &str, value: ParamValue) -> Result<(), FlightError> {
     let err = |detail: String| FlightError::Param {
         name: f.spec.name.clone(),
         param: name.to_string(),
@@ -279,7 +291,13 @@ async fn set_param(f: &Flyer, name: &str, value: impl Into<Value>) -> Result<(),
     {
         return Err(err("read-only".into()));
     }
-    match timeout(Duration::from_secs(2), f.cf.param.set(name, value.into())).await {
+    let write = async {
+        match value {
+            ParamValue::Typed(v) => f.cf.param.set(name, v).await,
+            ParamValue::Lossy(x) => f.cf.param.set_lossy(name, x).await,
+        }
+    };
+    match timeout(Duration::from_secs(2), write).await {
         Ok(r) => r.map_err(|e| err(e.to_string())),
         Err(_) => Err(err("no answer within 2 s".into())),
     }
@@ -777,23 +795,7 @@ async fn fly_connected(
         set_param(f, "kalman.initialY", p.y as f32).await?;
         set_param(f, "kalman.initialZ", p.z as f32).await?;
         for (name, value) in &mission.station.params {
-            let err = |detail: String| FlightError::Param {
-                name: f.spec.name.clone(),
-                param: name.clone(),
-                detail,
-            };
-            if !f
-                .cf
-                .param
-                .is_writable(name)
-                .map_err(|e| err(e.to_string()))?
-            {
-                return Err(err("read-only".into()));
-            }
-            match timeout(Duration::from_secs(2), f.cf.param.set_lossy(name, *value)).await {
-                Ok(r) => r.map_err(|e| err(e.to_string()))?,
-                Err(_) => return Err(err("no answer within 2 s".into())),
-            }
+            write_param(f, name, ParamValue::Lossy(*value)).await?;
         }
         set_param(f, "kalman.resetEstimation", 1u8).await?;
     }

@@ -532,21 +532,15 @@ impl Firmware {
                 ..
             } => {
                 let (here, yaw_now) = self.plan_origin();
-                let target = if relative {
-                    here.z + height as f64
-                } else {
-                    height as f64
-                };
-                let duration = if by_velocity {
-                    let v = if duration > 0.0 {
-                        duration as f64
-                    } else {
-                        self.params.f("hlCommander.vtoff")
-                    };
-                    (target - here.z).abs() / v
-                } else {
-                    duration as f64
-                };
+                let (target, duration) = self.vertical_plan(
+                    here.z,
+                    height,
+                    relative,
+                    1.0,
+                    duration,
+                    by_velocity,
+                    "hlCommander.vtoff",
+                );
                 refused(self.planner.takeoff(
                     now,
                     here,
@@ -565,21 +559,15 @@ impl Firmware {
                 ..
             } => {
                 let (here, yaw_now) = self.plan_origin();
-                let target = if relative {
-                    here.z - height as f64
-                } else {
-                    height as f64
-                };
-                let duration = if by_velocity {
-                    let v = if duration > 0.0 {
-                        duration as f64
-                    } else {
-                        self.params.f("hlCommander.vland")
-                    };
-                    (target - here.z).abs() / v
-                } else {
-                    duration as f64
-                };
+                let (target, duration) = self.vertical_plan(
+                    here.z,
+                    height,
+                    relative,
+                    -1.0,
+                    duration,
+                    by_velocity,
+                    "hlCommander.vland",
+                );
                 refused(self.planner.land(
                     now,
                     here,
@@ -665,6 +653,38 @@ impl Firmware {
                 ))
             }
         }
+    }
+
+    /// Target height and duration of a take-off (`sign` 1) or landing (`sign` -1): the height
+    /// is absolute, or relative to `z` (up for take-off, down for landing); `duration` is in
+    /// seconds, or a velocity when `by_velocity` (0 or less: the `default_v` param).
+    #[allow(clippy::too_many_arguments)]
+    fn vertical_plan(
+        &self,
+        z: f64,
+        height: f32,
+        relative: bool,
+        sign: f64,
+        duration: f32,
+        by_velocity: bool,
+        default_v: &str,
+    ) -> (f64, f64) {
+        let target = if relative {
+            z + sign * height as f64
+        } else {
+            height as f64
+        };
+        let duration = if by_velocity {
+            let v = if duration > 0.0 {
+                duration as f64
+            } else {
+                self.params.f(default_v)
+            };
+            (target - z).abs() / v
+        } else {
+            duration as f64
+        };
+        (target, duration)
     }
 
     fn info(&self) -> u16 {

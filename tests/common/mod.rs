@@ -1,0 +1,45 @@
+//! Helpers shared by the end-to-end tests.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+
+/// A `cfbridge sim-server` running in another process, killed on drop.
+pub struct SimServer {
+    child: Child,
+    /// The endpoints it printed, in its order (agents, then obstacle Crazyflies).
+    pub uris: Vec<String>,
+}
+
+impl SimServer {
+    /// Starts `cfbridge sim-server MISSION --base-port 0` and reads its endpoints.
+    pub fn start(mission: &str) -> SimServer {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+            .args(["sim-server", mission, "--base-port", "0"])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("start sim-server");
+        let stdout = child.stdout.take().expect("piped stdout");
+        let mut uris = Vec::new();
+        for line in BufReader::new(stdout).lines() {
+            let line = line.expect("sim-server output");
+            if line.starts_with("serving") {
+                break;
+            }
+            uris.push(
+                line.split_whitespace()
+                    .nth(1)
+                    .expect("NAME URI")
+                    .to_string(),
+            );
+        }
+        SimServer { child, uris }
+    }
+}
+
+impl Drop for SimServer {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}

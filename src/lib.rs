@@ -10,6 +10,7 @@ pub mod bench;
 pub mod check;
 pub mod law;
 pub mod mission;
+pub mod record;
 pub mod scan;
 pub mod sim_server;
 pub mod station;

@@ -122,6 +122,12 @@ struct FlightArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     json: bool,
+    /// Where to record the flight (default flights/<UTC time>-<mission>.mcap).
+    #[arg(long, conflicts_with = "no_record")]
+    record: Option<PathBuf>,
+    /// Do not record the flight.
+    #[arg(long)]
+    no_record: bool,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -162,13 +168,35 @@ impl FlightArgs {
             (None, Some("attitude")) => OutputMode::Attitude,
             (None, _) => OutputMode::FullState,
         };
+        let recorder = if self.no_record {
+            None
+        } else {
+            let path = self
+                .record
+                .clone()
+                .unwrap_or_else(|| cfbridge::record::default_path(&mission.name));
+            Some(Arc::new(std::sync::Mutex::new(
+                cfbridge::record::Recorder::create(&path)?,
+            )))
+        };
         Ok(FlightOptions {
             output,
             connect_timeout: Duration::from_secs_f64(timeout),
             toc_cache: Some(self.toc_cache.clone()),
             min_battery: mission.station.min_battery.unwrap_or(defaults.min_battery),
+            recorder,
             ..defaults
         })
+    }
+}
+
+/// Closes the flight's recording (also after a failed flight: what was recorded stays).
+fn close_recording(opts: &FlightOptions) {
+    let Some(rec) = &opts.recorder else { return };
+    let Ok(mut r) = rec.lock() else { return };
+    match r.finish() {
+        Ok(path) => eprintln!("recorded to {}", path.display()),
+        Err(e) => eprintln!("warning: recording not closed cleanly: {e}"),
     }
 }
 
@@ -346,11 +374,13 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 .build()
                 .context("cannot start the async runtime")?;
             let summary = runtime.block_on(async {
-                let mut opts = opts;
+                let mut opts = opts.clone();
                 opts.operator = Some(operator_from_ctrl_c());
                 opts.progress = Some(status_line());
                 fly(&mission, Arc::new(Transport::new(None)), &opts).await
-            })?;
+            });
+            close_recording(&opts);
+            let summary = summary?;
             print_summary(&summary, flight.json)?;
             Ok(ExitCode::SUCCESS)
         }
@@ -378,11 +408,13 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let summary = runtime.block_on(async {
                 // Every Crazyflie now answers at its simulator address.
                 let world = sim_server::simulate(&mut mission, physics.into(), seed)?;
-                let mut opts = opts;
+                let mut opts = opts.clone();
                 opts.operator = Some(operator_from_ctrl_c());
                 opts.progress = Some(status_line());
                 anyhow::Ok(fly(&mission, Arc::new(Transport::new(Some(world))), &opts).await?)
-            })?;
+            });
+            close_recording(&opts);
+            let summary = summary?;
             print_summary(&summary, flight.json)?;
             tracing::info!(
                 "simulated {:.1} s in {:.2} s of wall time",

@@ -11,7 +11,7 @@ const PAPER: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/config/paper.toml");
 
 fn sim(extra: &[&str]) -> serde_json::Value {
     let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
-        .args(["sim", PAPER, "--json", "--toc-cache"])
+        .args(["sim", PAPER, "--json", "--no-record", "--toc-cache"])
         .arg(std::env::temp_dir().join(format!("cfbridge-toc-{}", std::process::id())))
         .args(extra)
         .output()
@@ -73,7 +73,7 @@ fn same_seed_same_flight() {
 fn fly_without_a_crazyradio_fails_fast_naming_it() {
     let started = Instant::now();
     let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
-        .args(["fly", PAPER])
+        .args(["fly", PAPER, "--no-record"])
         .output()
         .expect("run cfbridge fly");
     // Not a speed test: a guard that it fails instead of hanging (it takes milliseconds).
@@ -104,6 +104,7 @@ fn too_many_drones_on_one_radio_fail_the_budget_check() {
     let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
         .arg("sim")
         .arg(&path)
+        .arg("--no-record")
         .output()
         .unwrap();
     assert!(!out.status.success());
@@ -126,4 +127,61 @@ fn scan_without_a_dongle_says_so_and_exits_1() {
     }
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("no Crazyradio found"));
+}
+
+/// The messages of a recording: (topic, data), in order.
+fn messages(path: &std::path::Path) -> Vec<(String, Vec<u8>)> {
+    let bytes = std::fs::read(path).unwrap();
+    mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| {
+            let m = m.unwrap();
+            (m.channel.topic.clone(), m.data.into_owned())
+        })
+        .collect()
+}
+
+#[test]
+fn every_flight_is_recorded_and_the_same_seed_records_the_same_commands() {
+    let dir = std::env::temp_dir().join(format!("cfbridge-rec-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let run = |name: &str| {
+        let path = dir.join(name);
+        let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+            .args(["sim", PAPER, "--seed", "1", "--record"])
+            .arg(&path)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        messages(&path)
+    };
+    let a = run("a.mcap");
+    let count = |t: &str| a.iter().filter(|(topic, _)| topic == t).count();
+    assert_eq!(count("/mission"), 1);
+    assert_eq!(count("/law/tick"), 2801);
+    assert!(count("/health") > 250);
+    let phases: Vec<String> = a
+        .iter()
+        .filter(|(t, _)| t == "/phase")
+        .map(|(_, d)| String::from_utf8_lossy(d).into_owned())
+        .collect();
+    assert_eq!(phases.len(), 4, "{phases:?}");
+    let mission: serde_json::Value = serde_json::from_slice(&a[0].1).unwrap();
+    assert_eq!(mission["text"], std::fs::read_to_string(PAPER).unwrap());
+    let b = run("b.mcap");
+    let ticks = |m: &[(String, Vec<u8>)]| {
+        m.iter()
+            .filter(|(t, _)| t == "/law/tick")
+            .map(|(_, d)| d.clone())
+            .collect::<Vec<_>>()
+    };
+    assert!(
+        ticks(&a) == ticks(&b),
+        "the same seed gives the same command stream"
+    );
+    let _ = std::fs::remove_dir_all(dir);
 }

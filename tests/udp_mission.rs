@@ -24,7 +24,7 @@ fn paper_mission_over_udp_against_sim_server() {
     let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
         .arg("fly")
         .arg(&mission)
-        .args(["--json", "--toc-cache"])
+        .args(["--json", "--no-record", "--toc-cache"])
         .arg(dir.join("toc"))
         .output()
         .expect("run cfbridge fly");

@@ -51,6 +51,8 @@ pub struct FlightOptions {
     /// that the onboard controller's integral corrects a thrust bias the law alone would
     /// leave (its common mode is soft).
     pub reference_tau: (f64, f64),
+    /// The flight's recording, if any.
+    pub recorder: Option<Arc<std::sync::Mutex<crate::record::Recorder>>>,
     /// Where to record the wall-clock processing time of every law tick, µs (benchmarks).
     pub tick_times: Option<Arc<std::sync::Mutex<Vec<f64>>>>,
     /// Operator commands (Ctrl-C), if any.
@@ -79,6 +81,7 @@ impl Default for FlightOptions {
             operator: None,
             progress: None,
             tick_times: None,
+            recorder: None,
         }
     }
 }
@@ -465,6 +468,37 @@ fn link_err(f: &Flyer) -> impl Fn(crazyflie_lib::Error) -> FlightError + '_ {
     }
 }
 
+/// Records `msg` on `topic` at the flight's time; a recording that fails is reported once and
+/// then left alone (the flight goes on, and what is written stays readable).
+fn record<T: Serialize>(opts: &FlightOptions, start: Instant, topic: &'static str, msg: &T) {
+    let Some(rec) = &opts.recorder else { return };
+    let Ok(mut r) = rec.lock() else { return };
+    let t = Instant::now().saturating_duration_since(start).as_nanos() as u64;
+    if let Err(e) = r.write(topic, t, msg) {
+        warn!("recording stopped: {e}");
+    }
+}
+
+/// One drone in a `/law/tick` record.
+#[derive(Debug, Serialize)]
+struct TickDrone<'a> {
+    name: &'a str,
+    status: &'static str,
+    p: [f64; 3],
+    v: [f64; 3],
+    u: [f64; 3],
+    u_c: [f64; 3],
+    u_f: [f64; 3],
+    gamma: f64,
+}
+
+/// One obstacle in a `/law/tick` record.
+#[derive(Debug, Serialize)]
+struct TickObstacle<'a> {
+    name: &'a str,
+    p: [f64; 3],
+}
+
 /// What the operator asks for (Ctrl-C once: land; twice: emergency stop).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Operator {
@@ -769,6 +803,13 @@ async fn fly_connected(
         ..FlightSummary::default()
     };
 
+    let t0 = Instant::now();
+    record(
+        opts,
+        t0,
+        "/mission",
+        &serde_json::json!({"name": mission.name, "file": mission.path.display().to_string(), "text": mission.text}),
+    );
     for (spec, e) in missing {
         summary.safety_events.push(format!(
             "{}: not connected ({e}): flying without it, an obstacle where it stands",
@@ -835,6 +876,7 @@ async fn fly_connected(
             }
         }))
     });
+    record(opts, t0, "/phase", &serde_json::json!({"phase": "Takeoff"}));
     report(opts, Phase::Takeoff, 0.0, &summary, &health);
     for f in flyers.iter().filter(|f| f.spec.flown) {
         let z = f.spec.initial_position.z + mission.takeoff.height;
@@ -903,6 +945,7 @@ async fn fly_connected(
     clock.set_missed_tick_behavior(MissedTickBehavior::Burst);
     let latest = |k: usize| -> Option<Sample> { source.latest(k) };
     let mut tick = 0;
+    let mut recorded_events = 0;
     while order == Operator::Fly && tick <= ticks {
         clock.tick().await;
         let busy = std::time::Instant::now();
@@ -1040,6 +1083,68 @@ async fn fly_connected(
         }
         summary.ticks += 1;
         tick += 1;
+        if opts.recorder.is_some() {
+            if tick == 1 {
+                record(opts, t0, "/phase", &serde_json::json!({"phase": "Law"}));
+            }
+            let v3 = |v: &Vector3<f64>| [v.x, v.y, v.z];
+            let drones: Vec<TickDrone> = (0..n)
+                .map(|i| TickDrone {
+                    name: &names[i],
+                    status: match status[i] {
+                        Status::Flying => "flying",
+                        Status::Landing(_) => "landing",
+                        Status::Lost => "lost",
+                    },
+                    p: v3(&states[i].p),
+                    v: v3(&states[i].v),
+                    u: v3(&last_u[i]),
+                    u_c: v3(&cmds[i].u_c),
+                    u_f: v3(&cmds[i].u_f),
+                    gamma: cmds[i].gamma,
+                })
+                .collect();
+            let obs: Vec<TickObstacle> = obstacles
+                .iter()
+                .enumerate()
+                .map(|(j, p)| TickObstacle {
+                    name: &names[n + j],
+                    p: v3(p),
+                })
+                .collect();
+            record(
+                opts,
+                t0,
+                "/law/tick",
+                &serde_json::json!({"t": t, "drones": drones, "obstacles": obs}),
+            );
+            for e in &summary.safety_events[recorded_events..] {
+                record(
+                    opts,
+                    t0,
+                    "/safety",
+                    &serde_json::json!({"t": t, "event": e}),
+                );
+            }
+            recorded_events = summary.safety_events.len();
+            if (tick - 1) % 10 == 0 {
+                let h: Vec<_> = flyers
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(k, f)| {
+                        health.get(k).map(|(vbat, info, var)| {
+                            serde_json::json!({"name": f.spec.name, "vbat": vbat, "supervisor_info": info, "variance": var})
+                        })
+                    })
+                    .collect();
+                record(
+                    opts,
+                    t0,
+                    "/health",
+                    &serde_json::json!({"t": t, "crazyflies": h}),
+                );
+            }
+        }
         if let Some(times) = &opts.tick_times
             && let Ok(mut v) = times.lock()
         {
@@ -1069,6 +1174,7 @@ async fn fly_connected(
 
     // Landing: the high-level commander takes over again at once.
     info!("landing");
+    record(opts, t0, "/phase", &serde_json::json!({"phase": "Landing"}));
     report(opts, Phase::Landing, duration, &summary, &health);
     for (k, f) in flyers.iter().enumerate().filter(|(_, f)| f.spec.flown) {
         let lost = f.spec.agent && status[f.spec.object] == Status::Lost;
@@ -1094,6 +1200,7 @@ async fn fly_connected(
             .push("emergency stop sent to every drone while landing".to_string());
     }
     drop(keepalive);
+    record(opts, t0, "/phase", &serde_json::json!({"phase": "Done"}));
     report(opts, Phase::Done, duration, &summary, &health);
     for k in 0..flyers.len() {
         if let Some((vbat, _, _)) = health.get(k) {

@@ -1,0 +1,218 @@
+//! Flight recordings: an MCAP file per flight, JSON messages with JSON schemas (Foxglove
+//! opens them). Written in small chunks and flushed at least every 100 ms of wall time, so that
+//! a flight killed mid-air loses at most the last tenth of a second.
+//!
+//! Topics: `/mission` (the mission file), `/phase`, `/law/tick` (every tick's inputs and
+//! outputs per drone), `/safety` (events), `/health` (battery and supervisor per Crazyflie).
+
+use std::collections::HashMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+
+/// Version of the recording's message layout (in the MCAP profile's metadata).
+pub const SCHEMA_VERSION: &str = "1";
+
+/// Why a recording failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// The file could not be created or written.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The MCAP writer failed.
+    #[error("{}: {detail}", path.display())]
+    Mcap {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        detail: String,
+    },
+}
+
+/// An open recording.
+pub struct Recorder {
+    path: PathBuf,
+    writer: mcap::Writer<BufWriter<File>>,
+    channels: HashMap<&'static str, u16>,
+    sequence: u32,
+    last_flush: Instant,
+}
+
+fn schema(topic: &str) -> String {
+    format!(
+        "{{\"$schema\":\"https://json-schema.org/draft/2020-12/schema\",\"title\":\"cfbridge {topic}\",\"type\":\"object\"}}"
+    )
+}
+
+impl std::fmt::Debug for Recorder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Recorder({})", self.path.display())
+    }
+}
+
+impl Recorder {
+    /// Creates `path` (and its folder).
+    pub fn create(path: impl AsRef<Path>) -> Result<Recorder, RecordError> {
+        let path = path.as_ref().to_path_buf();
+        let io = |source| RecordError::Io {
+            path: path.clone(),
+            source,
+        };
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(io)?;
+        }
+        let file = File::create(&path).map_err(io)?;
+        let writer = mcap::WriteOptions::new()
+            .profile("cfbridge")
+            .chunk_size(Some(64 * 1024))
+            .create(BufWriter::new(file))
+            .map_err(|e| RecordError::Mcap {
+                path: path.clone(),
+                detail: e.to_string(),
+            })?;
+        Ok(Recorder {
+            path,
+            writer,
+            channels: HashMap::new(),
+            sequence: 0,
+            last_flush: Instant::now(),
+        })
+    }
+
+    /// The file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    fn mcap_err(&self, e: mcap::McapError) -> RecordError {
+        RecordError::Mcap {
+            path: self.path.clone(),
+            detail: e.to_string(),
+        }
+    }
+
+    /// Records `msg` on `topic` at `log_time` (ns since the flight started).
+    pub fn write<T: Serialize>(
+        &mut self,
+        topic: &'static str,
+        log_time: u64,
+        msg: &T,
+    ) -> Result<(), RecordError> {
+        let channel = match self.channels.get(topic) {
+            Some(&c) => c,
+            None => {
+                let s = self
+                    .writer
+                    .add_schema(topic, "jsonschema", schema(topic).as_bytes())
+                    .map_err(|e| self.mcap_err(e))?;
+                let mut meta = std::collections::BTreeMap::new();
+                meta.insert(
+                    "cfbridge_schema_version".to_string(),
+                    SCHEMA_VERSION.to_string(),
+                );
+                let c = self
+                    .writer
+                    .add_channel(s, topic, "json", &meta)
+                    .map_err(|e| self.mcap_err(e))?;
+                self.channels.insert(topic, c);
+                c
+            }
+        };
+        let data = serde_json::to_vec(msg).map_err(|e| RecordError::Mcap {
+            path: self.path.clone(),
+            detail: e.to_string(),
+        })?;
+        self.sequence += 1;
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: self.sequence,
+            log_time,
+            publish_time: log_time,
+        };
+        self.writer
+            .write_to_known_channel(&header, &data)
+            .map_err(|e| self.mcap_err(e))?;
+        if self.last_flush.elapsed() >= Duration::from_millis(100) {
+            self.writer.flush().map_err(|e| self.mcap_err(e))?;
+            self.last_flush = Instant::now();
+        }
+        Ok(())
+    }
+
+    /// Writes the summary and closes the file (later writes fail).
+    pub fn finish(&mut self) -> Result<PathBuf, RecordError> {
+        self.writer.finish().map_err(|e| self.mcap_err(e))?;
+        Ok(self.path.clone())
+    }
+}
+
+/// `flights/<UTC time>-<mission>.mcap` for a flight starting now.
+pub fn default_path(mission: &str) -> PathBuf {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    PathBuf::from("flights").join(format!("{}-{mission}.mcap", utc_stamp(secs)))
+}
+
+/// `YYYYMMDDTHHMMSSZ` of a Unix time (the civil calendar, proleptic Gregorian).
+pub fn utc_stamp(unix: u64) -> String {
+    let (days, rest) = (unix / 86_400, unix % 86_400);
+    // Howard Hinnant's days-to-civil algorithm.
+    let z = days as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z",
+        rest / 3600,
+        rest % 3600 / 60,
+        rest % 60
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn utc_stamps() {
+        assert_eq!(utc_stamp(0), "19700101T000000Z");
+        assert_eq!(utc_stamp(951_782_400), "20000229T000000Z");
+        assert_eq!(utc_stamp(1_797_119_999), "20261212T235959Z");
+    }
+
+    #[test]
+    fn writes_a_readable_file() {
+        let path = std::env::temp_dir().join(format!("cfbridge-rec-{}.mcap", std::process::id()));
+        let mut r = Recorder::create(&path).unwrap();
+        assert!(format!("{r:?}").contains("cfbridge-rec"));
+        r.write("/phase", 1, &serde_json::json!({"phase": "Law"}))
+            .unwrap();
+        r.write("/phase", 2, &serde_json::json!({"phase": "Done"}))
+            .unwrap();
+        r.finish().unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let msgs: Vec<_> = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .collect::<Result<_, _>>()
+            .unwrap();
+        assert_eq!(msgs.len(), 2);
+        assert_eq!(msgs[1].channel.topic, "/phase");
+        assert_eq!(&msgs[1].data[..], br#"{"phase":"Done"}"#);
+        let _ = std::fs::remove_file(path);
+    }
+}

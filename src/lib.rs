@@ -11,6 +11,7 @@ pub mod check;
 pub mod law;
 pub mod mission;
 pub mod record;
+pub mod replay;
 pub mod scan;
 pub mod sim_server;
 pub mod station;

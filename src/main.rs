@@ -79,6 +79,12 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+    /// Re-run the law on a recording's inputs and compare with its commands, to the bit.
+    /// Exit 0 when they agree, 1 at the first difference, 2 when the file is unreadable.
+    Replay {
+        /// The recording (.mcap).
+        flight: PathBuf,
+    },
     /// List the Crazyradio dongles and the Crazyflies that answer. Exit 1 when there is no
     /// dongle.
     Scan {
@@ -422,6 +428,28 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 wall.elapsed().as_secs_f64()
             );
             Ok(ExitCode::SUCCESS)
+        }
+        Command::Replay { flight } => {
+            let r = cfbridge::replay::replay(&flight)?;
+            if let Some(why) = &r.truncated {
+                eprintln!(
+                    "{}: the recording ends early ({why}): replayed the {} complete ticks",
+                    flight.display(),
+                    r.ticks
+                );
+            }
+            match r.mismatch {
+                None => {
+                    println!("replayed {} ticks: every command bit-exact", r.ticks);
+                    Ok(ExitCode::SUCCESS)
+                }
+                Some((tick, t, drone, field, rec, rep)) => {
+                    println!(
+                        "first difference at tick {tick} (law time {t:.2} s), {drone} {field}: recorded {rec}, replayed {rep}"
+                    );
+                    Ok(ExitCode::from(1))
+                }
+            }
         }
         Command::Scan { addresses, json } => {
             let addresses = if addresses.is_empty() {

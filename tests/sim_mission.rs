@@ -185,3 +185,74 @@ fn every_flight_is_recorded_and_the_same_seed_records_the_same_commands() {
     );
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn replay_is_bit_exact_recovers_cut_files_and_finds_a_changed_command() {
+    let dir = std::env::temp_dir().join(format!("cfbridge-replay-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("flight.mcap");
+    let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+        .args(["sim", PAPER, "--mode", "velocity", "--record"])
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let replay = |p: &std::path::Path| {
+        Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+            .arg("replay")
+            .arg(p)
+            .output()
+            .unwrap()
+    };
+    let r = replay(&path);
+    assert_eq!(
+        r.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    assert!(
+        String::from_utf8_lossy(&r.stdout).contains("replayed 2801 ticks: every command bit-exact")
+    );
+
+    // Cut in the middle, as a SIGKILL would leave it.
+    let bytes = std::fs::read(&path).unwrap();
+    let cut = dir.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let r = replay(&cut);
+    assert_eq!(r.status.code(), Some(0));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("ends early"));
+
+    // One command changed: the replay names it.
+    let rec = cfbridge::replay::read(&path).unwrap();
+    let changed = dir.join("changed.mcap");
+    let mut w = cfbridge::record::Recorder::create(&changed).unwrap();
+    let mut seen = 0;
+    for (k, (topic, data)) in rec.messages.iter().enumerate() {
+        let mut v: serde_json::Value = serde_json::from_slice(data).unwrap();
+        if topic == "/law/tick" {
+            seen += 1;
+            if seen == 100 {
+                v["drones"][2]["u_f"][0] = serde_json::json!(1.0);
+            }
+        }
+        let topic: &'static str = Box::leak(topic.clone().into_boxed_str());
+        w.write(topic, k as u64, &v).unwrap();
+    }
+    w.finish().unwrap();
+    let r = replay(&changed);
+    assert_eq!(r.status.code(), Some(1));
+    let stdout = String::from_utf8_lossy(&r.stdout);
+    assert!(
+        stdout.contains("first difference at tick 99") && stdout.contains("cf3 u_f"),
+        "{stdout}"
+    );
+
+    // Not a recording at all.
+    let junk = dir.join("junk.mcap");
+    std::fs::write(&junk, b"not mcap").unwrap();
+    let r = replay(&junk);
+    assert_eq!(r.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("not a cfbridge recording"));
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -1,0 +1,241 @@
+//! `cfbridge replay`: the law re-run on a recording's inputs, tick by tick, compared with the
+//! recorded outputs to the bit. A recording cut short (a killed flight) is read up to its last
+//! complete chunk.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::Vector3;
+use serde::Deserialize;
+
+use crate::law::{Command, DroneState, Snapshot, Workspace};
+use crate::mission::Mission;
+
+/// Why a recording cannot be replayed.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    /// The file could not be read.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// Not an MCAP file, or nothing readable in it.
+    #[error("{}: not a cfbridge recording: {detail}", path.display())]
+    NotRecording {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        detail: String,
+    },
+    /// A message that does not have the recording's layout.
+    #[error("{}: message {index} on {topic}: {detail}", path.display())]
+    BadMessage {
+        /// The file.
+        path: PathBuf,
+        /// Its position among the messages.
+        index: usize,
+        /// Its topic.
+        topic: String,
+        /// What is wrong.
+        detail: String,
+    },
+    /// The recorded mission no longer validates.
+    #[error("{}: the recorded mission: {detail}", path.display())]
+    Mission {
+        /// The file.
+        path: PathBuf,
+        /// The problems.
+        detail: String,
+    },
+}
+
+/// The messages of a recording, as far as they can be read.
+pub struct Recording {
+    /// (topic, JSON) in order.
+    pub messages: Vec<(String, Vec<u8>)>,
+    /// Set when the file ends early: what stopped the reading.
+    pub truncated: Option<String>,
+}
+
+/// Reads every message up to the first damage.
+pub fn read(path: &Path) -> Result<Recording, ReplayError> {
+    let bytes = std::fs::read(path).map_err(|source| ReplayError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let not = |detail: String| ReplayError::NotRecording {
+        path: path.to_path_buf(),
+        detail,
+    };
+    if !bytes.starts_with(b"\x89MCAP0\r\n") {
+        return Err(not("it does not start with the MCAP magic".into()));
+    }
+    // A flight killed mid-air leaves no end magic: read what is there.
+    let stream =
+        mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
+            .map_err(|e| not(e.to_string()))?;
+    let mut messages = Vec::new();
+    let mut truncated = None;
+    for m in stream {
+        match m {
+            Ok(m) => messages.push((m.channel.topic.clone(), m.data.into_owned())),
+            Err(e) => {
+                truncated = Some(e.to_string());
+                break;
+            }
+        }
+    }
+    if messages.is_empty() {
+        return Err(not(truncated.unwrap_or_else(|| "no messages".into())));
+    }
+    Ok(Recording {
+        messages,
+        truncated,
+    })
+}
+
+#[derive(Debug, Deserialize)]
+struct MissionMsg {
+    text: String,
+}
+
+#[derive(Debug, Deserialize)]
+struct TickDrone {
+    name: String,
+    status: String,
+    p: [f64; 3],
+    v: [f64; 3],
+    u_c: [f64; 3],
+    u_f: [f64; 3],
+    gamma: f64,
+}
+
+#[derive(Debug, Deserialize)]
+struct TickObstacle {
+    p: [f64; 3],
+}
+
+#[derive(Debug, Deserialize)]
+struct Tick {
+    t: f64,
+    drones: Vec<TickDrone>,
+    obstacles: Vec<TickObstacle>,
+}
+
+/// What a replay found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReplayOutcome {
+    /// Ticks replayed.
+    pub ticks: usize,
+    /// The first difference, if any: (tick, law time, drone, field, recorded, replayed).
+    pub mismatch: Option<(usize, f64, String, &'static str, String, String)>,
+    /// Set when the file ended early.
+    pub truncated: Option<String>,
+}
+
+/// Replays the recording at `path`.
+pub fn replay(path: &Path) -> Result<ReplayOutcome, ReplayError> {
+    let rec = read(path)?;
+    let bad = |index: usize, topic: &str, detail: String| ReplayError::BadMessage {
+        path: path.to_path_buf(),
+        index,
+        topic: topic.to_string(),
+        detail,
+    };
+    let (mi, (_, mission_json)) = rec
+        .messages
+        .iter()
+        .enumerate()
+        .find(|(_, (t, _))| t == "/mission")
+        .ok_or_else(|| ReplayError::NotRecording {
+            path: path.to_path_buf(),
+            detail: "no /mission message".into(),
+        })?;
+    let m: MissionMsg =
+        serde_json::from_slice(mission_json).map_err(|e| bad(mi, "/mission", e.to_string()))?;
+    let mission = Mission::parse(&m.text, path).map_err(|e| ReplayError::Mission {
+        path: path.to_path_buf(),
+        detail: e.to_string(),
+    })?;
+    let law = &mission.law;
+    let (mut ws, mut out) = (Workspace::new(), Vec::<Command>::new());
+    let mut ticks = 0;
+    for (index, (topic, data)) in rec.messages.iter().enumerate() {
+        if topic != "/law/tick" {
+            continue;
+        }
+        let tick: Tick =
+            serde_json::from_slice(data).map_err(|e| bad(index, topic, e.to_string()))?;
+        if tick.drones.len() != law.drones() || tick.obstacles.len() != law.obstacles() {
+            return Err(bad(
+                index,
+                topic,
+                format!(
+                    "{} drones and {} obstacles, the mission has {} and {}",
+                    tick.drones.len(),
+                    tick.obstacles.len(),
+                    law.drones(),
+                    law.obstacles()
+                ),
+            ));
+        }
+        let drones: Vec<DroneState> = tick
+            .drones
+            .iter()
+            .map(|d| DroneState {
+                p: Vector3::from(d.p),
+                v: Vector3::from(d.v),
+            })
+            .collect();
+        let obstacles: Vec<Vector3<f64>> =
+            tick.obstacles.iter().map(|o| Vector3::from(o.p)).collect();
+        let active: Vec<bool> = tick.drones.iter().map(|d| d.status == "flying").collect();
+        law.inputs_active(
+            &Snapshot {
+                t: tick.t,
+                drones: &drones,
+                obstacles: &obstacles,
+            },
+            &active,
+            &mut ws,
+            &mut out,
+        )
+        .map_err(|e| bad(index, topic, e.to_string()))?;
+        for (d, c) in tick.drones.iter().zip(&out) {
+            let fields: [(&'static str, Vec<f64>, Vec<f64>); 3] = [
+                ("u_c", d.u_c.to_vec(), c.u_c.iter().copied().collect()),
+                ("u_f", d.u_f.to_vec(), c.u_f.iter().copied().collect()),
+                ("gamma", vec![d.gamma], vec![c.gamma]),
+            ];
+            for (name, recorded, replayed) in fields {
+                let same = recorded
+                    .iter()
+                    .zip(&replayed)
+                    .all(|(a, b)| a.to_bits() == b.to_bits() || (*a == 0.0 && *b == 0.0));
+                if !same {
+                    return Ok(ReplayOutcome {
+                        ticks,
+                        mismatch: Some((
+                            ticks,
+                            tick.t,
+                            d.name.clone(),
+                            name,
+                            format!("{recorded:?}"),
+                            format!("{replayed:?}"),
+                        )),
+                        truncated: rec.truncated,
+                    });
+                }
+            }
+        }
+        ticks += 1;
+    }
+    Ok(ReplayOutcome {
+        ticks,
+        mismatch: None,
+        truncated: rec.truncated,
+    })
+}

@@ -256,3 +256,42 @@ fn replay_is_bit_exact_recovers_cut_files_and_finds_a_changed_command() {
     assert!(String::from_utf8_lossy(&r.stderr).contains("not a cfbridge recording"));
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn a_recording_killed_mid_flight_still_replays() {
+    let dir = std::env::temp_dir().join(format!("cfbridge-kill-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("killed.mcap");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+        .args(["sim", PAPER, "--realtime", "--record"])
+        .arg(&path)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Take-off ends about 3 s after the start (connect, Kalman settle, 2.5 s take-off):
+    // kill it a few seconds into the law phase.
+    std::thread::sleep(Duration::from_secs(9));
+    child.kill().unwrap(); // SIGKILL
+    let _ = child.wait();
+    let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+        .arg("replay")
+        .arg(&path)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stderr).contains("ends early"));
+    let ticks: usize = stdout
+        .split_whitespace()
+        .nth(1)
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(0);
+    assert!(ticks > 50, "recovered {ticks} ticks: {stdout}");
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -8,6 +8,7 @@
 
 pub mod bench;
 pub mod check;
+pub mod export;
 pub mod law;
 pub mod mission;
 pub mod record;

@@ -85,6 +85,14 @@ enum Command {
         /// The recording (.mcap).
         flight: PathBuf,
     },
+    /// Write one CSV file per topic of a recording.
+    Export {
+        /// The recording (.mcap).
+        flight: PathBuf,
+        /// The folder to write into.
+        #[arg(long)]
+        csv: PathBuf,
+    },
     /// List the Crazyradio dongles and the Crazyflies that answer. Exit 1 when there is no
     /// dongle.
     Scan {
@@ -450,6 +458,12 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     Ok(ExitCode::from(1))
                 }
             }
+        }
+        Command::Export { flight, csv } => {
+            for f in cfbridge::export::export_csv(&flight, &csv)? {
+                println!("{}", f.display());
+            }
+            Ok(ExitCode::SUCCESS)
         }
         Command::Scan { addresses, json } => {
             let addresses = if addresses.is_empty() {

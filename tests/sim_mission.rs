@@ -215,6 +215,20 @@ fn replay_is_bit_exact_recovers_cut_files_and_finds_a_changed_command() {
         String::from_utf8_lossy(&r.stdout).contains("replayed 2801 ticks: every command bit-exact")
     );
 
+    // One CSV per topic.
+    let csv = dir.join("csv");
+    let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+        .arg("export")
+        .arg(&path)
+        .arg("--csv")
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let ticks = std::fs::read_to_string(csv.join("law_tick.csv")).unwrap();
+    assert_eq!(ticks.lines().count(), 2802, "a header and a row per tick");
+    assert!(ticks.lines().next().unwrap().contains("drones.2.u_f.0"));
+
     // Cut in the middle, as a SIGKILL would leave it.
     let bytes = std::fs::read(&path).unwrap();
     let cut = dir.join("cut.mcap");

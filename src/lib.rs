@@ -13,6 +13,7 @@ pub mod law;
 pub mod mission;
 pub mod record;
 pub mod replay;
+pub mod report;
 pub mod scan;
 pub mod sim_server;
 pub mod station;

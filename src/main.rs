@@ -85,6 +85,14 @@ enum Command {
         /// The recording (.mcap).
         flight: PathBuf,
     },
+    /// The numbers of a recorded flight (distances, formation time, errors, speeds).
+    Report {
+        /// The recording (.mcap).
+        flight: PathBuf,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Write one CSV file per topic of a recording.
     Export {
         /// The recording (.mcap).
@@ -458,6 +466,40 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     Ok(ExitCode::from(1))
                 }
             }
+        }
+        Command::Report { flight, json } => {
+            let r = cfbridge::report::report(&flight)?;
+            if let Some(why) = &r.truncated {
+                eprintln!("{}: the recording ends early ({why})", flight.display());
+            }
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                println!("{} s of law phase, {} agents", r.duration_s, r.drones.len());
+                println!(
+                    "  smallest pair distance  {:.3} m ({} - {} at {:.2} s)",
+                    r.min_pair_distance_m, r.min_pair.0, r.min_pair.1, r.min_pair.2
+                );
+                println!(
+                    "  smallest obstacle dist. {:.3} m",
+                    r.min_obstacle_distance_m
+                );
+                match r.formation_time_s {
+                    Some(t) => println!("  in formation (0.05 m)   at {t:.2} s"),
+                    None => println!("  in formation (0.05 m)   never"),
+                }
+                println!(
+                    "  final formation error   {:.3} m",
+                    r.final_formation_error_m
+                );
+                println!("  fastest agent           {:.2} m/s", r.max_speed_mps);
+                println!(
+                    "  pairs closer than {} m {}",
+                    cfbridge::report::COLLISION_DISTANCE,
+                    r.pairs_below_collision_distance
+                );
+            }
+            Ok(ExitCode::SUCCESS)
         }
         Command::Export { flight, csv } => {
             for f in cfbridge::export::export_csv(&flight, &csv)? {

@@ -309,3 +309,64 @@ fn a_recording_killed_mid_flight_still_replays() {
     assert!(ticks > 50, "recovered {ticks} ticks: {stdout}");
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn report_reads_back_the_numbers_the_flight_printed() {
+    let dir = std::env::temp_dir().join(format!("cfbridge-report-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("flight.mcap");
+    let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+        .args(["sim", PAPER, "--json", "--record"])
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let live: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let report = |p: &std::path::Path| {
+        Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+            .arg("report")
+            .arg(p)
+            .arg("--json")
+            .output()
+            .unwrap()
+    };
+    let r = report(&path);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let rep: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    for k in [
+        "min_pair_distance_m",
+        "min_obstacle_distance_m",
+        "formation_time_s",
+        "final_formation_error_m",
+    ] {
+        let (a, b) = (live[k].as_f64().unwrap(), rep[k].as_f64().unwrap());
+        assert!(
+            (a - b).abs() < 1e-9,
+            "{k}: flight said {a}, report says {b}"
+        );
+    }
+    assert_eq!(live["min_pair"], rep["min_pair"]);
+    assert_eq!(
+        rep["drones"],
+        serde_json::json!(["cf1", "cf2", "cf3", "cf4"])
+    );
+    assert!(
+        (rep["duration_s"].as_f64().unwrap() - 28.0).abs() < 1e-6,
+        "{rep}"
+    );
+    // The paper's gains let two agents pass closer than two airframes (0.041 m).
+    let touching = rep["pairs_below_collision_distance"].as_u64().unwrap();
+    assert!((1..=6).contains(&touching), "{rep}");
+    assert!(rep["truncated"].is_null());
+
+    let junk = dir.join("junk.mcap");
+    std::fs::write(&junk, b"not mcap").unwrap();
+    let r = report(&junk);
+    assert!(!r.status.success());
+    assert!(
+        String::from_utf8_lossy(&r.stderr).contains("not a cfbridge recording"),
+        "{}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}

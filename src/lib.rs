@@ -10,6 +10,7 @@ pub mod bench;
 pub mod check;
 pub mod export;
 pub mod law;
+pub mod metrics;
 pub mod mission;
 pub mod record;
 pub mod replay;

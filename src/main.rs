@@ -283,25 +283,7 @@ fn print_summary(s: &FlightSummary, json: bool) -> Result<()> {
         "mission `{}` flown ({}; {} Crazyflies, {} law ticks)",
         s.mission, s.output, s.connected, s.ticks
     );
-    println!(
-        "  smallest pair distance   {:.3} m ({} - {} at {:.2} s)",
-        s.min_pair_distance_m, s.min_pair.0, s.min_pair.1, s.min_pair.2
-    );
-    println!(
-        "  smallest obstacle dist.  {:.3} m",
-        s.min_obstacle_distance_m
-    );
-    match s.formation_time_s {
-        Some(t) => println!("  in formation (0.05 m)    at {t:.2} s"),
-        None => println!("  in formation (0.05 m)    never"),
-    }
-    if let Some(e) = s.error_before_first_move_m {
-        println!("  error before first move  {e:.3} m");
-    }
-    println!(
-        "  final formation error    {:.3} m",
-        s.final_formation_error_m
-    );
+    print_metrics(&s.metrics);
     println!("  lowest battery           {:.2} V", s.lowest_battery_v);
     if s.safety_events.is_empty() {
         println!("  safety events            none");
@@ -310,6 +292,34 @@ fn print_summary(s: &FlightSummary, json: bool) -> Result<()> {
         println!("  safety: {e}");
     }
     Ok(())
+}
+
+fn print_metrics(m: &cfbridge::metrics::FlightMetrics) {
+    println!(
+        "  smallest pair distance   {:.3} m ({} - {} at {:.2} s)",
+        m.min_pair_distance_m, m.min_pair.0, m.min_pair.1, m.min_pair.2
+    );
+    println!(
+        "  smallest obstacle dist.  {:.3} m",
+        m.min_obstacle_distance_m
+    );
+    match m.formation_time_s {
+        Some(t) => println!("  in formation (0.05 m)    at {t:.2} s"),
+        None => println!("  in formation (0.05 m)    never"),
+    }
+    if let Some(e) = m.error_before_first_move_m {
+        println!("  error before first move  {e:.3} m");
+    }
+    println!(
+        "  final formation error    {:.3} m",
+        m.final_formation_error_m
+    );
+    println!("  fastest agent            {:.2} m/s", m.max_speed_mps);
+    println!(
+        "  pairs closer than {} m  {}",
+        cfbridge::metrics::COLLISION_DISTANCE,
+        m.pairs_below_collision_distance
+    );
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -476,28 +486,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 println!("{}", serde_json::to_string_pretty(&r)?);
             } else {
                 println!("{} s of law phase, {} agents", r.duration_s, r.drones.len());
-                println!(
-                    "  smallest pair distance  {:.3} m ({} - {} at {:.2} s)",
-                    r.min_pair_distance_m, r.min_pair.0, r.min_pair.1, r.min_pair.2
-                );
-                println!(
-                    "  smallest obstacle dist. {:.3} m",
-                    r.min_obstacle_distance_m
-                );
-                match r.formation_time_s {
-                    Some(t) => println!("  in formation (0.05 m)   at {t:.2} s"),
-                    None => println!("  in formation (0.05 m)   never"),
-                }
-                println!(
-                    "  final formation error   {:.3} m",
-                    r.final_formation_error_m
-                );
-                println!("  fastest agent           {:.2} m/s", r.max_speed_mps);
-                println!(
-                    "  pairs closer than {} m {}",
-                    cfbridge::report::COLLISION_DISTANCE,
-                    r.pairs_below_collision_distance
-                );
+                print_metrics(&r.metrics);
             }
             Ok(ExitCode::SUCCESS)
         }

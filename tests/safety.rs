@@ -269,7 +269,7 @@ async fn fly_without_leaves_a_missing_agent_as_an_obstacle() {
     );
     assert_eq!(s.ticks, 2801);
     // cf4 stood at (-1.0, 0.4, 0): the others kept clear of it.
-    assert!(s.min_pair_distance_m > 0.0);
+    assert!(s.metrics.min_pair_distance_m > 0.0);
     assert_eq!(z(&world, 4), 0.0, "cf4 never flew");
 }
 

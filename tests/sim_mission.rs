@@ -337,7 +337,10 @@ fn report_reads_back_the_numbers_the_flight_printed() {
         "min_pair_distance_m",
         "min_obstacle_distance_m",
         "formation_time_s",
+        "error_before_first_move_m",
         "final_formation_error_m",
+        "max_speed_mps",
+        "pairs_below_collision_distance",
     ] {
         let (a, b) = (live[k].as_f64().unwrap(), rep[k].as_f64().unwrap());
         assert!(

@@ -20,6 +20,7 @@ use super::position::{OnboardEstimate, PositionError, PositionSource, Sample};
 use super::toc_cache::DiskTocCache;
 use super::transport::{Transport, TransportError};
 use crate::law::{Command, DroneState, LawError, Snapshot, Workspace};
+use crate::metrics::FlightMetrics;
 use crate::mission::{
     BreachAction, Crazyflie as MissionCrazyflie, LinkLostAction, Mission, OnMissing,
 };
@@ -151,7 +152,7 @@ pub enum FlightError {
 }
 
 /// What happened, for the operator and the report.
-#[derive(Debug, Clone, Serialize, Default)]
+#[derive(Debug, Clone, Serialize)]
 pub struct FlightSummary {
     /// Mission name.
     pub mission: String,
@@ -161,18 +162,9 @@ pub struct FlightSummary {
     pub connected: usize,
     /// Law ticks run.
     pub ticks: u64,
-    /// Smallest distance between two agents during the law phase, m.
-    pub min_pair_distance_m: f64,
-    /// That pair and the law time, s.
-    pub min_pair: (String, String, f64),
-    /// Smallest distance from an agent to an obstacle, m.
-    pub min_obstacle_distance_m: f64,
-    /// First law time at which every agent was within 0.05 m of its spot, s.
-    pub formation_time_s: Option<f64>,
-    /// Largest agent error just before the reference first moves, m.
-    pub error_before_first_move_m: Option<f64>,
-    /// Largest agent error at the end of the law phase, m.
-    pub final_formation_error_m: f64,
+    /// Distances, formation errors, speeds over the law phase.
+    #[serde(flatten)]
+    pub metrics: FlightMetrics,
     /// Lowest battery voltage seen, V.
     pub lowest_battery_v: f64,
     /// Commands clipped to the airframe's limits (drone-ticks).
@@ -581,7 +573,7 @@ fn report(
             phase,
             law_time,
             connected: summary.connected,
-            min_distance: summary.min_pair_distance_m,
+            min_distance: summary.metrics.min_pair_distance_m,
             lowest_battery: lowest,
         });
     }
@@ -675,48 +667,6 @@ async fn send(
     }
 }
 
-/// Updates the summary's distances and formation errors from one tick's states.
-#[allow(clippy::too_many_arguments)]
-fn metrics(
-    summary: &mut FlightSummary,
-    law: &crate::law::FormationLaw,
-    states: &[DroneState],
-    obstacles: &[Vector3<f64>],
-    active: &[bool],
-    names: &[String],
-    t: f64,
-    first_move: Option<f64>,
-) {
-    let n = states.len();
-    for i in 0..n {
-        for j in i + 1..n {
-            let d = (states[i].p - states[j].p).norm();
-            if d < summary.min_pair_distance_m {
-                summary.min_pair_distance_m = d;
-                summary.min_pair = (names[i].clone(), names[j].clone(), t);
-            }
-        }
-        for o in obstacles {
-            summary.min_obstacle_distance_m = summary
-                .min_obstacle_distance_m
-                .min((states[i].p - o).norm());
-        }
-    }
-    let worst = (0..n)
-        .filter(|&i| active[i])
-        .map(|i| (states[i].p - law.spot(i, t)).norm())
-        .fold(0.0, f64::max);
-    if worst <= 0.05 && summary.formation_time_s.is_none() {
-        summary.formation_time_s = Some(t);
-    }
-    if let Some(t_move) = first_move
-        && t < t_move
-    {
-        summary.error_before_first_move_m = Some(worst);
-    }
-    summary.final_formation_error_m = worst;
-}
-
 /// Packets per second a Crazyflie needs on its radio: setpoints at the law rate (agents),
 /// the 100 Hz estimate log, the 10 Hz health log.
 fn packets_per_second(agent: bool, rate_hz: f64) -> f64 {
@@ -797,10 +747,11 @@ async fn fly_connected(
         mission: mission.name.clone(),
         output: format!("{:?}", opts.output),
         connected: flyers.len(),
-        min_pair_distance_m: f64::INFINITY,
-        min_obstacle_distance_m: f64::INFINITY,
+        metrics: FlightMetrics::new(law, &names),
+        ticks: 0,
         lowest_battery_v: f64::INFINITY,
-        ..FlightSummary::default()
+        saturated_commands: 0,
+        safety_events: Vec::new(),
     };
 
     let t0 = Instant::now();
@@ -897,11 +848,6 @@ async fn fly_connected(
     let dt = 1.0 / mission.rate_hz;
     let duration = law.reference().duration();
     let ticks = (duration * mission.rate_hz).round() as u64;
-    let first_move = law
-        .reference()
-        .legs()
-        .find(|(_, _, v)| v.norm() > 0.0)
-        .map(|(t0, _, _)| t0);
     let agents: Vec<Option<&Flyer>> = (0..n)
         .map(|i| flyers.iter().find(|f| f.spec.object == i))
         .collect();
@@ -1004,16 +950,9 @@ async fn fly_connected(
             &mut ws,
             &mut cmds,
         )?;
-        metrics(
-            &mut summary,
-            law,
-            &states,
-            &obstacles,
-            &active,
-            &names,
-            t,
-            first_move,
-        );
+        summary
+            .metrics
+            .observe(law, t, &states, &obstacles, &active);
         if tick % 10 == 0 {
             for k in 0..flyers.len() {
                 if let Some((vbat, _, _)) = health.get(k) {

@@ -9,6 +9,7 @@ use serde::Deserialize;
 
 use crate::law::{Command, DroneState, Snapshot, Workspace};
 use crate::mission::Mission;
+use crate::record::SCHEMA_VERSION;
 
 /// Why a recording cannot be replayed.
 #[derive(Debug, thiserror::Error)]
@@ -41,6 +42,21 @@ pub enum ReplayError {
         topic: String,
         /// What is wrong.
         detail: String,
+    },
+    /// Written by a cfbridge whose recording format this one does not read.
+    #[error(
+        "{}: channel {topic} has recording format version {found}; this cfbridge reads version {supported}",
+        path.display()
+    )]
+    SchemaVersion {
+        /// The file.
+        path: PathBuf,
+        /// The channel.
+        topic: String,
+        /// The version in the file.
+        found: String,
+        /// The version this build reads.
+        supported: &'static str,
     },
     /// The recorded mission no longer validates.
     #[error("{}: the recorded mission: {detail}", path.display())]
@@ -79,9 +95,31 @@ pub fn read(path: &Path) -> Result<Recording, ReplayError> {
             .map_err(|e| not(e.to_string()))?;
     let mut messages = Vec::new();
     let mut truncated = None;
+    let mut checked = std::collections::BTreeSet::new();
     for m in stream {
         match m {
-            Ok(m) => messages.push((m.channel.topic.clone(), m.data.into_owned())),
+            Ok(m) => {
+                if checked.insert(m.channel.id) {
+                    match m.channel.metadata.get("cfbridge_schema_version") {
+                        None => {
+                            return Err(not(format!(
+                                "channel {} has no cfbridge_schema_version",
+                                m.channel.topic
+                            )));
+                        }
+                        Some(v) if v != SCHEMA_VERSION => {
+                            return Err(ReplayError::SchemaVersion {
+                                path: path.to_path_buf(),
+                                topic: m.channel.topic.clone(),
+                                found: v.clone(),
+                                supported: SCHEMA_VERSION,
+                            });
+                        }
+                        Some(_) => {}
+                    }
+                }
+                messages.push((m.channel.topic.clone(), m.data.into_owned()));
+            }
             Err(e) => {
                 truncated = Some(e.to_string());
                 break;
@@ -238,4 +276,62 @@ pub fn replay(path: &Path) -> Result<ReplayOutcome, ReplayError> {
         mismatch: None,
         truncated: rec.truncated,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A one-message MCAP file whose channel carries `meta`.
+    fn file_with(name: &str, meta: &[(&str, &str)]) -> PathBuf {
+        let path =
+            std::env::temp_dir().join(format!("cfbridge-ver-{name}-{}.mcap", std::process::id()));
+        let mut w = mcap::Writer::new(std::io::BufWriter::new(
+            std::fs::File::create(&path).unwrap(),
+        ))
+        .unwrap();
+        let meta = meta
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect();
+        let c = w.add_channel(0, "/phase", "json", &meta).unwrap();
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: c,
+                sequence: 0,
+                log_time: 0,
+                publish_time: 0,
+            },
+            br#"{"phase":"Law"}"#,
+        )
+        .unwrap();
+        w.finish().unwrap();
+        path
+    }
+
+    #[test]
+    fn a_recording_of_another_format_version_is_refused_naming_both_versions() {
+        let path = file_with("99", &[("cfbridge_schema_version", "99")]);
+        let e = read(&path).err().unwrap();
+        let _ = std::fs::remove_file(&path);
+        assert!(matches!(e, ReplayError::SchemaVersion { .. }), "{e}");
+        let text = e.to_string();
+        assert!(
+            text.contains("/phase") && text.contains("version 99") && text.contains("version 1"),
+            "{text}"
+        );
+    }
+
+    #[test]
+    fn an_mcap_file_from_another_tool_is_not_a_recording() {
+        let path = file_with("none", &[]);
+        let e = read(&path).err().unwrap();
+        let _ = std::fs::remove_file(&path);
+        assert!(
+            e.to_string().contains(
+                "not a cfbridge recording: channel /phase has no cfbridge_schema_version"
+            ),
+            "{e}"
+        );
+    }
 }

@@ -459,3 +459,77 @@ pub fn loop_bench() -> Result<LoopBench, String> {
     let _ = std::fs::remove_dir_all(&cache);
     Ok(LoopBench { tick_us, connect_s })
 }
+
+/// Replay and report speed on a recorded flight.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReplayBench {
+    /// Agents in the recorded flight.
+    pub drones: usize,
+    /// Law-phase time of the recorded flight, s.
+    pub flight_s: f64,
+    /// Wall time of `cfbridge replay` on it, s.
+    pub replay_s: f64,
+    /// Flight time over replay time (target: at least 100).
+    pub replay_speedup: f64,
+    /// Wall time of `cfbridge report` on it, s (target: under 2).
+    pub report_s: f64,
+}
+
+/// Records a point-mass flight of `drones` agents holding a grid for `hold_s` s, then times
+/// replay and report on the file.
+pub fn replay_bench(drones: usize, hold_s: f64) -> Result<ReplayBench, String> {
+    use crate::mission::Mission;
+    use crate::station::flight::{FlightOptions, fly};
+    use crate::station::transport::Transport;
+    use std::sync::{Arc, Mutex};
+
+    let path = std::env::temp_dir().join(format!(
+        "cfbridge-bench-replay-{}-{drones}.mcap",
+        std::process::id()
+    ));
+    let recorder = crate::record::Recorder::create(&path).map_err(|e| e.to_string())?;
+    let recorder = Arc::new(Mutex::new(recorder));
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .start_paused(true)
+        .build()
+        .map_err(|e| e.to_string())?;
+    let rec = recorder.clone();
+    rt.block_on(async move {
+        let mut m = Mission::parse(&grid_mission(drones, hold_s), "grid.toml")
+            .map_err(|e| e.to_string())?;
+        let world = crate::sim_server::simulate(&mut m, cfbridge_sim::vehicle::Model::PointMass, 1)
+            .map_err(|e| e.to_string())?;
+        let opts = FlightOptions {
+            recorder: Some(rec),
+            preflight_timeout: Duration::from_secs(30),
+            ..FlightOptions::default()
+        };
+        fly(&m, Arc::new(Transport::new(Some(world))), &opts)
+            .await
+            .map_err(|e| e.to_string())
+            .map(|_| ())
+    })?;
+    recorder
+        .lock()
+        .map_err(|e| e.to_string())?
+        .finish()
+        .map_err(|e| e.to_string())?;
+    let wall = Instant::now();
+    let outcome = crate::replay::replay(&path).map_err(|e| e.to_string())?;
+    let replay_s = wall.elapsed().as_secs_f64();
+    if let Some((tick, ..)) = outcome.mismatch {
+        return Err(format!("the replay differs at tick {tick}"));
+    }
+    let wall = Instant::now();
+    let report = crate::report::report(&path).map_err(|e| e.to_string())?;
+    let report_s = wall.elapsed().as_secs_f64();
+    let _ = std::fs::remove_file(&path);
+    Ok(ReplayBench {
+        drones,
+        flight_s: report.duration_s,
+        replay_s,
+        replay_speedup: report.duration_s / replay_s,
+        report_s,
+    })
+}

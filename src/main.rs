@@ -358,6 +358,19 @@ enum BenchTarget {
         #[arg(long, default_value_t = 300)]
         budget_ms: u64,
     },
+    /// Replay and report on a recorded point-mass flight (targets: replay at least 100 times
+    /// faster than the flight, report under 2 s).
+    Replay {
+        /// Print JSON: {"drones", "flight_s", "replay_s", "replay_speedup", "report_s"}.
+        #[arg(long)]
+        json: bool,
+        /// Agents in the recorded flight.
+        #[arg(long, default_value_t = 10)]
+        drones: usize,
+        /// How long they hold the formation, s.
+        #[arg(long, default_value_t = 30.0)]
+        hold_s: f64,
+    },
     /// One law step (grid and direct double sum) for 4 to 10 000 drones.
     Law {
         /// Print JSON: {"law_step_us": {N: us}, "direct_step_us": {N: us}}.
@@ -571,6 +584,25 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 }
                 anyhow::Ok(())
             })?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Bench {
+            target:
+                BenchTarget::Replay {
+                    json,
+                    drones,
+                    hold_s,
+                },
+        } => {
+            let r = bench::replay_bench(drones, hold_s).map_err(anyhow::Error::msg)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                println!(
+                    "{} drones, {:.1} s flight: replay {:.3} s ({:.0}x), report {:.3} s",
+                    r.drones, r.flight_s, r.replay_s, r.replay_speedup, r.report_s
+                );
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Bench {

@@ -373,3 +373,27 @@ fn report_reads_back_the_numbers_the_flight_printed() {
     );
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn bench_replay_records_replays_and_reports_a_flight() {
+    // Only that it runs end to end and is consistent; the speeds belong to the benchmark.
+    let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+        .args([
+            "bench", "replay", "--json", "--drones", "3", "--hold-s", "1",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(r["drones"], 3);
+    let f = |k: &str| r[k].as_f64().unwrap();
+    assert!(f("flight_s") > 0.9, "{r}");
+    assert!(f("replay_s") > 0.0 && f("report_s") > 0.0);
+    assert!(
+        (f("replay_speedup") - f("flight_s") / f("replay_s")).abs() < 1e-6 * f("replay_speedup")
+    );
+}

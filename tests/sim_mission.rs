@@ -150,6 +150,10 @@ fn every_flight_is_recorded_and_the_same_seed_records_the_same_commands() {
         let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
             .args(["sim", PAPER, "--seed", "1", "--record"])
             .arg(&path)
+            // Each run starts with an empty TOC cache: a warm cache connects sooner and so
+            // shifts the flight, which is not what this test compares.
+            .arg("--toc-cache")
+            .arg(dir.join(format!("toc-{name}")))
             .output()
             .unwrap();
         assert!(

@@ -174,15 +174,8 @@ pub struct ReplayOutcome {
     pub truncated: Option<String>,
 }
 
-/// Replays the recording at `path`.
-pub fn replay(path: &Path) -> Result<ReplayOutcome, ReplayError> {
-    let rec = read(path)?;
-    let bad = |index: usize, topic: &str, detail: String| ReplayError::BadMessage {
-        path: path.to_path_buf(),
-        index,
-        topic: topic.to_string(),
-        detail,
-    };
+/// The mission a recording was flown with (its /mission message, parsed and validated).
+pub(crate) fn recorded_mission(path: &Path, rec: &Recording) -> Result<Mission, ReplayError> {
     let (mi, (_, mission_json)) = rec
         .messages
         .iter()
@@ -193,11 +186,28 @@ pub fn replay(path: &Path) -> Result<ReplayOutcome, ReplayError> {
             detail: "no /mission message".into(),
         })?;
     let m: MissionMsg =
-        serde_json::from_slice(mission_json).map_err(|e| bad(mi, "/mission", e.to_string()))?;
-    let mission = Mission::parse(&m.text, path).map_err(|e| ReplayError::Mission {
+        serde_json::from_slice(mission_json).map_err(|e| ReplayError::BadMessage {
+            path: path.to_path_buf(),
+            index: mi,
+            topic: "/mission".into(),
+            detail: e.to_string(),
+        })?;
+    Mission::parse(&m.text, path).map_err(|e| ReplayError::Mission {
         path: path.to_path_buf(),
         detail: e.to_string(),
-    })?;
+    })
+}
+
+/// Replays the recording at `path`.
+pub fn replay(path: &Path) -> Result<ReplayOutcome, ReplayError> {
+    let rec = read(path)?;
+    let bad = |index: usize, topic: &str, detail: String| ReplayError::BadMessage {
+        path: path.to_path_buf(),
+        index,
+        topic: topic.to_string(),
+        detail,
+    };
+    let mission = recorded_mission(path, &rec)?;
     let law = &mission.law;
     let (mut ws, mut out) = (Workspace::new(), Vec::<Command>::new());
     let mut ticks = 0;

@@ -9,8 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::law::DroneState;
 use crate::metrics::FlightMetrics;
-use crate::mission::Mission;
-use crate::replay::{ReplayError, read};
+use crate::replay::{ReplayError, read, recorded_mission};
 
 /// The report's numbers.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -24,11 +23,6 @@ pub struct Report {
     pub metrics: FlightMetrics,
     /// Set when the recording ends early.
     pub truncated: Option<String>,
-}
-
-#[derive(Deserialize)]
-struct MissionMsg {
-    text: String,
 }
 
 #[derive(Deserialize)]
@@ -58,20 +52,7 @@ pub fn report(path: &Path) -> Result<Report, ReplayError> {
         topic: "/law/tick".into(),
         detail,
     };
-    let text = rec
-        .messages
-        .iter()
-        .find(|(t, _)| t == "/mission")
-        .and_then(|(_, d)| serde_json::from_slice::<MissionMsg>(d).ok())
-        .ok_or_else(|| ReplayError::NotRecording {
-            path: path.to_path_buf(),
-            detail: "no /mission message".into(),
-        })?
-        .text;
-    let mission = Mission::parse(&text, path).map_err(|e| ReplayError::Mission {
-        path: path.to_path_buf(),
-        detail: e.to_string(),
-    })?;
+    let mission = recorded_mission(path, &rec)?;
     let names: Vec<String> = mission.drones.iter().map(|d| d.name.clone()).collect();
     let n = names.len();
     let mut metrics = FlightMetrics::new(&mission.law, &names);

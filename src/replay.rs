@@ -4,10 +4,10 @@
 
 use std::path::{Path, PathBuf};
 
-use nalgebra::Vector3;
 use serde::Deserialize;
 
-use crate::law::{Command, DroneState, Snapshot, Workspace};
+use crate::flight_log::FlightLog;
+use crate::law::{Command, Snapshot, Workspace};
 use crate::mission::Mission;
 use crate::record::SCHEMA_VERSION;
 
@@ -140,29 +140,6 @@ struct MissionMsg {
     text: String,
 }
 
-#[derive(Debug, Deserialize)]
-struct TickDrone {
-    name: String,
-    status: String,
-    p: [f64; 3],
-    v: [f64; 3],
-    u_c: [f64; 3],
-    u_f: [f64; 3],
-    gamma: f64,
-}
-
-#[derive(Debug, Deserialize)]
-struct TickObstacle {
-    p: [f64; 3],
-}
-
-#[derive(Debug, Deserialize)]
-struct Tick {
-    t: f64,
-    drones: Vec<TickDrone>,
-    obstacles: Vec<TickObstacle>,
-}
-
 /// What a replay found.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ReplayOutcome {
@@ -200,65 +177,41 @@ pub(crate) fn recorded_mission(path: &Path, rec: &Recording) -> Result<Mission, 
 
 /// Replays the recording at `path`.
 pub fn replay(path: &Path) -> Result<ReplayOutcome, ReplayError> {
-    let rec = read(path)?;
-    let bad = |index: usize, topic: &str, detail: String| ReplayError::BadMessage {
-        path: path.to_path_buf(),
-        index,
-        topic: topic.to_string(),
-        detail,
-    };
-    let mission = recorded_mission(path, &rec)?;
-    let law = &mission.law;
+    let log = FlightLog::load(path)?;
+    let law = &log.mission.law;
     let (mut ws, mut out) = (Workspace::new(), Vec::<Command>::new());
-    let mut ticks = 0;
-    for (index, (topic, data)) in rec.messages.iter().enumerate() {
-        if topic != "/law/tick" {
-            continue;
-        }
-        let tick: Tick =
-            serde_json::from_slice(data).map_err(|e| bad(index, topic, e.to_string()))?;
-        if tick.drones.len() != law.drones() || tick.obstacles.len() != law.obstacles() {
-            return Err(bad(
-                index,
-                topic,
-                format!(
-                    "{} drones and {} obstacles, the mission has {} and {}",
-                    tick.drones.len(),
-                    tick.obstacles.len(),
-                    law.drones(),
-                    law.obstacles()
-                ),
-            ));
-        }
-        let drones: Vec<DroneState> = tick
-            .drones
-            .iter()
-            .map(|d| DroneState {
-                p: Vector3::from(d.p),
-                v: Vector3::from(d.v),
-            })
-            .collect();
-        let obstacles: Vec<Vector3<f64>> =
-            tick.obstacles.iter().map(|o| Vector3::from(o.p)).collect();
-        let active: Vec<bool> = tick.drones.iter().map(|d| d.status == "flying").collect();
+    for (ticks, tick) in log.ticks.iter().enumerate() {
         law.inputs_active(
             &Snapshot {
                 t: tick.t,
-                drones: &drones,
-                obstacles: &obstacles,
+                drones: &tick.states,
+                obstacles: &tick.obstacles,
             },
-            &active,
+            &tick.active,
             &mut ws,
             &mut out,
         )
-        .map_err(|e| bad(index, topic, e.to_string()))?;
-        for (d, c) in tick.drones.iter().zip(&out) {
+        .map_err(|e| ReplayError::BadMessage {
+            path: path.to_path_buf(),
+            index: tick.index,
+            topic: "/law/tick".into(),
+            detail: e.to_string(),
+        })?;
+        for ((name, recorded), replayed) in log.names.iter().zip(&tick.commands).zip(&out) {
             let fields: [(&'static str, Vec<f64>, Vec<f64>); 3] = [
-                ("u_c", d.u_c.to_vec(), c.u_c.iter().copied().collect()),
-                ("u_f", d.u_f.to_vec(), c.u_f.iter().copied().collect()),
-                ("gamma", vec![d.gamma], vec![c.gamma]),
+                (
+                    "u_c",
+                    recorded.u_c.iter().copied().collect(),
+                    replayed.u_c.iter().copied().collect(),
+                ),
+                (
+                    "u_f",
+                    recorded.u_f.iter().copied().collect(),
+                    replayed.u_f.iter().copied().collect(),
+                ),
+                ("gamma", vec![recorded.gamma], vec![replayed.gamma]),
             ];
-            for (name, recorded, replayed) in fields {
+            for (field, recorded, replayed) in fields {
                 let same = recorded
                     .iter()
                     .zip(&replayed)
@@ -269,22 +222,21 @@ pub fn replay(path: &Path) -> Result<ReplayOutcome, ReplayError> {
                         mismatch: Some((
                             ticks,
                             tick.t,
-                            d.name.clone(),
-                            name,
+                            name.clone(),
+                            field,
                             format!("{recorded:?}"),
                             format!("{replayed:?}"),
                         )),
-                        truncated: rec.truncated,
+                        truncated: log.truncated,
                     });
                 }
             }
         }
-        ticks += 1;
     }
     Ok(ReplayOutcome {
-        ticks,
+        ticks: log.ticks.len(),
         mismatch: None,
-        truncated: rec.truncated,
+        truncated: log.truncated,
     })
 }
 

@@ -4,12 +4,11 @@
 
 use std::path::Path;
 
-use nalgebra::Vector3;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
-use crate::law::DroneState;
+use crate::flight_log::FlightLog;
 use crate::metrics::FlightMetrics;
-use crate::replay::{ReplayError, read, recorded_mission};
+use crate::replay::ReplayError;
 
 /// The report's numbers.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -25,66 +24,84 @@ pub struct Report {
     pub truncated: Option<String>,
 }
 
-#[derive(Deserialize)]
-struct D {
-    p: [f64; 3],
-    v: [f64; 3],
-}
-
-#[derive(Deserialize)]
-struct O {
-    p: [f64; 3],
-}
-
-#[derive(Deserialize)]
-struct Tick {
-    t: f64,
-    drones: Vec<D>,
-    obstacles: Vec<O>,
-}
-
 /// The report of the recording at `path`.
 pub fn report(path: &Path) -> Result<Report, ReplayError> {
-    let rec = read(path)?;
-    let bad = |index: usize, detail: String| ReplayError::BadMessage {
-        path: path.to_path_buf(),
-        index,
-        topic: "/law/tick".into(),
-        detail,
-    };
-    let mission = recorded_mission(path, &rec)?;
-    let names: Vec<String> = mission.drones.iter().map(|d| d.name.clone()).collect();
-    let n = names.len();
-    let mut metrics = FlightMetrics::new(&mission.law, &names);
-    let mut duration_s = 0.0;
-    for (index, (topic, data)) in rec.messages.iter().enumerate() {
-        if topic != "/law/tick" {
-            continue;
-        }
-        let tick: Tick = serde_json::from_slice(data).map_err(|e| bad(index, e.to_string()))?;
-        if tick.drones.len() != n {
-            return Err(bad(
-                index,
-                format!("{} drones, the mission has {n}", tick.drones.len()),
-            ));
-        }
-        let states: Vec<DroneState> = tick
-            .drones
-            .iter()
-            .map(|d| DroneState {
-                p: Vector3::from(d.p),
-                v: Vector3::from(d.v),
+    Ok(report_of(&FlightLog::load(path)?))
+}
+
+/// The report of a decoded recording. Agents that were not flying the law at a tick (landing,
+/// lost) do not count towards that tick's formation error, as in the live summary.
+pub fn report_of(log: &FlightLog) -> Report {
+    let law = &log.mission.law;
+    let mut metrics = FlightMetrics::new(law, &log.names);
+    for tick in &log.ticks {
+        metrics.observe(law, tick.t, &tick.states, &tick.obstacles, &tick.active);
+    }
+    Report {
+        duration_s: log.ticks.last().map_or(0.0, |t| t.t),
+        drones: log.names.clone(),
+        metrics,
+        truncated: log.truncated.clone(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mission::Mission;
+    use crate::record::Recorder;
+
+    /// A recording of the paper mission with one law tick at t = 0: every agent on its spot
+    /// but cf1, which is 1 m off and has status `cf1_status`.
+    fn recording(name: &str, cf1_status: &str) -> std::path::PathBuf {
+        let text = include_str!("../config/paper.toml");
+        let m = Mission::parse(text, Path::new("paper.toml")).unwrap();
+        let path = std::env::temp_dir().join(format!(
+            "cfbridge-report-{name}-{}.mcap",
+            std::process::id()
+        ));
+        let mut r = Recorder::create(&path).unwrap();
+        r.write("/mission", 0, &serde_json::json!({"name": "paper", "text": text}))
+            .unwrap();
+        let drones: Vec<_> = (0..m.law.drones())
+            .map(|i| {
+                let mut p = m.law.spot(i, 0.0);
+                let mut status = "flying";
+                if i == 0 {
+                    p.z -= 1.0;
+                    status = cf1_status;
+                }
+                serde_json::json!({"name": m.drones[i].name, "status": status,
+                    "p": [p.x, p.y, p.z], "v": [0.0, 0.0, 0.0], "u": [0.0, 0.0, 0.0],
+                    "u_c": [0.0, 0.0, 0.0], "u_f": [0.0, 0.0, 0.0], "gamma": 1.0})
             })
             .collect();
-        let obstacles: Vec<Vector3<f64>> =
-            tick.obstacles.iter().map(|o| Vector3::from(o.p)).collect();
-        metrics.observe(&mission.law, tick.t, &states, &obstacles, &[]);
-        duration_s = tick.t;
+        let obstacles: Vec<_> = m
+            .obstacles
+            .iter()
+            .map(|o| serde_json::json!({"name": o.name, "p": [5.0, 5.0, 1.0]}))
+            .collect();
+        r.write(
+            "/law/tick",
+            1,
+            &serde_json::json!({"t": 0.0, "drones": drones, "obstacles": obstacles}),
+        )
+        .unwrap();
+        r.finish().unwrap();
+        path
     }
-    Ok(Report {
-        duration_s,
-        drones: names,
-        metrics,
-        truncated: rec.truncated,
-    })
+
+    #[test]
+    fn an_agent_that_is_landing_does_not_count_towards_the_formation_error() {
+        let landing = recording("landing", "landing");
+        let flying = recording("flying", "flying");
+        let (a, b) = (report(&landing).unwrap(), report(&flying).unwrap());
+        let _ = (std::fs::remove_file(&landing), std::fs::remove_file(&flying));
+        assert_eq!(a.metrics.formation_time_s, Some(0.0));
+        assert!(a.metrics.final_formation_error_m < 1e-12);
+        assert_eq!(b.metrics.formation_time_s, None);
+        assert!((b.metrics.final_formation_error_m - 1.0).abs() < 1e-12);
+        // Distances count every agent either way.
+        assert_eq!(a.metrics.min_pair_distance_m, b.metrics.min_pair_distance_m);
+    }
 }

@@ -373,6 +373,38 @@ pub fn grid_mission(n: usize, hold_s: f64) -> String {
     s
 }
 
+/// Flies `grid_mission(n, hold_s)` on point masses in virtual time (tokio's paused clock),
+/// with `opts` (a recorder, tick timing) on top of a 30 s pre-flight timeout.
+fn fly_point_mass_grid(
+    n: usize,
+    hold_s: f64,
+    opts: crate::station::flight::FlightOptions,
+) -> Result<(), String> {
+    use crate::mission::Mission;
+    use crate::station::flight::fly;
+    use crate::station::transport::Transport;
+
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .start_paused(true)
+        .build()
+        .map_err(|e| e.to_string())?;
+    rt.block_on(async move {
+        let mut m =
+            Mission::parse(&grid_mission(n, hold_s), "grid.toml").map_err(|e| e.to_string())?;
+        let world = crate::sim_server::simulate(&mut m, cfbridge_sim::vehicle::Model::PointMass, 1)
+            .map_err(|e| e.to_string())?;
+        let opts = crate::station::flight::FlightOptions {
+            preflight_timeout: Duration::from_secs(30),
+            ..opts
+        };
+        fly(&m, std::sync::Arc::new(Transport::new(Some(world))), &opts)
+            .await
+            .map_err(|e| e.to_string())
+            .map(|_| ())
+    })
+}
+
 fn percentiles(mut v: Vec<f64>) -> Percentiles {
     v.sort_by(f64::total_cmp);
     let at = |q: f64| {
@@ -389,35 +421,18 @@ fn percentiles(mut v: Vec<f64>) -> Percentiles {
 /// Runs the control-loop benchmark.
 pub fn loop_bench() -> Result<LoopBench, String> {
     use crate::mission::Mission;
-    use crate::station::flight::{FlightOptions, connect_only, fly};
+    use crate::station::flight::{FlightOptions, connect_only};
     use crate::station::transport::Transport;
     use std::sync::{Arc, Mutex};
 
     let mut tick_us = BTreeMap::new();
     for n in [10usize, 50] {
-        let rt = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .start_paused(true)
-            .build()
-            .map_err(|e| e.to_string())?;
         let times = Arc::new(Mutex::new(Vec::new()));
-        let t2 = times.clone();
-        rt.block_on(async move {
-            let mut m =
-                Mission::parse(&grid_mission(n, 3.0), "grid.toml").map_err(|e| e.to_string())?;
-            let world =
-                crate::sim_server::simulate(&mut m, cfbridge_sim::vehicle::Model::PointMass, 1)
-                    .map_err(|e| e.to_string())?;
-            let opts = FlightOptions {
-                tick_times: Some(t2),
-                preflight_timeout: Duration::from_secs(30),
-                ..FlightOptions::default()
-            };
-            fly(&m, Arc::new(Transport::new(Some(world))), &opts)
-                .await
-                .map_err(|e| e.to_string())
-                .map(|_| ())
-        })?;
+        let opts = FlightOptions {
+            tick_times: Some(times.clone()),
+            ..FlightOptions::default()
+        };
+        fly_point_mass_grid(n, 3.0, opts)?;
         let v = times.lock().map_err(|e| e.to_string())?.clone();
         tick_us.insert(n, percentiles(v));
     }
@@ -478,9 +493,6 @@ pub struct ReplayBench {
 /// Records a point-mass flight of `drones` agents holding a grid for `hold_s` s, then times
 /// replay and report on the file.
 pub fn replay_bench(drones: usize, hold_s: f64) -> Result<ReplayBench, String> {
-    use crate::mission::Mission;
-    use crate::station::flight::{FlightOptions, fly};
-    use crate::station::transport::Transport;
     use std::sync::{Arc, Mutex};
 
     let path = std::env::temp_dir().join(format!(
@@ -489,27 +501,11 @@ pub fn replay_bench(drones: usize, hold_s: f64) -> Result<ReplayBench, String> {
     ));
     let recorder = crate::record::Recorder::create(&path).map_err(|e| e.to_string())?;
     let recorder = Arc::new(Mutex::new(recorder));
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .start_paused(true)
-        .build()
-        .map_err(|e| e.to_string())?;
-    let rec = recorder.clone();
-    rt.block_on(async move {
-        let mut m = Mission::parse(&grid_mission(drones, hold_s), "grid.toml")
-            .map_err(|e| e.to_string())?;
-        let world = crate::sim_server::simulate(&mut m, cfbridge_sim::vehicle::Model::PointMass, 1)
-            .map_err(|e| e.to_string())?;
-        let opts = FlightOptions {
-            recorder: Some(rec),
-            preflight_timeout: Duration::from_secs(30),
-            ..FlightOptions::default()
-        };
-        fly(&m, Arc::new(Transport::new(Some(world))), &opts)
-            .await
-            .map_err(|e| e.to_string())
-            .map(|_| ())
-    })?;
+    let opts = crate::station::flight::FlightOptions {
+        recorder: Some(recorder.clone()),
+        ..Default::default()
+    };
+    fly_point_mass_grid(drones, hold_s, opts)?;
     recorder
         .lock()
         .map_err(|e| e.to_string())?

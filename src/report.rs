@@ -61,8 +61,12 @@ mod tests {
             std::process::id()
         ));
         let mut r = Recorder::create(&path).unwrap();
-        r.write("/mission", 0, &serde_json::json!({"name": "paper", "text": text}))
-            .unwrap();
+        r.write(
+            "/mission",
+            0,
+            &serde_json::json!({"name": "paper", "text": text}),
+        )
+        .unwrap();
         let drones: Vec<_> = (0..m.law.drones())
             .map(|i| {
                 let mut p = m.law.spot(i, 0.0);
@@ -96,7 +100,10 @@ mod tests {
         let landing = recording("landing", "landing");
         let flying = recording("flying", "flying");
         let (a, b) = (report(&landing).unwrap(), report(&flying).unwrap());
-        let _ = (std::fs::remove_file(&landing), std::fs::remove_file(&flying));
+        let _ = (
+            std::fs::remove_file(&landing),
+            std::fs::remove_file(&flying),
+        );
         assert_eq!(a.metrics.formation_time_s, Some(0.0));
         assert!(a.metrics.final_formation_error_m < 1e-12);
         assert_eq!(b.metrics.formation_time_s, None);

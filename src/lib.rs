@@ -9,6 +9,7 @@
 pub mod bench;
 pub mod check;
 pub mod export;
+pub mod figures;
 pub mod flight_log;
 pub mod law;
 pub mod metrics;

@@ -85,13 +85,23 @@ enum Command {
         /// The recording (.mcap).
         flight: PathBuf,
     },
-    /// The numbers of a recorded flight (distances, formation time, errors, speeds).
+    /// The numbers and figures of a recorded flight: pair and obstacle distances, x-y
+    /// snapshots with the zones, formation error, commanded acceleration (PNG and SVG).
     Report {
         /// The recording (.mcap).
         flight: PathBuf,
         /// Print JSON.
         #[arg(long)]
         json: bool,
+        /// Where the figures go [default: the recording's path without .mcap, plus -report].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Law times of the x-y snapshots, s, comma-separated [default: six, evenly spread].
+        #[arg(long, value_delimiter = ',')]
+        at: Vec<f64>,
+        /// Only the numbers: draw no figure.
+        #[arg(long)]
+        no_figures: bool,
     },
     /// Write one CSV file per topic of a recording.
     Export {
@@ -490,16 +500,55 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 }
             }
         }
-        Command::Report { flight, json } => {
-            let r = cfbridge::report::report(&flight)?;
+        Command::Report {
+            flight,
+            json,
+            out,
+            at,
+            no_figures,
+        } => {
+            let log = cfbridge::flight_log::FlightLog::load(&flight)?;
+            let r = cfbridge::report::report_of(&log);
             if let Some(why) = &r.truncated {
-                eprintln!("{}: the recording ends early ({why})", flight.display());
+                eprintln!(
+                    "{}: the recording ends early ({why}): recovered {} messages, {} law ticks ({:.2} s of law phase)",
+                    flight.display(),
+                    log.messages,
+                    log.ticks.len(),
+                    r.duration_s
+                );
             }
+            let figures = if no_figures {
+                Vec::new()
+            } else if log.ticks.is_empty() {
+                eprintln!(
+                    "{}: no law tick recorded (the flight ended before the law phase): no figures",
+                    flight.display()
+                );
+                Vec::new()
+            } else {
+                let dir = out.unwrap_or_else(|| {
+                    let mut name = flight.file_stem().unwrap_or_default().to_os_string();
+                    name.push("-report");
+                    flight.with_file_name(name)
+                });
+                let at = if at.is_empty() {
+                    cfbridge::figures::default_snapshot_times(r.duration_s)
+                } else {
+                    at
+                };
+                cfbridge::figures::write_figures(&log, &dir, &at)?
+            };
             if json {
-                println!("{}", serde_json::to_string_pretty(&r)?);
+                let mut v = serde_json::to_value(&r)?;
+                v["figures"] = serde_json::json!(figures);
+                println!("{}", serde_json::to_string_pretty(&v)?);
             } else {
                 println!("{} s of law phase, {} agents", r.duration_s, r.drones.len());
                 print_metrics(&r.metrics);
+                for f in &figures {
+                    println!("figure: {}", f.display());
+                }
             }
             Ok(ExitCode::SUCCESS)
         }

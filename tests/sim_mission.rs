@@ -311,6 +311,28 @@ fn a_recording_killed_mid_flight_still_replays() {
         .and_then(|n| n.parse().ok())
         .unwrap_or(0);
     assert!(ticks > 50, "recovered {ticks} ticks: {stdout}");
+
+    // And reports it: the numbers and figures of what was recovered, saying how much.
+    let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+        .arg("report")
+        .arg(&path)
+        .arg("--json")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("ends early") && stderr.contains(&format!("{ticks} law ticks")),
+        "{stderr}"
+    );
+    let rep: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(!rep["truncated"].is_null());
+    let duration = rep["duration_s"].as_f64().unwrap();
+    assert!(
+        (duration - (ticks - 1) as f64 * 0.01).abs() < 1e-6,
+        "{duration} s for {ticks} ticks"
+    );
+    assert_eq!(rep["figures"].as_array().map(Vec::len), Some(10), "{rep}");
     let _ = std::fs::remove_dir_all(dir);
 }
 
@@ -365,6 +387,70 @@ fn report_reads_back_the_numbers_the_flight_printed() {
     let touching = rep["pairs_below_collision_distance"].as_u64().unwrap();
     assert!((1..=6).contains(&touching), "{rep}");
     assert!(rep["truncated"].is_null());
+
+    // The figures, beside the recording, in PNG and SVG.
+    let figures = dir.join("flight-report");
+    for stem in [
+        "pair_distances",
+        "obstacle_distances",
+        "snapshots",
+        "formation_error",
+        "commanded_acceleration",
+    ] {
+        let png = figures.join(format!("{stem}.png"));
+        let img = image::open(&png)
+            .unwrap_or_else(|e| panic!("{}: {e}", png.display()))
+            .to_rgb8();
+        assert_eq!(img.dimensions(), (1200, 720), "{stem}");
+        // Drawn on: curves in colour, not a blank canvas.
+        let coloured = img
+            .pixels()
+            .filter(|p| {
+                let [r, g, b] = p.0;
+                r.max(g).max(b) - r.min(g).min(b) > 60
+            })
+            .count();
+        assert!(coloured > 2000, "{stem}: {coloured} coloured pixels");
+        let svg = std::fs::read_to_string(figures.join(format!("{stem}.svg"))).unwrap();
+        assert!(svg.starts_with("<svg"), "{stem}");
+        let wants: &[&str] = match stem {
+            "pair_distances" => &[
+                "law time (s)",
+                "distance (m)",
+                "d_r = 0.40 m",
+                "d_c = 0.70 m",
+                "cf2 - cf4",
+            ],
+            "obstacle_distances" => &["law time (s)", "d_r = 0.40 m", "cf1 - ob"],
+            "snapshots" => &["x (m)", "y (m)", "t = 0.00 s", "t = 28.00 s", "cf3", "ob"],
+            "formation_error" => &["error (m)", "tolerance 0.05 m", "in formation at"],
+            _ => &["acceleration (m/s^2)", "cf1", "cf4"],
+        };
+        for w in wants {
+            assert!(svg.contains(w), "{stem}.svg has no {w:?}");
+        }
+    }
+    let listed: Vec<&str> = rep["figures"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|f| f.as_str())
+        .collect();
+    assert_eq!(listed.len(), 10, "{listed:?}");
+
+    // Snapshot times outside the flight are refused, naming the time.
+    let r = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+        .arg("report")
+        .arg(&path)
+        .args(["--at", "5,99"])
+        .output()
+        .unwrap();
+    assert!(!r.status.success());
+    assert!(
+        String::from_utf8_lossy(&r.stderr).contains("snapshot time 99 s is outside"),
+        "{}",
+        String::from_utf8_lossy(&r.stderr)
+    );
 
     let junk = dir.join("junk.mcap");
     std::fs::write(&junk, b"not mcap").unwrap();

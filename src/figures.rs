@@ -1,0 +1,646 @@
+//! The paper's figures of a recorded flight, drawn with plotters into PNG and SVG files:
+//! distances between every pair of agents (with the d_r and d_c lines), distances from each
+//! agent to each obstacle, x-y snapshots at chosen times with the zones drawn, the formation
+//! error and the commanded acceleration over the law phase.
+//!
+//! Text is set in DejaVu Sans, embedded in the binary (the `dejavu` crate), so that a fresh
+//! machine without system fonts draws the same labels.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::Vector3;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::flight_log::FlightLog;
+use crate::metrics::{COLLISION_DISTANCE, FORMATION_TOLERANCE};
+
+/// Why a figure could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum FigureError {
+    /// The output folder could not be made.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The folder.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// Drawing or writing a figure failed.
+    #[error("{}: {detail}", path.display())]
+    Draw {
+        /// The figure's file.
+        path: PathBuf,
+        /// Why.
+        detail: String,
+    },
+    /// A snapshot time outside the recorded law phase.
+    #[error("snapshot time {t} s is outside the recorded law phase (0 to {duration:.2} s)")]
+    SnapshotTime {
+        /// The time asked for.
+        t: f64,
+        /// The law phase recorded.
+        duration: f64,
+    },
+    /// Nothing to draw.
+    #[error("{}: the recording has no law tick to draw", path.display())]
+    Empty {
+        /// The recording.
+        path: PathBuf,
+    },
+}
+
+const WIDTH: u32 = 1200;
+const HEIGHT: u32 = 720;
+/// Points per drawn curve at most; longer curves keep each bucket's extremes.
+const MAX_POINTS: usize = 1500;
+/// Above this many curves a figure draws them grey and the extreme in black, without legend.
+const MAX_LEGEND: usize = 12;
+const FONT: &str = "sans-serif";
+
+fn register_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        // The bytes are a valid TrueType font: a failure would only lose the labels.
+        let _ = plotters::style::register_font(FONT, FontStyle::Normal, dejavu::sans::regular());
+    });
+}
+
+/// One curve, a point per tick (decimated when drawn).
+struct Curve {
+    label: String,
+    color: RGBAColor,
+    points: Vec<(f64, f64)>,
+}
+
+/// A labelled horizontal or vertical line.
+struct Mark {
+    label: String,
+    color: RGBAColor,
+    at: f64,
+    vertical: bool,
+}
+
+/// A line chart over law time.
+struct Chart {
+    title: String,
+    y_desc: String,
+    curves: Vec<Curve>,
+    marks: Vec<Mark>,
+    /// Label of the black extreme curve drawn when there are too many curves for a legend.
+    extreme: Option<(String, bool)>,
+}
+
+/// Keeps at most about `max` points: each bucket's smallest and largest, in time order, so
+/// that no minimum or peak is lost.
+fn decimate(points: &[(f64, f64)], max: usize) -> Vec<(f64, f64)> {
+    if points.len() <= max {
+        return points.to_vec();
+    }
+    let bucket = points.len().div_ceil(max / 2);
+    let mut out = Vec::with_capacity(max + 2);
+    for chunk in points.chunks(bucket) {
+        let lo = chunk
+            .iter()
+            .enumerate()
+            .min_by(|a, b| a.1.1.total_cmp(&b.1.1))
+            .map(|(k, _)| k)
+            .unwrap_or(0);
+        let hi = chunk
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.1.total_cmp(&b.1.1))
+            .map(|(k, _)| k)
+            .unwrap_or(0);
+        let (a, b) = (lo.min(hi), lo.max(hi));
+        out.push(chunk[a]);
+        if b != a {
+            out.push(chunk[b]);
+        }
+    }
+    if let (Some(&last), Some(&end)) = (out.last(), points.last())
+        && last != end
+    {
+        out.push(end);
+    }
+    out
+}
+
+/// Curve colours: Tableau's ten without its red and grey (kept for the zone lines), then
+/// plotters' 99-colour palette.
+fn color(i: usize) -> RGBAColor {
+    const TABLEAU: [(u8, u8, u8); 8] = [
+        (31, 119, 180),
+        (255, 127, 14),
+        (44, 160, 44),
+        (148, 103, 189),
+        (140, 86, 75),
+        (227, 119, 194),
+        (188, 189, 34),
+        (23, 190, 207),
+    ];
+    match TABLEAU.get(i) {
+        Some(&(r, g, b)) => RGBAColor(r, g, b, 1.0),
+        None => Palette99::pick(i).to_rgba(),
+    }
+}
+
+fn draw_err(path: &Path) -> impl Fn(String) -> FigureError + '_ {
+    move |detail| FigureError::Draw {
+        path: path.to_path_buf(),
+        detail,
+    }
+}
+
+/// Draws `chart` on `root`.
+fn draw_chart<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    chart: &Chart,
+    t_end: f64,
+) -> Result<(), String> {
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let y_max = chart
+        .curves
+        .iter()
+        .flat_map(|c| c.points.iter().map(|p| p.1))
+        .chain(chart.marks.iter().filter(|m| !m.vertical).map(|m| m.at))
+        .filter(|y| y.is_finite())
+        .fold(0.0, f64::max);
+    let y_max = if y_max > 0.0 { y_max * 1.08 } else { 1.0 };
+    let x_max = if t_end > 0.0 { t_end } else { 1.0 };
+    let mut c = ChartBuilder::on(root)
+        .caption(&chart.title, (FONT, 28))
+        .margin(20)
+        .x_label_area_size(55)
+        .y_label_area_size(80)
+        .build_cartesian_2d(0.0..x_max, 0.0..y_max)
+        .map_err(e)?;
+    c.configure_mesh()
+        .x_desc("law time (s)")
+        .y_desc(chart.y_desc.as_str())
+        .label_style((FONT, 16))
+        .axis_desc_style((FONT, 18))
+        .light_line_style(RGBAColor(0, 0, 0, 0.05))
+        .draw()
+        .map_err(e)?;
+    let many = chart.curves.len() > MAX_LEGEND;
+    for curve in &chart.curves {
+        let style = if many {
+            RGBAColor(150, 150, 150, 0.5).stroke_width(1)
+        } else {
+            curve.color.stroke_width(2)
+        };
+        let s = c
+            .draw_series(LineSeries::new(decimate(&curve.points, MAX_POINTS), style))
+            .map_err(e)?;
+        if !many {
+            s.label(curve.label.as_str())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
+        }
+    }
+    if many && let Some((label, lowest)) = &chart.extreme {
+        let k = chart
+            .curves
+            .iter()
+            .map(|c| c.points.len())
+            .min()
+            .unwrap_or(0);
+        let pick = |a: f64, b: f64| if *lowest { a.min(b) } else { a.max(b) };
+        let start = if *lowest {
+            f64::INFINITY
+        } else {
+            f64::NEG_INFINITY
+        };
+        // The curves share their time stamps (one per tick).
+        let env: Vec<(f64, f64)> = (0..k)
+            .map(|j| {
+                let y = chart.curves.iter().map(|c| c.points[j].1).fold(start, pick);
+                (chart.curves[0].points[j].0, y)
+            })
+            .collect();
+        let style = BLACK.stroke_width(2);
+        c.draw_series(LineSeries::new(decimate(&env, MAX_POINTS), style))
+            .map_err(e)?
+            .label(label.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
+    }
+    for m in &chart.marks {
+        let style = m.color.stroke_width(2);
+        let line = if m.vertical {
+            vec![(m.at, 0.0), (m.at, y_max)]
+        } else {
+            vec![(0.0, m.at), (x_max, m.at)]
+        };
+        c.draw_series(DashedLineSeries::new(line, 10, 6, style))
+            .map_err(e)?
+            .label(m.label.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
+    }
+    c.configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.5))
+        .label_font((FONT, 15))
+        .draw()
+        .map_err(e)?;
+    root.present().map_err(e)
+}
+
+/// The x-y snapshots: one panel per time.
+struct Snapshots<'a> {
+    log: &'a FlightLog,
+    /// Tick indices.
+    ticks: Vec<usize>,
+}
+
+/// Points of a circle of radius `r` (metres) around `c`.
+fn circle(c: &Vector3<f64>, r: f64) -> Vec<(f64, f64)> {
+    (0..=72)
+        .map(|k| {
+            let a = k as f64 * std::f64::consts::TAU / 72.0;
+            (c.x + r * a.cos(), c.y + r * a.sin())
+        })
+        .collect()
+}
+
+fn draw_snapshots<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    s: &Snapshots<'_>,
+) -> Result<(), String> {
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let log = s.log;
+    let law = &log.mission.law;
+    let n = law.drones();
+    let root = root
+        .titled(
+            "Positions in the x-y plane (solid circle: d_r, dashed: d_c; x: formation spot)",
+            (FONT, 24),
+        )
+        .map_err(e)?;
+    // One box for every panel: every recorded position and spot, plus the zones.
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    let reach = law.zones().max_d_c();
+    for tick in &log.ticks {
+        for p in tick
+            .states
+            .iter()
+            .map(|d| d.p)
+            .chain(tick.obstacles.iter().copied())
+        {
+            x0 = x0.min(p.x);
+            x1 = x1.max(p.x);
+            y0 = y0.min(p.y);
+            y1 = y1.max(p.y);
+        }
+    }
+    for &k in &s.ticks {
+        for i in 0..n {
+            let p = law.spot(i, log.ticks[k].t);
+            x0 = x0.min(p.x);
+            x1 = x1.max(p.x);
+            y0 = y0.min(p.y);
+            y1 = y1.max(p.y);
+        }
+    }
+    let (x0, x1, y0, y1) = (x0 - reach, x1 + reach, y0 - reach, y1 + reach);
+    let panels = s.ticks.len().max(1);
+    let cols = panels.min(3);
+    let rows = panels.div_ceil(cols);
+    let areas = root.split_evenly((rows, cols));
+    for (area, &k) in areas.iter().zip(&s.ticks) {
+        let tick = &log.ticks[k];
+        // Equal scales on x and y: widen the shorter side to the panel's aspect.
+        let (w, h) = area.dim_in_pixel();
+        let (w, h) = ((w as f64 - 70.0).max(1.0), (h as f64 - 70.0).max(1.0));
+        let (mut ax0, mut ax1, mut ay0, mut ay1) = (x0, x1, y0, y1);
+        let (sx, sy) = ((ax1 - ax0) / w, (ay1 - ay0) / h);
+        if sx > sy {
+            let grow = (sx * h - (ay1 - ay0)) / 2.0;
+            ay0 -= grow;
+            ay1 += grow;
+        } else {
+            let grow = (sy * w - (ax1 - ax0)) / 2.0;
+            ax0 -= grow;
+            ax1 += grow;
+        }
+        let mut c = ChartBuilder::on(area)
+            .caption(format!("t = {:.2} s", tick.t), (FONT, 18))
+            .margin(8)
+            .x_label_area_size(35)
+            .y_label_area_size(45)
+            .build_cartesian_2d(ax0..ax1, ay0..ay1)
+            .map_err(e)?;
+        c.configure_mesh()
+            .x_desc("x (m)")
+            .y_desc("y (m)")
+            .label_style((FONT, 12))
+            .axis_desc_style((FONT, 13))
+            .light_line_style(RGBAColor(0, 0, 0, 0.04))
+            .draw()
+            .map_err(e)?;
+        // Trails up to this tick.
+        for i in 0..n {
+            let trail: Vec<(f64, f64)> = log.ticks[..=k]
+                .iter()
+                .map(|t| (t.states[i].p.x, t.states[i].p.y))
+                .collect();
+            c.draw_series(LineSeries::new(
+                decimate(&trail, 400),
+                color(i).mix(0.45).stroke_width(1),
+            ))
+            .map_err(e)?;
+        }
+        for (j, o) in tick.obstacles.iter().enumerate() {
+            let z = law.zones().get(0, n + j);
+            c.draw_series(LineSeries::new(circle(o, z.d_r), BLACK.stroke_width(1)))
+                .map_err(e)?;
+            c.draw_series(DashedLineSeries::new(
+                circle(o, z.d_c),
+                6,
+                4,
+                BLACK.mix(0.6).stroke_width(1),
+            ))
+            .map_err(e)?;
+            c.draw_series(std::iter::once(Circle::new((o.x, o.y), 5, BLACK.filled())))
+                .map_err(e)?;
+            c.draw_series(std::iter::once(
+                EmptyElement::at((o.x, o.y))
+                    + Text::new(log.mission.obstacles[j].name.clone(), (6, -16), (FONT, 13)),
+            ))
+            .map_err(e)?;
+        }
+        for i in 0..n {
+            let p = tick.states[i].p;
+            let z = law.zones().get(i, if n > 1 { (i + 1) % n } else { 0 });
+            c.draw_series(LineSeries::new(
+                circle(&p, z.d_r),
+                color(i).mix(0.8).stroke_width(1),
+            ))
+            .map_err(e)?;
+            let spot = law.spot(i, tick.t);
+            c.draw_series(std::iter::once(Cross::new(
+                (spot.x, spot.y),
+                5,
+                color(i).stroke_width(2),
+            )))
+            .map_err(e)?;
+            c.draw_series(std::iter::once(Circle::new(
+                (p.x, p.y),
+                4,
+                color(i).filled(),
+            )))
+            .map_err(e)?;
+            if n <= MAX_LEGEND {
+                c.draw_series(std::iter::once(
+                    EmptyElement::at((p.x, p.y))
+                        + Text::new(log.names[i].clone(), (6, -16), (FONT, 13)),
+                ))
+                .map_err(e)?;
+            }
+        }
+    }
+    root.present().map_err(e)
+}
+
+enum Figure<'a> {
+    Chart(Chart),
+    Snapshots(Snapshots<'a>),
+}
+
+/// Writes `fig` as `<dir>/<stem>.png` and `<dir>/<stem>.svg`.
+fn write(
+    dir: &Path,
+    stem: &str,
+    fig: &Figure<'_>,
+    t_end: f64,
+) -> Result<Vec<PathBuf>, FigureError> {
+    let png = dir.join(format!("{stem}.png"));
+    let svg = dir.join(format!("{stem}.svg"));
+    {
+        let root = BitMapBackend::new(&png, (WIDTH, HEIGHT)).into_drawing_area();
+        match fig {
+            Figure::Chart(c) => draw_chart(&root, c, t_end),
+            Figure::Snapshots(s) => draw_snapshots(&root, s),
+        }
+        .map_err(draw_err(&png))?;
+    }
+    {
+        let root = SVGBackend::new(&svg, (WIDTH, HEIGHT)).into_drawing_area();
+        match fig {
+            Figure::Chart(c) => draw_chart(&root, c, t_end),
+            Figure::Snapshots(s) => draw_snapshots(&root, s),
+        }
+        .map_err(draw_err(&svg))?;
+    }
+    Ok(vec![png, svg])
+}
+
+/// The snapshot times used when none are asked for: six, evenly over the law phase.
+pub fn default_snapshot_times(duration: f64) -> Vec<f64> {
+    (0..6).map(|k| duration * k as f64 / 5.0).collect()
+}
+
+/// The distinct (d_r, d_c) of the pairs `pairs` as labelled marks.
+fn zone_marks(log: &FlightLog, pairs: impl Iterator<Item = (usize, usize)>) -> Vec<Mark> {
+    let mut seen: Vec<(f64, f64)> = Vec::new();
+    for (i, j) in pairs {
+        let z = log.mission.law.zones().get(i, j);
+        if !seen.contains(&(z.d_r, z.d_c)) {
+            seen.push((z.d_r, z.d_c));
+        }
+    }
+    let mut marks = Vec::new();
+    for (d_r, d_c) in seen.into_iter().take(3) {
+        marks.push(Mark {
+            label: format!("d_r = {d_r:.2} m (risky)"),
+            color: RGBAColor(214, 39, 40, 1.0),
+            at: d_r,
+            vertical: false,
+        });
+        marks.push(Mark {
+            label: format!("d_c = {d_c:.2} m (cautionary)"),
+            color: RGBAColor(110, 110, 110, 1.0),
+            at: d_c,
+            vertical: false,
+        });
+    }
+    marks
+}
+
+/// Draws every figure of `log` into `dir` (made if missing), with x-y snapshots at the law
+/// times `at` (the nearest recorded tick each). Returns the files written.
+pub fn write_figures(log: &FlightLog, dir: &Path, at: &[f64]) -> Result<Vec<PathBuf>, FigureError> {
+    register_font();
+    let (Some(first), Some(last)) = (log.ticks.first(), log.ticks.last()) else {
+        return Err(FigureError::Empty {
+            path: log.path.clone(),
+        });
+    };
+    let t_end = last.t;
+    for &t in at {
+        if !(t >= first.t - 1e-9 && t <= t_end + 1e-9) {
+            return Err(FigureError::SnapshotTime { t, duration: t_end });
+        }
+    }
+    std::fs::create_dir_all(dir).map_err(|source| FigureError::Io {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    let law = &log.mission.law;
+    let (n, m) = (law.drones(), law.obstacles());
+    let series = |f: &dyn Fn(&crate::flight_log::LoggedTick) -> f64| -> Vec<(f64, f64)> {
+        log.ticks.iter().map(|t| (t.t, f(t))).collect()
+    };
+    let mut files = Vec::new();
+
+    // Pair distances.
+    let pairs: Vec<(usize, usize)> = (0..n)
+        .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+        .collect();
+    let mut marks = zone_marks(log, pairs.iter().copied());
+    marks.push(Mark {
+        label: format!("{COLLISION_DISTANCE:.2} m: Crazyflies touch"),
+        color: RGBAColor(0, 0, 0, 1.0),
+        at: COLLISION_DISTANCE,
+        vertical: false,
+    });
+    let chart = Chart {
+        title: "Distance between every pair of agents".into(),
+        y_desc: "distance (m)".into(),
+        curves: pairs
+            .iter()
+            .enumerate()
+            .map(|(k, &(i, j))| Curve {
+                label: format!("{} - {}", log.names[i], log.names[j]),
+                color: color(k),
+                points: series(&|t| (t.states[i].p - t.states[j].p).norm()),
+            })
+            .collect(),
+        marks,
+        extreme: Some((format!("smallest of {} pairs", pairs.len()), true)),
+    };
+    files.extend(write(dir, "pair_distances", &Figure::Chart(chart), t_end)?);
+
+    // Agent to obstacle distances.
+    if m > 0 {
+        let pairs: Vec<(usize, usize)> = (0..n).flat_map(|i| (0..m).map(move |j| (i, j))).collect();
+        let chart = Chart {
+            title: "Distance from each agent to the obstacles".into(),
+            y_desc: "distance (m)".into(),
+            curves: pairs
+                .iter()
+                .enumerate()
+                .map(|(k, &(i, j))| Curve {
+                    label: format!("{} - {}", log.names[i], log.mission.obstacles[j].name),
+                    color: color(k),
+                    points: series(&|t| (t.states[i].p - t.obstacles[j]).norm()),
+                })
+                .collect(),
+            marks: zone_marks(log, pairs.iter().map(|&(i, j)| (i, n + j))),
+            extreme: Some((
+                format!("smallest of {} agent-obstacle pairs", pairs.len()),
+                true,
+            )),
+        };
+        files.extend(write(
+            dir,
+            "obstacle_distances",
+            &Figure::Chart(chart),
+            t_end,
+        )?);
+    }
+
+    // Snapshots.
+    let ticks: Vec<usize> = at
+        .iter()
+        .map(|&t| {
+            log.ticks
+                .iter()
+                .enumerate()
+                .min_by(|a, b| (a.1.t - t).abs().total_cmp(&(b.1.t - t).abs()))
+                .map_or(0, |(k, _)| k)
+        })
+        .collect();
+    files.extend(write(
+        dir,
+        "snapshots",
+        &Figure::Snapshots(Snapshots { log, ticks }),
+        t_end,
+    )?);
+
+    // Formation error.
+    let report = crate::report::report_of(log);
+    let mut marks = vec![Mark {
+        label: format!("tolerance {FORMATION_TOLERANCE:.2} m"),
+        color: RGBAColor(214, 39, 40, 1.0),
+        at: FORMATION_TOLERANCE,
+        vertical: false,
+    }];
+    if let Some(t) = report.metrics.formation_time_s {
+        marks.push(Mark {
+            label: format!("in formation at {t:.2} s"),
+            color: RGBAColor(0, 0, 0, 0.7),
+            at: t,
+            vertical: true,
+        });
+    }
+    let chart = Chart {
+        title: "Formation error: distance of each agent from its spot".into(),
+        y_desc: "error (m)".into(),
+        curves: (0..n)
+            .map(|i| Curve {
+                label: log.names[i].clone(),
+                color: color(i),
+                points: series(&|t| (t.states[i].p - law.spot(i, t.t)).norm()),
+            })
+            .collect(),
+        marks,
+        extreme: Some((format!("largest of {n} agents"), false)),
+    };
+    files.extend(write(dir, "formation_error", &Figure::Chart(chart), t_end)?);
+
+    // Commanded acceleration.
+    let chart = Chart {
+        title: "Commanded acceleration sent: |u|, u = u_c + u_f within the Crazyflie's limits"
+            .into(),
+        y_desc: "acceleration (m/s^2)".into(),
+        curves: (0..n)
+            .map(|i| Curve {
+                label: log.names[i].clone(),
+                color: color(i),
+                points: series(&|t| t.commands[i].u.norm()),
+            })
+            .collect(),
+        marks: Vec::new(),
+        extreme: Some((format!("largest of {n} agents"), false)),
+    };
+    files.extend(write(
+        dir,
+        "commanded_acceleration",
+        &Figure::Chart(chart),
+        t_end,
+    )?);
+    Ok(files)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn decimation_keeps_the_extremes() {
+        let pts: Vec<(f64, f64)> = (0..10_000)
+            .map(|k| (k as f64, if k == 4321 { -5.0 } else { (k as f64).sin() }))
+            .collect();
+        let d = decimate(&pts, 500);
+        assert!(d.len() <= 502, "{}", d.len());
+        assert!(d.contains(&(4321.0, -5.0)));
+        assert_eq!(d.last(), pts.last());
+        assert!(d.windows(2).all(|w| w[0].0 < w[1].0));
+        let short = decimate(&pts[..10], 500);
+        assert_eq!(short, pts[..10].to_vec());
+    }
+}

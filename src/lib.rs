@@ -17,6 +17,7 @@ pub mod mission;
 pub mod record;
 pub mod replay;
 pub mod report;
+pub mod retune;
 pub mod scan;
 pub mod sim_server;
 pub mod station;

@@ -81,9 +81,20 @@ enum Command {
     },
     /// Re-run the law on a recording's inputs and compare with its commands, to the bit.
     /// Exit 0 when they agree, 1 at the first difference, 2 when the file is unreadable.
+    ///
+    /// With --set: the law with changed mission parameters on the recorded inputs (how the
+    /// commands change), and both laws re-flown on the double integrator from the recorded
+    /// law-phase start (how the metrics change).
     Replay {
         /// The recording (.mcap).
         flight: PathBuf,
+        /// Change a mission key, as the mission file names it: law.mu=1.0, law.d_r=0.5,
+        /// graph.kind="ring", drone[1].initial_position=[0, 0, 0]. Repeatable.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<cfbridge::retune::Override>,
+        /// Print the --set comparison as JSON.
+        #[arg(long, requires = "set")]
+        json: bool,
     },
     /// The numbers and figures of a recorded flight: pair and obstacle distances, x-y
     /// snapshots with the zones, formation error, commanded acceleration (PNG and SVG).
@@ -332,6 +343,70 @@ fn print_metrics(m: &cfbridge::metrics::FlightMetrics) {
     );
 }
 
+fn print_retune(r: &cfbridge::retune::Retune) {
+    let sets = r.set.join(", ");
+    let c = &r.commands;
+    println!(
+        "commands of the law with {sets}, on the {} recorded ticks:",
+        c.ticks
+    );
+    match (&c.first, &c.max_at) {
+        (Some((tick, t, who)), Some((mtick, mt, mwho))) => {
+            println!(
+                "  changed at {} ticks, first at tick {tick} ({t:.2} s, {who})",
+                c.ticks_changed
+            );
+            println!(
+                "  largest change of u      {:.3} m/s^2 (tick {mtick}, {mt:.2} s, {mwho}); mean {:.3} m/s^2",
+                c.max_change_mps2, c.mean_change_mps2
+            );
+        }
+        _ => println!("  unchanged: every command the same as recorded"),
+    }
+    println!(
+        "re-flown on the double integrator from the recorded law-phase start ({:.2} s):",
+        r.reflown_s
+    );
+    type Row = (
+        &'static str,
+        fn(&cfbridge::metrics::FlightMetrics) -> String,
+    );
+    let rows: [Row; 6] = [
+        ("smallest pair distance, m", |m| {
+            format!(
+                "{:.3} ({}-{} {:.2} s)",
+                m.min_pair_distance_m, m.min_pair.0, m.min_pair.1, m.min_pair.2
+            )
+        }),
+        ("smallest obstacle dist., m", |m| {
+            format!("{:.3}", m.min_obstacle_distance_m)
+        }),
+        ("in formation (0.05 m), s", |m| {
+            m.formation_time_s
+                .map_or("never".into(), |t| format!("{t:.2}"))
+        }),
+        ("final formation error, m", |m| {
+            format!("{:.3}", m.final_formation_error_m)
+        }),
+        ("fastest agent, m/s", |m| format!("{:.2}", m.max_speed_mps)),
+        ("pairs closer than 0.1 m", |m| {
+            m.pairs_below_collision_distance.to_string()
+        }),
+    ];
+    println!(
+        "  {:<28}{:<28}{:<28}with {sets}",
+        "", "recorded flight", "re-flown"
+    );
+    for (name, f) in rows {
+        println!(
+            "  {name:<28}{:<28}{:<28}{}",
+            f(&r.recorded),
+            f(&r.reflown),
+            f(&r.reflown_with_set)
+        );
+    }
+}
+
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
 enum Physics {
     /// 6-DOF quadrotor with the onboard controller.
@@ -478,7 +553,24 @@ fn run(cli: Cli) -> Result<ExitCode> {
             );
             Ok(ExitCode::SUCCESS)
         }
-        Command::Replay { flight } => {
+        Command::Replay { flight, set, json } if !set.is_empty() => {
+            let log = cfbridge::flight_log::FlightLog::load(&flight)?;
+            if let Some(why) = &log.truncated {
+                eprintln!(
+                    "{}: the recording ends early ({why}): using the {} complete law ticks",
+                    flight.display(),
+                    log.ticks.len()
+                );
+            }
+            let r = cfbridge::retune::retune(&log, &set)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                print_retune(&r);
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Replay { flight, .. } => {
             let r = cfbridge::replay::replay(&flight)?;
             if let Some(why) = &r.truncated {
                 eprintln!(

@@ -487,3 +487,88 @@ fn bench_replay_records_replays_and_reports_a_flight() {
         (f("replay_speedup") - f("flight_s") / f("replay_s")).abs() < 1e-6 * f("replay_speedup")
     );
 }
+
+#[test]
+fn replay_set_changes_the_law_and_reports_how_the_metrics_change() {
+    let dir = std::env::temp_dir().join(format!("cfbridge-set-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("flight.mcap");
+    let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+        .args(["sim", PAPER, "--seed", "1", "--toc-cache"])
+        .arg(dir.join("cache"))
+        .arg("--record")
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let set = |sets: &[&str]| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_cfbridge"));
+        c.arg("replay").arg(&path).arg("--json");
+        for s in sets {
+            c.args(["--set", s]);
+        }
+        c.output().unwrap()
+    };
+    let json = |o: &std::process::Output| -> serde_json::Value {
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice(&o.stdout).unwrap()
+    };
+
+    // The recorded value: nothing changes, and both re-flights are the same flight.
+    let same = json(&set(&["law.mu=0.5"]));
+    assert_eq!(same["commands"]["ticks"], 2801, "{same}");
+    assert_eq!(same["commands"]["ticks_changed"], 0, "{same}");
+    assert_eq!(same["reflown"], same["reflown_with_set"]);
+
+    // A stronger potential: the commands change near the crossing, and the closest pair of
+    // the re-flight moves apart.
+    let r = json(&set(&["law.mu=1.0"]));
+    assert!(r["commands"]["ticks_changed"].as_u64().unwrap() > 0, "{r}");
+    assert!(
+        r["commands"]["max_change_mps2"].as_f64().unwrap() > 0.1,
+        "{r}"
+    );
+    let d = |k: &str| r[k]["min_pair_distance_m"].as_f64().unwrap();
+    assert!(
+        d("reflown_with_set") > d("reflown") + 0.005,
+        "mu = 1.0 re-flown {} m, mu = 0.5 re-flown {} m",
+        d("reflown_with_set"),
+        d("reflown")
+    );
+    // The recorded metrics are the report's.
+    let rep = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+        .arg("report")
+        .arg(&path)
+        .args(["--json", "--no-figures"])
+        .output()
+        .unwrap();
+    let rep: serde_json::Value = serde_json::from_slice(&rep.stdout).unwrap();
+    assert_eq!(r["recorded"]["min_pair"], rep["min_pair"]);
+
+    // The text form names the change and the three columns.
+    let text = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+        .arg("replay")
+        .arg(&path)
+        .args(["--set", "law.mu=1.0"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&text.stdout);
+    assert!(
+        text.contains("with law.mu=1.0") && text.contains("smallest pair distance"),
+        "{text}"
+    );
+
+    // Keys the mission does not have, and values it refuses, are named.
+    for (s, says) in [
+        ("law.muu=1", "`law.muu`: unknown key `muu`"),
+        ("law.mu=-1", "`law.mu`: mu must be a positive number"),
+        ("drone[7].name=x", "`drone[7]`: the mission has 4 of them"),
+        ("law.mu", "expected KEY=VALUE"),
+    ] {
+        let o = set(&[s]);
+        assert_eq!(o.status.code(), Some(2), "{s}");
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(stderr.contains(says), "--set {s}: {stderr}");
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -11,6 +11,7 @@ pub mod check;
 pub mod export;
 pub mod figures;
 pub mod flight_log;
+pub mod foxglove;
 pub mod law;
 pub mod metrics;
 pub mod mission;

@@ -3,7 +3,10 @@
 //! a flight killed mid-air loses at most the last tenth of a second.
 //!
 //! Topics: `/mission` (the mission file), `/phase`, `/law/tick` (every tick's inputs and
-//! outputs per drone), `/safety` (events), `/health` (battery and supervisor per Crazyflie).
+//! outputs per drone, and the setpoint sent), `/position` (every position sample, with the
+//! firmware's timestamp and the receive time), `/safety` (events), `/health` (battery,
+//! supervisor state and estimator variance per Crazyflie), and `/scene`
+//! (`foxglove.SceneUpdate`: the drones and their zones, for Foxglove's 3D panel).
 
 use std::collections::HashMap;
 use std::fs::File;
@@ -47,9 +50,35 @@ pub struct Recorder {
     last_flush: Instant,
 }
 
-fn schema(topic: &str) -> String {
-    format!(
-        "{{\"$schema\":\"https://json-schema.org/draft/2020-12/schema\",\"title\":\"cfbridge {topic}\",\"type\":\"object\"}}"
+const V3: &str = r#"{"type":"array","items":{"type":"number"},"minItems":3,"maxItems":3}"#;
+
+/// The schema name and JSON schema of a topic's messages.
+fn schema(topic: &str) -> (String, String) {
+    if topic == crate::foxglove::SCENE_TOPIC {
+        return (
+            crate::foxglove::SCENE_UPDATE.to_string(),
+            crate::foxglove::SCENE_UPDATE_SCHEMA.to_string(),
+        );
+    }
+    let setpoint = r#"{"type":["object","null"],"description":"what went on the air: full_state (p, v, a), velocity_world (v) or rpyt (roll, pitch deg, thrust PWM)","properties":{"type":{"type":"string"}}}"#;
+    let properties = match topic {
+        "/mission" => r#"{"name":{"type":"string"},"file":{"type":"string"},"text":{"type":"string","description":"the mission file, as read"}}"#.to_string(),
+        "/phase" => r#"{"phase":{"type":"string"}}"#.to_string(),
+        "/law/tick" => format!(
+            r#"{{"t":{{"type":"number","description":"law time, s"}},"drones":{{"type":"array","items":{{"type":"object","properties":{{"name":{{"type":"string"}},"status":{{"type":"string"}},"p":{V3},"v":{V3},"u":{V3},"u_c":{V3},"u_f":{V3},"gamma":{{"type":"number"}},"setpoint":{setpoint}}}}}}},"obstacles":{{"type":"array","items":{{"type":"object","properties":{{"name":{{"type":"string"}},"p":{V3}}}}}}}}}"#
+        ),
+        "/position" => format!(
+            r#"{{"name":{{"type":"string"}},"p":{V3},"v":{V3},"firmware_ms":{{"type":"integer","description":"the Crazyflie's log timestamp, ms"}},"received_s":{{"type":"number","description":"when the ground station received it, s since the flight started"}}}}"#
+        ),
+        "/safety" => r#"{"t":{"type":"number"},"event":{"type":"string"}}"#.to_string(),
+        "/health" => r#"{"t":{"type":"number"},"crazyflies":{"type":"array","items":{"type":"object","properties":{"name":{"type":"string"},"vbat":{"type":"number","description":"battery, V"},"supervisor_info":{"type":"integer","description":"supervisor.info bit field"},"variance":{"type":"number","description":"largest Kalman position variance, m^2"}}}}}"#.to_string(),
+        _ => "{}".to_string(),
+    };
+    (
+        format!("cfbridge{topic}").replace('/', "."),
+        format!(
+            r#"{{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"cfbridge {topic}","type":"object","properties":{properties}}}"#
+        ),
     )
 }
 
@@ -110,9 +139,10 @@ impl Recorder {
         let channel = match self.channels.get(topic) {
             Some(&c) => c,
             None => {
+                let (name, text) = schema(topic);
                 let s = self
                     .writer
-                    .add_schema(topic, "jsonschema", schema(topic).as_bytes())
+                    .add_schema(&name, "jsonschema", text.as_bytes())
                     .map_err(|e| self.mcap_err(e))?;
                 let mut meta = std::collections::BTreeMap::new();
                 meta.insert(

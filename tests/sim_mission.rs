@@ -176,6 +176,76 @@ fn every_flight_is_recorded_and_the_same_seed_records_the_same_commands() {
     assert_eq!(phases.len(), 4, "{phases:?}");
     let mission: serde_json::Value = serde_json::from_slice(&a[0].1).unwrap();
     assert_eq!(mission["text"], std::fs::read_to_string(PAPER).unwrap());
+
+    // Every tick carries the setpoint that went on the air (full-state by default).
+    let tick: serde_json::Value =
+        serde_json::from_slice(&a.iter().find(|(t, _)| t == "/law/tick").unwrap().1).unwrap();
+    let sp = &tick["drones"][0]["setpoint"];
+    assert_eq!(sp["type"], "full_state", "{tick}");
+    assert_eq!(sp["a"].as_array().map(Vec::len), Some(3));
+    for (k, u) in tick["drones"][0]["u"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .enumerate()
+    {
+        // The acceleration sent is u, rounded to crazyflie-lib's f32.
+        assert_eq!(
+            sp["a"][k].as_f64().unwrap(),
+            u.as_f64().unwrap() as f32 as f64
+        );
+    }
+
+    // Every position sample of all five Crazyflies, at 100 Hz, with both clocks.
+    let positions: Vec<serde_json::Value> = a
+        .iter()
+        .filter(|(t, _)| t == "/position")
+        .map(|(_, d)| serde_json::from_slice(d).unwrap())
+        .collect();
+    for name in ["cf1", "cf2", "cf3", "cf4", "ob"] {
+        let mine: Vec<&serde_json::Value> =
+            positions.iter().filter(|p| p["name"] == name).collect();
+        // 28 s of law phase alone is 2800 samples.
+        assert!(mine.len() > 2800, "{name}: {} samples", mine.len());
+        let fw: Vec<u64> = mine
+            .iter()
+            .map(|p| p["firmware_ms"].as_u64().unwrap())
+            .collect();
+        assert!(
+            fw.windows(2).all(|w| w[1] == w[0] + 10),
+            "{name}: 10 ms apart on board"
+        );
+        let rx: Vec<f64> = mine
+            .iter()
+            .map(|p| p["received_s"].as_f64().unwrap())
+            .collect();
+        assert!(
+            rx.windows(2).all(|w| w[1] >= w[0]),
+            "{name}: received in order"
+        );
+    }
+
+    // Foxglove's 3D panel: /scene is a foxglove.SceneUpdate with every drone in it.
+    let bytes = std::fs::read(dir.join("a.mcap")).unwrap();
+    let scene = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(Result::unwrap)
+        .find(|m| m.channel.topic == "/scene")
+        .expect("a /scene message");
+    let schema = scene.channel.schema.as_ref().unwrap();
+    assert_eq!(schema.name, "foxglove.SceneUpdate");
+    assert_eq!(schema.encoding, "jsonschema");
+    assert_eq!(scene.channel.message_encoding, "json");
+    let update: serde_json::Value = serde_json::from_slice(&scene.data).unwrap();
+    let ids: Vec<&str> = update["entities"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["id"].as_str().unwrap())
+        .collect();
+    assert_eq!(ids, ["cf1", "cf2", "cf3", "cf4", "ob"]);
+    assert_eq!(count("/scene"), 281, "10 Hz over 2801 ticks");
+
     let b = run("b.mcap");
     let ticks = |m: &[(String, Vec<u8>)]| {
         m.iter()

@@ -19,6 +19,7 @@ use super::output::{self, AccelLimits, OutputMode, ReferenceState, ThrustMap};
 use super::position::{OnboardEstimate, PositionError, PositionSource, Sample};
 use super::toc_cache::DiskTocCache;
 use super::transport::{Transport, TransportError};
+use crate::foxglove::{self, SCENE_TOPIC, SceneObject};
 use crate::law::{Command, DroneState, LawError, Snapshot, Workspace};
 use crate::metrics::FlightMetrics;
 use crate::mission::{
@@ -463,11 +464,46 @@ fn link_err(f: &Flyer) -> impl Fn(crazyflie_lib::Error) -> FlightError + '_ {
 /// Records `msg` on `topic` at the flight's time; a recording that fails is reported once and
 /// then left alone (the flight goes on, and what is written stays readable).
 fn record<T: Serialize>(opts: &FlightOptions, start: Instant, topic: &'static str, msg: &T) {
+    let t = Instant::now().saturating_duration_since(start).as_nanos() as u64;
+    record_at(opts, t, topic, msg);
+}
+
+/// Records `msg` on `topic` at `log_time` ns of the flight.
+fn record_at<T: Serialize>(opts: &FlightOptions, log_time: u64, topic: &'static str, msg: &T) {
     let Some(rec) = &opts.recorder else { return };
     let Ok(mut r) = rec.lock() else { return };
-    let t = Instant::now().saturating_duration_since(start).as_nanos() as u64;
-    if let Err(e) = r.write(topic, t, msg) {
+    if let Err(e) = r.write(topic, log_time, msg) {
         warn!("recording stopped: {e}");
+    }
+}
+
+/// Records every position sample that arrived since the last call on `/position`, each at
+/// its receive time.
+fn record_positions(
+    opts: &FlightOptions,
+    start: Instant,
+    source: &dyn PositionSource,
+    names: &[String],
+    buf: &mut Vec<(usize, Sample)>,
+) {
+    let Some(rec) = &opts.recorder else { return };
+    buf.clear();
+    source.drain_new(buf);
+    let Ok(mut r) = rec.lock() else { return };
+    for (k, s) in buf.iter() {
+        let at = s.received.saturating_duration_since(start);
+        let msg = serde_json::json!({
+            "name": names.get(*k).map_or("?", String::as_str),
+            // The firmware logs f32: print them as such (exact, and half the digits).
+            "p": [s.p.x as f32, s.p.y as f32, s.p.z as f32],
+            "v": [s.v.x as f32, s.v.y as f32, s.v.z as f32],
+            "firmware_ms": s.source_ms,
+            "received_s": at.as_secs_f64(),
+        });
+        if let Err(e) = r.write("/position", at.as_nanos() as u64, &msg) {
+            warn!("recording stopped: {e}");
+            return;
+        }
     }
 }
 
@@ -482,6 +518,8 @@ struct TickDrone<'a> {
     u_c: [f64; 3],
     u_f: [f64; 3],
     gamma: f64,
+    /// What went on the air this tick (none while landing or lost).
+    setpoint: Option<output::Setpoint>,
 }
 
 /// One obstacle in a `/law/tick` record.
@@ -543,6 +581,20 @@ enum Status {
     /// Its link is gone: its last position is an obstacle.
     Lost,
 }
+
+impl Status {
+    /// As recordings spell it.
+    fn name(self) -> &'static str {
+        match self {
+            Status::Flying => "flying",
+            Status::Landing(_) => "landing",
+            Status::Lost => "lost",
+        }
+    }
+}
+
+/// Law ticks between two `/scene` records (10 Hz at the paper's 100 Hz).
+const SCENE_EVERY: u64 = 10;
 
 struct KeepAlive(tokio::task::JoinHandle<()>);
 
@@ -623,46 +675,33 @@ async fn land(f: &Flyer, mission: &Mission) -> Result<(), crazyflie_lib::Error> 
         .await
 }
 
-/// One setpoint in the output mode.
+/// Sends one setpoint.
 async fn send(
     f: &Flyer,
-    opts: &FlightOptions,
-    u: &Vector3<f64>,
-    state: &DroneState,
-    reference: Option<ReferenceState>,
+    setpoint: &output::Setpoint,
     first: bool,
 ) -> Result<(), crazyflie_lib::Error> {
-    match opts.output {
-        OutputMode::FullState => {
-            let r = reference.unwrap_or(ReferenceState {
-                p: state.p,
-                v: state.v,
-            });
+    match *setpoint {
+        output::Setpoint::FullState { p, v, a } => {
             f.cf.commander
-                .setpoint_full_state(
-                    [r.p.x as f32, r.p.y as f32, r.p.z as f32],
-                    [r.v.x as f32, r.v.y as f32, r.v.z as f32],
-                    [u.x as f32, u.y as f32, u.z as f32],
-                    [0.0, 0.0, 0.0, 1.0],
-                    [0.0; 3],
-                )
+                .setpoint_full_state(p, v, a, [0.0, 0.0, 0.0, 1.0], [0.0; 3])
                 .await
         }
-        OutputMode::Velocity => {
-            let v = state.v + u / opts.velocity_gain;
+        output::Setpoint::VelocityWorld { v } => {
             f.cf.commander
-                .setpoint_velocity_world(v.x as f32, v.y as f32, v.z as f32, 0.0)
+                .setpoint_velocity_world(v[0], v[1], v[2], 0.0)
                 .await
         }
-        OutputMode::Attitude => {
-            let (roll, pitch, thrust) = output::attitude(u, 0.0, opts.thrust.mass);
+        output::Setpoint::Rpyt {
+            roll,
+            pitch,
+            thrust,
+        } => {
             if first {
                 // The RPYT thrust lock opens with a zero-thrust packet.
                 f.cf.commander.setpoint_rpyt(0.0, 0.0, 0.0, 0).await?;
             }
-            f.cf.commander
-                .setpoint_rpyt(roll as f32, pitch as f32, 0.0, opts.thrust.pwm(thrust))
-                .await
+            f.cf.commander.setpoint_rpyt(roll, pitch, 0.0, thrust).await
         }
     }
 }
@@ -805,7 +844,7 @@ async fn fly_connected(
     };
     let source = timeout(
         opts.connect_timeout,
-        OnboardEstimate::start(&estimate_drones, names.len(), 10),
+        OnboardEstimate::start(&estimate_drones, names.len(), 10, opts.recorder.is_some()),
     )
     .await
     .map_err(|_| setup_timeout("the position log"))??;
@@ -880,6 +919,7 @@ async fn fly_connected(
         })
         .collect();
     let mut last_u = vec![Vector3::zeros(); n];
+    let mut sent_setpoints: Vec<Option<output::Setpoint>> = vec![None; n];
     let mut refs: Vec<Option<ReferenceState>> = vec![None; n];
     let mut obstacles: Vec<Vector3<f64>> = mission
         .obstacles
@@ -892,6 +932,7 @@ async fn fly_connected(
     let latest = |k: usize| -> Option<Sample> { source.latest(k) };
     let mut tick = 0;
     let mut recorded_events = 0;
+    let mut samples = Vec::new();
     while order == Operator::Fly && tick <= ticks {
         clock.tick().await;
         let busy = std::time::Instant::now();
@@ -900,6 +941,7 @@ async fn fly_connected(
         report(opts, Phase::Law, t, &summary, &health);
         let now = Instant::now();
         let mut land_all = None;
+        sent_setpoints.iter_mut().for_each(|s| *s = None);
         for (i, s) in states.iter_mut().enumerate() {
             let Some(sample) = latest(i) else { continue };
             let age = now.saturating_duration_since(sample.received).as_secs_f64();
@@ -1001,7 +1043,17 @@ async fn fly_connected(
                     } else {
                         None
                     };
-                    send(f, opts, &u, &states[i], r, tick == 0).await
+                    let sp = output::setpoint(
+                        opts.output,
+                        &u,
+                        &states[i].p,
+                        &states[i].v,
+                        r,
+                        opts.velocity_gain,
+                        &opts.thrust,
+                    );
+                    sent_setpoints[i] = Some(sp);
+                    send(f, &sp, tick == 0).await
                 }
             };
             if let Err(e) = sent {
@@ -1026,21 +1078,19 @@ async fn fly_connected(
             if tick == 1 {
                 record(opts, t0, "/phase", &serde_json::json!({"phase": "Law"}));
             }
+            record_positions(opts, t0, &source, &names, &mut samples);
             let v3 = |v: &Vector3<f64>| [v.x, v.y, v.z];
             let drones: Vec<TickDrone> = (0..n)
                 .map(|i| TickDrone {
                     name: &names[i],
-                    status: match status[i] {
-                        Status::Flying => "flying",
-                        Status::Landing(_) => "landing",
-                        Status::Lost => "lost",
-                    },
+                    status: status[i].name(),
                     p: v3(&states[i].p),
                     v: v3(&states[i].v),
                     u: v3(&last_u[i]),
                     u_c: v3(&cmds[i].u_c),
                     u_f: v3(&cmds[i].u_f),
                     gamma: cmds[i].gamma,
+                    setpoint: sent_setpoints[i],
                 })
                 .collect();
             let obs: Vec<TickObstacle> = obstacles
@@ -1057,6 +1107,34 @@ async fn fly_connected(
                 "/law/tick",
                 &serde_json::json!({"t": t, "drones": drones, "obstacles": obs}),
             );
+            if (tick - 1) % SCENE_EVERY == 0 {
+                let zones = |i: usize, j: usize| {
+                    let z = law.zones().get(i, j);
+                    (z.d_r, z.d_c)
+                };
+                let agents: Vec<SceneObject> = (0..n)
+                    .map(|i| SceneObject {
+                        name: &names[i],
+                        p: states[i].p,
+                        zones: zones(i, i),
+                        spot: Some(law.spot(i, t)),
+                        status: status[i].name(),
+                    })
+                    .collect();
+                let obs: Vec<SceneObject> = obstacles
+                    .iter()
+                    .enumerate()
+                    .map(|(j, p)| SceneObject {
+                        name: &names[n + j],
+                        p: *p,
+                        zones: zones(0, n + j),
+                        spot: None,
+                        status: "obstacle",
+                    })
+                    .collect();
+                let ns = Instant::now().saturating_duration_since(t0).as_nanos() as u64;
+                record_at(opts, ns, SCENE_TOPIC, &foxglove::scene(ns, &agents, &obs));
+            }
             for e in &summary.safety_events[recorded_events..] {
                 record(
                     opts,
@@ -1139,6 +1217,7 @@ async fn fly_connected(
             .push("emergency stop sent to every drone while landing".to_string());
     }
     drop(keepalive);
+    record_positions(opts, t0, &source, &names, &mut samples);
     record(opts, t0, "/phase", &serde_json::json!({"phase": "Done"}));
     report(opts, Phase::Done, duration, &summary, &health);
     for k in 0..flyers.len() {

@@ -156,9 +156,110 @@ pub fn attitude(u: &Vector3<f64>, psi: f64, mass: f64) -> (f64, f64, f64) {
     (roll.to_degrees(), pitch.to_degrees(), thrust)
 }
 
+/// The setpoint a drone is sent, exactly as it goes on the air (crazyflie-lib's f32 and u16
+/// fields); recordings keep it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum Setpoint {
+    /// Full-state: position, velocity, acceleration (identity attitude, zero rates).
+    FullState {
+        /// m.
+        p: [f32; 3],
+        /// m/s.
+        v: [f32; 3],
+        /// m/s^2.
+        a: [f32; 3],
+    },
+    /// Velocity in the world frame, zero yaw rate.
+    VelocityWorld {
+        /// m/s.
+        v: [f32; 3],
+    },
+    /// Roll, pitch (degrees), zero yaw rate, thrust (PWM).
+    Rpyt {
+        /// deg.
+        roll: f32,
+        /// deg.
+        pitch: f32,
+        /// 0..65535.
+        thrust: u16,
+    },
+}
+
+/// The setpoint that carries `u` in `mode` for a drone at `state`: the full-state reference
+/// `reference` (the state itself when none), the velocity `v + u / velocity_gain`, or the
+/// attitude and thrust of u through `thrust`.
+pub fn setpoint(
+    mode: OutputMode,
+    u: &Vector3<f64>,
+    state_p: &Vector3<f64>,
+    state_v: &Vector3<f64>,
+    reference: Option<ReferenceState>,
+    velocity_gain: f64,
+    thrust: &ThrustMap,
+) -> Setpoint {
+    let f3 = |v: &Vector3<f64>| [v.x as f32, v.y as f32, v.z as f32];
+    match mode {
+        OutputMode::FullState => {
+            let r = reference.unwrap_or(ReferenceState {
+                p: *state_p,
+                v: *state_v,
+            });
+            Setpoint::FullState {
+                p: f3(&r.p),
+                v: f3(&r.v),
+                a: f3(u),
+            }
+        }
+        OutputMode::Velocity => Setpoint::VelocityWorld {
+            v: f3(&(state_v + u / velocity_gain)),
+        },
+        OutputMode::Attitude => {
+            let (roll, pitch, newtons) = attitude(u, 0.0, thrust.mass);
+            Setpoint::Rpyt {
+                roll: roll as f32,
+                pitch: pitch as f32,
+                thrust: thrust.pwm(newtons),
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn setpoints_carry_u_in_each_mode() {
+        let (p, v) = (Vector3::new(1.0, 2.0, 1.0), Vector3::new(0.5, 0.0, 0.0));
+        let u = Vector3::new(1.0, 0.0, 0.0);
+        let m = ThrustMap::default();
+        assert_eq!(
+            setpoint(OutputMode::FullState, &u, &p, &v, None, 4.0, &m),
+            Setpoint::FullState {
+                p: [1.0, 2.0, 1.0],
+                v: [0.5, 0.0, 0.0],
+                a: [1.0, 0.0, 0.0]
+            }
+        );
+        assert_eq!(
+            setpoint(OutputMode::Velocity, &u, &p, &v, None, 4.0, &m),
+            Setpoint::VelocityWorld {
+                v: [0.75, 0.0, 0.0]
+            }
+        );
+        let Setpoint::Rpyt {
+            roll,
+            pitch,
+            thrust,
+        } = setpoint(OutputMode::Attitude, &u, &p, &v, None, 4.0, &m)
+        else {
+            panic!("an attitude setpoint")
+        };
+        assert!(roll.abs() < 1e-6 && pitch > 5.0 && thrust > 10001);
+        let json = serde_json::to_string(&Setpoint::VelocityWorld { v: [1.0, 0.0, 0.0] }).unwrap();
+        assert_eq!(json, r#"{"type":"velocity_world","v":[1.0,0.0,0.0]}"#);
+    }
 
     #[test]
     fn hover_and_tilts() {

@@ -27,6 +27,12 @@ pub struct Sample {
 pub trait PositionSource: Send + Sync {
     /// The latest sample of object `k` (the mission's object order), if any has arrived.
     fn latest(&self, k: usize) -> Option<Sample>;
+
+    /// Moves every sample that arrived since the last call into `out` as (object, sample),
+    /// in arrival order, for the recording. A source that keeps none adds nothing.
+    fn drain_new(&self, out: &mut Vec<(usize, Sample)>) {
+        let _ = out;
+    }
 }
 
 /// Why the positioning system could not start.
@@ -49,9 +55,14 @@ pub const ESTIMATE_VARS: [&str; 6] = [
     "stateEstimate.vz",
 ];
 
+/// Samples waiting for the recording: (object, sample).
+type SampleQueue = Arc<Mutex<Vec<(usize, Sample)>>>;
+
 /// The drones' onboard state estimate, logged at a fixed rate.
 pub struct OnboardEstimate {
     slots: Arc<Vec<Mutex<Option<Sample>>>>,
+    /// Every sample since the last [`PositionSource::drain_new`], when asked to keep them.
+    new: Option<SampleQueue>,
     tasks: Vec<JoinHandle<()>>,
 }
 
@@ -72,14 +83,17 @@ fn f(v: Option<&Value>) -> f64 {
 
 impl OnboardEstimate {
     /// Starts a log block of the estimate every `period_ms` on each `(object index, name,
-    /// drone)`; `objects` is the number of tracked objects.
+    /// drone)`; `objects` is the number of tracked objects. With `keep`, every sample is also
+    /// kept for [`PositionSource::drain_new`] (a recording flight).
     pub async fn start(
         drones: &[(usize, String, Arc<Crazyflie>)],
         objects: usize,
         period_ms: u64,
+        keep: bool,
     ) -> Result<Self, PositionError> {
         let slots: Arc<Vec<Mutex<Option<Sample>>>> =
             Arc::new((0..objects).map(|_| Mutex::new(None)).collect());
+        let new = keep.then(|| Arc::new(Mutex::new(Vec::new())));
         let mut tasks = Vec::new();
         for (k, name, cf) in drones {
             let err = |e: crazyflie_lib::Error| PositionError {
@@ -92,7 +106,7 @@ impl OnboardEstimate {
             }
             let period = LogPeriod::from_millis(period_ms).map_err(err)?;
             let stream = block.start(period).await.map_err(err)?;
-            let (slots, k) = (slots.clone(), *k);
+            let (slots, new, k) = (slots.clone(), new.clone(), *k);
             tasks.push(tokio::spawn(async move {
                 // Ends when the link does: the samples then go stale, which the safety
                 // rules notice.
@@ -108,25 +122,40 @@ impl OnboardEstimate {
                         g(ESTIMATE_VARS[4]),
                         g(ESTIMATE_VARS[5]),
                     );
+                    let sample = Sample {
+                        p,
+                        v,
+                        source_ms: d.timestamp,
+                        received: Instant::now(),
+                    };
                     if p.iter().chain(v.iter()).all(|x| x.is_finite())
                         && let Ok(mut s) = slots[k].lock()
                     {
-                        *s = Some(Sample {
-                            p,
-                            v,
-                            source_ms: d.timestamp,
-                            received: Instant::now(),
-                        });
+                        *s = Some(sample);
+                    }
+                    // The recording keeps even a sample the law cannot use.
+                    if let Some(new) = &new
+                        && let Ok(mut q) = new.lock()
+                    {
+                        q.push((k, sample));
                     }
                 }
             }));
         }
-        Ok(OnboardEstimate { slots, tasks })
+        Ok(OnboardEstimate { slots, new, tasks })
     }
 }
 
 impl PositionSource for OnboardEstimate {
     fn latest(&self, k: usize) -> Option<Sample> {
         self.slots.get(k)?.lock().ok().and_then(|s| *s)
+    }
+
+    fn drain_new(&self, out: &mut Vec<(usize, Sample)>) {
+        if let Some(new) = &self.new
+            && let Ok(mut q) = new.lock()
+        {
+            out.append(&mut q);
+        }
     }
 }

@@ -491,14 +491,20 @@ pub struct ReplayBench {
 }
 
 /// Records a point-mass flight of `drones` agents holding a grid for `hold_s` s, then times
-/// replay and report on the file.
-pub fn replay_bench(drones: usize, hold_s: f64) -> Result<ReplayBench, String> {
+/// replay and report on the file (kept at `keep`, else deleted).
+pub fn replay_bench(
+    drones: usize,
+    hold_s: f64,
+    keep: Option<&std::path::Path>,
+) -> Result<ReplayBench, String> {
     use std::sync::{Arc, Mutex};
 
-    let path = std::env::temp_dir().join(format!(
-        "cfbridge-bench-replay-{}-{drones}.mcap",
-        std::process::id()
-    ));
+    let path = keep.map(std::path::Path::to_path_buf).unwrap_or_else(|| {
+        std::env::temp_dir().join(format!(
+            "cfbridge-bench-replay-{}-{drones}.mcap",
+            std::process::id()
+        ))
+    });
     let recorder = crate::record::Recorder::create(&path).map_err(|e| e.to_string())?;
     let recorder = Arc::new(Mutex::new(recorder));
     let opts = crate::station::flight::FlightOptions {
@@ -520,7 +526,9 @@ pub fn replay_bench(drones: usize, hold_s: f64) -> Result<ReplayBench, String> {
     let wall = Instant::now();
     let report = crate::report::report(&path).map_err(|e| e.to_string())?;
     let report_s = wall.elapsed().as_secs_f64();
-    let _ = std::fs::remove_file(&path);
+    if keep.is_none() {
+        let _ = std::fs::remove_file(&path);
+    }
     Ok(ReplayBench {
         drones,
         flight_s: report.duration_s,

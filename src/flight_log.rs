@@ -10,7 +10,7 @@ use serde::Deserialize;
 
 use crate::law::{Command, DroneState};
 use crate::mission::Mission;
-use crate::replay::{ReplayError, read, recorded_mission};
+use crate::replay::{ReplayError, read_topics, recorded_mission};
 
 /// One recorded law tick.
 #[derive(Debug, Clone, PartialEq)]
@@ -69,63 +69,102 @@ struct Tick {
     obstacles: Vec<TickObstacle>,
 }
 
+/// Decodes the `/law/tick` message number `index`.
+fn decode(
+    path: &Path,
+    mission: &Mission,
+    index: usize,
+    data: &[u8],
+) -> Result<LoggedTick, ReplayError> {
+    let law = &mission.law;
+    let bad = |detail: String| ReplayError::BadMessage {
+        path: path.to_path_buf(),
+        index,
+        topic: "/law/tick".into(),
+        detail,
+    };
+    let tick: Tick = serde_json::from_slice(data).map_err(|e| bad(e.to_string()))?;
+    if tick.drones.len() != law.drones() || tick.obstacles.len() != law.obstacles() {
+        return Err(bad(format!(
+            "{} drones and {} obstacles, the mission has {} and {}",
+            tick.drones.len(),
+            tick.obstacles.len(),
+            law.drones(),
+            law.obstacles()
+        )));
+    }
+    if !tick.t.is_finite() {
+        return Err(bad(format!("law time {} is not finite", tick.t)));
+    }
+    Ok(LoggedTick {
+        index,
+        t: tick.t,
+        states: tick
+            .drones
+            .iter()
+            .map(|d| DroneState {
+                p: Vector3::from(d.p),
+                v: Vector3::from(d.v),
+            })
+            .collect(),
+        active: tick.drones.iter().map(|d| d.status == "flying").collect(),
+        obstacles: tick.obstacles.iter().map(|o| Vector3::from(o.p)).collect(),
+        commands: tick
+            .drones
+            .iter()
+            .map(|d| Command {
+                u: Vector3::from(d.u),
+                u_c: Vector3::from(d.u_c),
+                u_f: Vector3::from(d.u_f),
+                gamma: d.gamma,
+            })
+            .collect(),
+    })
+}
+
 impl FlightLog {
     /// Reads and decodes the recording at `path`, up to its first damage.
     pub fn load(path: &Path) -> Result<FlightLog, ReplayError> {
-        let rec = read(path)?;
+        let rec = read_topics(path, |t| t == "/mission" || t == "/law/tick")?;
         let mission = recorded_mission(path, &rec)?;
-        let law = &mission.law;
-        let bad = |index: usize, detail: String| ReplayError::BadMessage {
-            path: path.to_path_buf(),
-            index,
-            topic: "/law/tick".into(),
-            detail,
-        };
-        let mut ticks = Vec::new();
-        for (index, (topic, data)) in rec.messages.iter().enumerate() {
-            if topic != "/law/tick" {
-                continue;
-            }
-            let tick: Tick = serde_json::from_slice(data).map_err(|e| bad(index, e.to_string()))?;
-            if tick.drones.len() != law.drones() || tick.obstacles.len() != law.obstacles() {
-                return Err(bad(
-                    index,
-                    format!(
-                        "{} drones and {} obstacles, the mission has {} and {}",
-                        tick.drones.len(),
-                        tick.obstacles.len(),
-                        law.drones(),
-                        law.obstacles()
-                    ),
-                ));
-            }
-            if !tick.t.is_finite() {
-                return Err(bad(index, format!("law time {} is not finite", tick.t)));
-            }
-            ticks.push(LoggedTick {
-                index,
-                t: tick.t,
-                states: tick
-                    .drones
-                    .iter()
-                    .map(|d| DroneState {
-                        p: Vector3::from(d.p),
-                        v: Vector3::from(d.v),
+        let jobs: Vec<(usize, &[u8])> = rec
+            .messages
+            .iter()
+            .zip(&rec.indices)
+            .filter(|((topic, _), _)| topic == "/law/tick")
+            .map(|((_, data), &index)| (index, data.as_slice()))
+            .collect();
+        // JSON decoding is most of a replay's time: spread it over the cores, in order.
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get().min(8));
+        let per = jobs.len().div_ceil(threads).max(1);
+        let parts: Vec<Result<Vec<LoggedTick>, ReplayError>> = std::thread::scope(|s| {
+            let handles: Vec<_> = jobs
+                .chunks(per)
+                .map(|chunk| {
+                    let mission = &mission;
+                    s.spawn(move || {
+                        chunk
+                            .iter()
+                            .map(|&(index, data)| decode(path, mission, index, data))
+                            .collect::<Result<Vec<_>, _>>()
                     })
-                    .collect(),
-                active: tick.drones.iter().map(|d| d.status == "flying").collect(),
-                obstacles: tick.obstacles.iter().map(|o| Vector3::from(o.p)).collect(),
-                commands: tick
-                    .drones
-                    .iter()
-                    .map(|d| Command {
-                        u: Vector3::from(d.u),
-                        u_c: Vector3::from(d.u_c),
-                        u_f: Vector3::from(d.u_f),
-                        gamma: d.gamma,
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| {
+                    h.join().unwrap_or_else(|_| {
+                        Err(ReplayError::NotRecording {
+                            path: path.to_path_buf(),
+                            detail: "a decoding thread failed".into(),
+                        })
                     })
-                    .collect(),
-            });
+                })
+                .collect()
+        });
+        let mut ticks = Vec::with_capacity(jobs.len());
+        for part in parts {
+            ticks.extend(part?);
         }
         let names = mission.drones.iter().map(|d| d.name.clone()).collect();
         Ok(FlightLog {
@@ -133,7 +172,7 @@ impl FlightLog {
             mission,
             names,
             ticks,
-            messages: rec.messages.len(),
+            messages: rec.total,
             truncated: rec.truncated,
         })
     }

@@ -455,6 +455,9 @@ enum BenchTarget {
         /// How long they hold the formation, s.
         #[arg(long, default_value_t = 30.0)]
         hold_s: f64,
+        /// Keep the recording there (it is deleted otherwise).
+        #[arg(long)]
+        keep: Option<PathBuf>,
     },
     /// One law step (grid and direct double sum) for 4 to 10 000 drones.
     Law {
@@ -733,9 +736,11 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     json,
                     drones,
                     hold_s,
+                    keep,
                 },
         } => {
-            let r = bench::replay_bench(drones, hold_s).map_err(anyhow::Error::msg)?;
+            let r =
+                bench::replay_bench(drones, hold_s, keep.as_deref()).map_err(anyhow::Error::msg)?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&r)?);
             } else {

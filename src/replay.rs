@@ -70,14 +70,24 @@ pub enum ReplayError {
 
 /// The messages of a recording, as far as they can be read.
 pub struct Recording {
-    /// (topic, JSON) in order.
+    /// (topic, JSON) in order, of the topics asked for.
     pub messages: Vec<(String, Vec<u8>)>,
+    /// Each one's position among all the file's messages.
+    pub indices: Vec<usize>,
+    /// Messages read, of every topic.
+    pub total: usize,
     /// Set when the file ends early: what stopped the reading.
     pub truncated: Option<String>,
 }
 
 /// Reads every message up to the first damage.
 pub fn read(path: &Path) -> Result<Recording, ReplayError> {
+    read_topics(path, |_| true)
+}
+
+/// Reads the messages of the topics `keep` accepts, up to the first damage (every channel's
+/// format version is checked all the same).
+pub fn read_topics(path: &Path, keep: impl Fn(&str) -> bool) -> Result<Recording, ReplayError> {
     let bytes = std::fs::read(path).map_err(|source| ReplayError::Io {
         path: path.to_path_buf(),
         source,
@@ -94,6 +104,8 @@ pub fn read(path: &Path) -> Result<Recording, ReplayError> {
         mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
             .map_err(|e| not(e.to_string()))?;
     let mut messages = Vec::new();
+    let mut total = 0;
+    let mut indices = Vec::new();
     let mut truncated = None;
     let mut checked = std::collections::BTreeSet::new();
     for m in stream {
@@ -118,7 +130,11 @@ pub fn read(path: &Path) -> Result<Recording, ReplayError> {
                         Some(_) => {}
                     }
                 }
-                messages.push((m.channel.topic.clone(), m.data.into_owned()));
+                if keep(&m.channel.topic) {
+                    messages.push((m.channel.topic.clone(), m.data.into_owned()));
+                    indices.push(total);
+                }
+                total += 1;
             }
             Err(e) => {
                 truncated = Some(e.to_string());
@@ -126,11 +142,13 @@ pub fn read(path: &Path) -> Result<Recording, ReplayError> {
             }
         }
     }
-    if messages.is_empty() {
+    if total == 0 {
         return Err(not(truncated.unwrap_or_else(|| "no messages".into())));
     }
     Ok(Recording {
         messages,
+        indices,
+        total,
         truncated,
     })
 }
@@ -153,7 +171,7 @@ pub struct ReplayOutcome {
 
 /// The mission a recording was flown with (its /mission message, parsed and validated).
 pub(crate) fn recorded_mission(path: &Path, rec: &Recording) -> Result<Mission, ReplayError> {
-    let (mi, (_, mission_json)) = rec
+    let (k, (_, mission_json)) = rec
         .messages
         .iter()
         .enumerate()
@@ -162,6 +180,7 @@ pub(crate) fn recorded_mission(path: &Path, rec: &Recording) -> Result<Mission, 
             path: path.to_path_buf(),
             detail: "no /mission message".into(),
         })?;
+    let mi = rec.indices.get(k).copied().unwrap_or(k);
     let m: MissionMsg =
         serde_json::from_slice(mission_json).map_err(|e| ReplayError::BadMessage {
             path: path.to_path_buf(),

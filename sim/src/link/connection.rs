@@ -24,13 +24,29 @@ pub struct SimConnection {
     rx: Mutex<mpsc::UnboundedReceiver<Packet>>,
     status: watch::Receiver<ConnectionStatus>,
     counters: std::sync::Mutex<(u64, u64)>,
+    /// Where the statistics' measurement window starts.
+    window: std::sync::Mutex<Window>,
 }
+
+/// Counters at the start of a statistics window.
+#[derive(Debug, Clone, Copy)]
+struct Window {
+    at: tokio::time::Instant,
+    sent: u64,
+    received: u64,
+    attempts: u64,
+    acks: u64,
+}
+
+/// Statistics windows are at least this long, s (crazyflie-link measures about a second).
+const WINDOW_S: f64 = 1.0;
 
 impl SimConnection {
     /// Wraps a raw link.
     pub fn new(link: RawLink) -> Self {
         let (shared, slot, id) = link.parts();
         let RawLink { rx, status, .. } = link;
+        let (attempts, acks) = radio_counters(&shared, slot);
         SimConnection {
             shared,
             slot,
@@ -38,6 +54,13 @@ impl SimConnection {
             rx: Mutex::new(rx),
             status,
             counters: std::sync::Mutex::new((0, 0)),
+            window: std::sync::Mutex::new(Window {
+                at: tokio::time::Instant::now(),
+                sent: 0,
+                received: 0,
+                attempts,
+                acks,
+            }),
         }
     }
 
@@ -52,6 +75,14 @@ impl SimConnection {
             _ => None,
         }
     }
+}
+
+/// Attempts and acknowledgements of the radio that `slot` is on (shared by its Crazyflies).
+fn radio_counters(shared: &Shared, slot: usize) -> (u64, u64) {
+    let mut st = shared.lock();
+    let radio = st.slots[slot].addr.radio;
+    let c = st.radio(radio).counters();
+    (c.attempts, c.acks)
 }
 
 impl Drop for SimConnection {
@@ -131,30 +162,50 @@ impl ConnectionTrait for SimConnection {
         }
     }
 
+    /// Rates over the window since the last call that closed one (at least [`WINDOW_S`] of
+    /// tokio time), as crazyflie-link measures them. The packet rates are this connection's;
+    /// quality and retries are its radio's, which its Crazyflies share.
     async fn link_statistics(&self) -> Option<RadioLinkStatistics> {
         let (sent, received) = self.counters.lock().map(|c| *c).unwrap_or_default();
-        let (attempts, acks) = {
-            let mut st = self.shared.lock();
-            let radio = st.slots[self.slot].addr.radio;
-            let c = st.radio(radio).counters();
-            (c.attempts, c.acks)
+        let (attempts, acks) = radio_counters(&self.shared, self.slot);
+        let now = tokio::time::Instant::now();
+        let mut w = self.window.lock().ok()?;
+        let dt = now.saturating_duration_since(w.at).as_secs_f64();
+        let (d_sent, d_received) = (sent - w.sent.min(sent), received - w.received.min(received));
+        let (d_attempts, d_acks) = (attempts - w.attempts.min(attempts), acks - w.acks.min(acks));
+        let rate = |n: u64| {
+            if dt > 0.0 {
+                (n as f64 / dt) as f32
+            } else {
+                0.0
+            }
         };
-        Some(RadioLinkStatistics {
-            link_quality: if attempts == 0 {
+        let stats = RadioLinkStatistics {
+            link_quality: if d_attempts == 0 {
                 1.0
             } else {
-                acks as f32 / attempts as f32
+                d_acks as f32 / d_attempts as f32
             },
-            uplink_rate: sent as f32,
-            downlink_rate: received as f32,
-            radio_send_rate: attempts as f32,
-            avg_retries: if acks == 0 {
+            uplink_rate: rate(d_sent),
+            downlink_rate: rate(d_received),
+            radio_send_rate: rate(d_attempts),
+            avg_retries: if d_acks == 0 {
                 0.0
             } else {
-                (attempts - acks) as f32 / acks as f32
+                (d_attempts - d_acks.min(d_attempts)) as f32 / d_acks as f32
             },
             power_detector_rate: 0.0,
             rssi: Some(-40.0),
-        })
+        };
+        if dt >= WINDOW_S {
+            *w = Window {
+                at: now,
+                sent,
+                received,
+                attempts,
+                acks,
+            };
+        }
+        Some(stats)
     }
 }

@@ -5,7 +5,8 @@
 //! Topics: `/mission` (the mission file), `/phase`, `/law/tick` (every tick's inputs and
 //! outputs per drone, and the setpoint sent), `/position` (every position sample, with the
 //! firmware's timestamp and the receive time), `/safety` (events), `/health` (battery,
-//! supervisor state and estimator variance per Crazyflie), and `/scene`
+//! supervisor state and estimator variance per Crazyflie), `/link` (crazyflie-link's radio
+//! statistics per Crazyflie, 10 Hz), and `/scene`
 //! (`foxglove.SceneUpdate`: the drones and their zones, for Foxglove's 3D panel).
 
 use std::collections::HashMap;
@@ -72,6 +73,7 @@ fn schema(topic: &str) -> (String, String) {
         ),
         "/safety" => r#"{"t":{"type":"number"},"event":{"type":"string"}}"#.to_string(),
         "/health" => r#"{"t":{"type":"number"},"crazyflies":{"type":"array","items":{"type":"object","properties":{"name":{"type":"string"},"vbat":{"type":"number","description":"battery, V"},"supervisor_info":{"type":"integer","description":"supervisor.info bit field"},"variance":{"type":"number","description":"largest Kalman position variance, m^2"}}}}}"#.to_string(),
+        "/link" => r#"{"t":{"type":"number"},"crazyflies":{"type":"array","items":{"type":"object","properties":{"name":{"type":"string"},"link_quality":{"type":"number","description":"acknowledged fraction of packets sent"},"uplink_rate":{"type":"number"},"downlink_rate":{"type":"number"},"radio_send_rate":{"type":"number"},"avg_retries":{"type":"number"},"power_detector_rate":{"type":"number"},"rssi_dbm":{"type":["number","null"]}}}}}"#.to_string(),
         _ => "{}".to_string(),
     };
     (

@@ -177,6 +177,8 @@ pub struct FlightSummary {
 struct Flyer {
     spec: MissionCrazyflie,
     cf: Arc<Crazyflie>,
+    /// The same link as `cf`'s, for its statistics.
+    link: Arc<crazyflie_lib::crazyflie_link::Connection>,
 }
 
 async fn connect_all(
@@ -196,14 +198,14 @@ async fn connect_all(
             async move {
                 let name = spec.name.clone();
                 let attempt = async {
-                    let link = transport.open(&spec.uri).await?;
+                    let (link, stats) = super::transport::share(transport.open(&spec.uri).await?);
                     let cf = match cache {
                         Some(dir) => {
                             Crazyflie::connect_from_link(link, DiskTocCache::new(dir)).await
                         }
                         None => Crazyflie::connect_from_link(link, crazyflie_lib::NoTocCache).await,
                     };
-                    cf.map_err(|e| FlightError::Connect {
+                    cf.map(|cf| (cf, stats)).map_err(|e| FlightError::Connect {
                         name: name.clone(),
                         detail: e.to_string(),
                     })
@@ -226,13 +228,14 @@ async fn connect_all(
     while let Some(joined) = set.join_next().await {
         let Ok((k, spec, r)) = joined else { continue };
         match r {
-            Ok(cf) => {
+            Ok((cf, link)) => {
                 info!(drone = %spec.name, uri = %spec.uri, "connected");
                 flyers.push((
                     k,
                     Flyer {
                         spec,
                         cf: Arc::new(cf),
+                        link,
                     },
                 ));
             }
@@ -1160,6 +1163,29 @@ async fn fly_connected(
                     "/health",
                     &serde_json::json!({"t": t, "crazyflies": h}),
                 );
+                let mut links = Vec::with_capacity(flyers.len());
+                for f in flyers {
+                    if let Some(s) = f.link.link_statistics().await {
+                        links.push(serde_json::json!({
+                            "name": f.spec.name,
+                            "link_quality": s.link_quality,
+                            "uplink_rate": s.uplink_rate,
+                            "downlink_rate": s.downlink_rate,
+                            "radio_send_rate": s.radio_send_rate,
+                            "avg_retries": s.avg_retries,
+                            "power_detector_rate": s.power_detector_rate,
+                            "rssi_dbm": s.rssi,
+                        }));
+                    }
+                }
+                if !links.is_empty() {
+                    record(
+                        opts,
+                        t0,
+                        "/link",
+                        &serde_json::json!({"t": t, "crazyflies": links}),
+                    );
+                }
             }
         }
         if let Some(times) = &opts.tick_times

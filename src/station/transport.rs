@@ -227,3 +227,47 @@ impl ConnectionTrait for UdpConnection {
         None
     }
 }
+
+/// A link that two owners hold: crazyflie-lib (which takes its `Connection` by value) and the
+/// ground station, which asks the same link for its statistics during the flight.
+struct SharedLink(Arc<Connection>);
+
+#[async_trait]
+impl ConnectionTrait for SharedLink {
+    async fn wait_close(&self) -> String {
+        self.0.wait_close().await
+    }
+
+    async fn close(&self) {
+        self.0.close().await
+    }
+
+    async fn status(&self) -> ConnectionStatus {
+        self.0.status().await
+    }
+
+    async fn wait_disconnect(&self) {
+        self.0.wait_disconnect().await
+    }
+
+    async fn send_packet(&self, packet: Packet) -> crazyflie_link::error::Result<()> {
+        self.0.send_packet(packet).await
+    }
+
+    async fn recv_packet(&self) -> crazyflie_link::error::Result<Packet> {
+        self.0.recv_packet().await
+    }
+
+    async fn link_statistics(&self) -> Option<RadioLinkStatistics> {
+        self.0.link_statistics().await
+    }
+}
+
+/// `link` for crazyflie-lib, and a handle on the same link for its statistics.
+pub fn share(link: Connection) -> (Connection, Arc<Connection>) {
+    let shared = Arc::new(link);
+    (
+        Connection::new(Box::new(SharedLink(shared.clone()))),
+        shared,
+    )
+}

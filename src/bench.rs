@@ -486,8 +486,11 @@ pub struct ReplayBench {
     pub replay_s: f64,
     /// Flight time over replay time (target: at least 100).
     pub replay_speedup: f64,
-    /// Wall time of `cfbridge report` on it, s (target: under 2).
+    /// Wall time of `cfbridge report --no-figures` on it: read, decode, metrics, s.
     pub report_s: f64,
+    /// Wall time of the whole `cfbridge report` with its figures (PNG and SVG), s
+    /// (target: under 2).
+    pub report_with_figures_s: f64,
 }
 
 /// Records a point-mass flight of `drones` agents holding a grid for `hold_s` s, then times
@@ -526,8 +529,20 @@ pub fn replay_bench(
     let wall = Instant::now();
     let report = crate::report::report(&path).map_err(|e| e.to_string())?;
     let report_s = wall.elapsed().as_secs_f64();
+    let figures = path.with_extension("report");
+    let wall = Instant::now();
+    let log = crate::flight_log::FlightLog::load(&path).map_err(|e| e.to_string())?;
+    let r = crate::report::report_of(&log);
+    crate::figures::write_figures(
+        &log,
+        &figures,
+        &crate::figures::default_snapshot_times(r.duration_s),
+    )
+    .map_err(|e| e.to_string())?;
+    let report_with_figures_s = wall.elapsed().as_secs_f64();
     if keep.is_none() {
         let _ = std::fs::remove_file(&path);
+        let _ = std::fs::remove_dir_all(&figures);
     }
     Ok(ReplayBench {
         drones,
@@ -535,5 +550,6 @@ pub fn replay_bench(
         replay_s,
         replay_speedup: report.duration_s / replay_s,
         report_s,
+        report_with_figures_s,
     })
 }

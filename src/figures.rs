@@ -192,8 +192,10 @@ fn draw_chart<DB: DrawingBackend>(
         } else {
             curve.color.stroke_width(2)
         };
+        // Grey background curves need less detail than a legend's.
+        let budget = if many { MAX_POINTS / 5 } else { MAX_POINTS };
         let s = c
-            .draw_series(LineSeries::new(decimate(&curve.points, MAX_POINTS), style))
+            .draw_series(LineSeries::new(decimate(&curve.points, budget), style))
             .map_err(e)?;
         if !many {
             s.label(curve.label.as_str())

@@ -320,10 +320,14 @@ fn print_metrics(m: &cfbridge::metrics::FlightMetrics) {
         "  smallest pair distance   {:.3} m ({} - {} at {:.2} s)",
         m.min_pair_distance_m, m.min_pair.0, m.min_pair.1, m.min_pair.2
     );
-    println!(
-        "  smallest obstacle dist.  {:.3} m",
-        m.min_obstacle_distance_m
-    );
+    if m.min_obstacle_distance_m.is_finite() {
+        println!(
+            "  smallest obstacle dist.  {:.3} m",
+            m.min_obstacle_distance_m
+        );
+    } else {
+        println!("  smallest obstacle dist.  no obstacle");
+    }
     match m.formation_time_s {
         Some(t) => println!("  in formation (0.05 m)    at {t:.2} s"),
         None => println!("  in formation (0.05 m)    never"),
@@ -446,7 +450,8 @@ enum BenchTarget {
     /// Replay and report on a recorded point-mass flight (targets: replay at least 100 times
     /// faster than the flight, report under 2 s).
     Replay {
-        /// Print JSON: {"drones", "flight_s", "replay_s", "replay_speedup", "report_s"}.
+        /// Print JSON: {"drones", "flight_s", "replay_s", "replay_speedup", "report_s",
+        /// "report_with_figures_s"}.
         #[arg(long)]
         json: bool,
         /// Agents in the recorded flight.
@@ -745,8 +750,13 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 println!("{}", serde_json::to_string_pretty(&r)?);
             } else {
                 println!(
-                    "{} drones, {:.1} s flight: replay {:.3} s ({:.0}x), report {:.3} s",
-                    r.drones, r.flight_s, r.replay_s, r.replay_speedup, r.report_s
+                    "{} drones, {:.1} s flight: replay {:.3} s ({:.0}x), report {:.3} s ({:.3} s with the figures)",
+                    r.drones,
+                    r.flight_s,
+                    r.replay_s,
+                    r.replay_speedup,
+                    r.report_s,
+                    r.report_with_figures_s
                 );
             }
             Ok(ExitCode::SUCCESS)

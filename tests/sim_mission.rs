@@ -567,7 +567,7 @@ fn bench_replay_records_replays_and_reports_a_flight() {
     assert_eq!(r["drones"], 3);
     let f = |k: &str| r[k].as_f64().unwrap();
     assert!(f("flight_s") > 0.9, "{r}");
-    assert!(f("replay_s") > 0.0 && f("report_s") > 0.0);
+    assert!(f("replay_s") > 0.0 && f("report_s") > 0.0 && f("report_with_figures_s") > 0.0);
     assert!(
         (f("replay_speedup") - f("flight_s") / f("replay_s")).abs() < 1e-6 * f("replay_speedup")
     );

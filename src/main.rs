@@ -159,9 +159,10 @@ struct FlightArgs {
     /// Seconds allowed to connect each Crazyflie (overrides the mission's; default 10).
     #[arg(long)]
     connect_timeout: Option<f64>,
-    /// Folder of the TOC cache.
-    #[arg(long, default_value = "cache/toc")]
-    toc_cache: PathBuf,
+    /// Folder of the TOC cache [fly: cache/toc; sim: none, so that every dry run connects
+    /// the same way and the same seed flies the same flight].
+    #[arg(long)]
+    toc_cache: Option<PathBuf>,
     /// Print the summary as JSON.
     #[arg(long)]
     json: bool,
@@ -194,8 +195,9 @@ impl From<Mode> for OutputMode {
 }
 
 impl FlightArgs {
-    /// The flight options: the command line over the mission's [station] over the defaults.
-    fn options(&self, mission: &Mission) -> Result<FlightOptions> {
+    /// The flight options: the command line over the mission's [station] over the defaults;
+    /// `default_cache` is the TOC cache used when none is given.
+    fn options(&self, mission: &Mission, default_cache: Option<&str>) -> Result<FlightOptions> {
         let defaults = FlightOptions::default();
         let timeout = self
             .connect_timeout
@@ -225,7 +227,10 @@ impl FlightArgs {
         Ok(FlightOptions {
             output,
             connect_timeout: Duration::from_secs_f64(timeout),
-            toc_cache: Some(self.toc_cache.clone()),
+            toc_cache: self
+                .toc_cache
+                .clone()
+                .or_else(|| default_cache.map(PathBuf::from)),
             min_battery: mission.station.min_battery.unwrap_or(defaults.min_battery),
             recorder,
             ..defaults
@@ -506,7 +511,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
         }
         Command::Fly { mission, flight } => {
             let mission = Mission::load(&mission)?;
-            let opts = flight.options(&mission)?;
+            let opts = flight.options(&mission, Some("cache/toc"))?;
             let runtime = tokio::runtime::Builder::new_multi_thread()
                 .enable_all()
                 .build()
@@ -530,7 +535,9 @@ fn run(cli: Cli) -> Result<ExitCode> {
             flight,
         } => {
             let mut mission = Mission::load(&mission)?;
-            let opts = flight.options(&mission)?;
+            // No disk cache by default: a warm cache connects sooner in virtual time and so
+            // shifts the whole flight.
+            let opts = flight.options(&mission, None)?;
             let runtime = if realtime {
                 tokio::runtime::Builder::new_multi_thread()
                     .enable_all()

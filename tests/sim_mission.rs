@@ -150,10 +150,9 @@ fn every_flight_is_recorded_and_the_same_seed_records_the_same_commands() {
         let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
             .args(["sim", PAPER, "--seed", "1", "--record"])
             .arg(&path)
-            // Each run starts with an empty TOC cache: a warm cache connects sooner and so
-            // shifts the flight, which is not what this test compares.
-            .arg("--toc-cache")
-            .arg(dir.join(format!("toc-{name}")))
+            // As a user runs it, twice in one folder: `sim` keeps no TOC cache unless told
+            // to (a warm one would connect sooner and shift the flight).
+            .current_dir(&dir)
             .output()
             .unwrap();
         assert!(
@@ -272,6 +271,7 @@ fn every_flight_is_recorded_and_the_same_seed_records_the_same_commands() {
         ticks(&a) == ticks(&b),
         "the same seed gives the same command stream"
     );
+    assert!(!dir.join("cache").exists(), "sim wrote a TOC cache");
     let _ = std::fs::remove_dir_all(dir);
 }
 

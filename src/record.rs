@@ -72,7 +72,7 @@ fn schema(topic: &str) -> (String, String) {
             r#"{{"name":{{"type":"string"}},"p":{V3},"v":{V3},"firmware_ms":{{"type":"integer","description":"the Crazyflie's log timestamp, ms"}},"received_s":{{"type":"number","description":"when the ground station received it, s since the flight started"}}}}"#
         ),
         "/safety" => r#"{"t":{"type":"number"},"event":{"type":"string"}}"#.to_string(),
-        "/health" => r#"{"t":{"type":"number"},"crazyflies":{"type":"array","items":{"type":"object","properties":{"name":{"type":"string"},"vbat":{"type":"number","description":"battery, V"},"supervisor_info":{"type":"integer","description":"supervisor.info bit field"},"variance":{"type":"number","description":"largest Kalman position variance, m^2"}}}}}"#.to_string(),
+        "/health" => r#"{"t":{"type":"number"},"crazyflies":{"type":"array","items":{"type":"object","properties":{"name":{"type":"string"},"vbat":{"type":"number","description":"battery, V"},"supervisor_info":{"type":"integer","description":"supervisor.info bit field"},"supervisor":{"type":"array","items":{"type":"string"},"description":"the bits of supervisor.info that are set, by name"},"variance":{"type":"number","description":"largest Kalman position variance, m^2"}}}}}"#.to_string(),
         "/link" => r#"{"t":{"type":"number"},"crazyflies":{"type":"array","items":{"type":"object","properties":{"name":{"type":"string"},"link_quality":{"type":"number","description":"acknowledged fraction of packets sent"},"uplink_rate":{"type":"number"},"downlink_rate":{"type":"number"},"radio_send_rate":{"type":"number"},"avg_retries":{"type":"number"},"power_detector_rate":{"type":"number"},"rssi_dbm":{"type":["number","null"]}}}}}"#.to_string(),
         _ => "{}".to_string(),
     };

@@ -402,10 +402,13 @@ async fn preflight(
                             "battery",
                             format!("{vbat:.2} V, below {:.2} V", opts.min_battery),
                         ))
-                    } else if info & (1 << 3) == 0 {
+                    } else if info & super::supervisor::CAN_FLY == 0 {
                         Some((
                             "supervisor can fly",
-                            format!("supervisor.info = {info:#06x}"),
+                            format!(
+                                "supervisor.info = {info:#06x} ({})",
+                                super::supervisor::flags(info).join(", ")
+                            ),
                         ))
                     } else if var.is_nan() || var > opts.max_variance {
                         Some((
@@ -1153,7 +1156,7 @@ async fn fly_connected(
                     .enumerate()
                     .filter_map(|(k, f)| {
                         health.get(k).map(|(vbat, info, var)| {
-                            serde_json::json!({"name": f.spec.name, "vbat": vbat, "supervisor_info": info, "variance": var})
+                            serde_json::json!({"name": f.spec.name, "vbat": vbat, "supervisor_info": info, "supervisor": super::supervisor::flags(info), "variance": var})
                         })
                     })
                     .collect();

@@ -7,5 +7,6 @@
 pub mod flight;
 pub mod output;
 pub mod position;
+pub mod supervisor;
 pub mod toc_cache;
 pub mod transport;

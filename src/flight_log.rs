@@ -10,7 +10,7 @@ use serde::Deserialize;
 
 use crate::law::{Command, DroneState};
 use crate::mission::Mission;
-use crate::replay::{ReplayError, read_topics, recorded_mission};
+use crate::replay::{ReplayError, read_map, recorded_mission};
 
 /// One recorded law tick.
 #[derive(Debug, Clone, PartialEq)]
@@ -69,12 +69,18 @@ struct Tick {
     obstacles: Vec<TickObstacle>,
 }
 
-/// Decodes the `/law/tick` message number `index`.
-fn decode(
+/// A kept message, decoded where it was decompressed.
+enum Item {
+    Mission(Vec<u8>),
+    Tick(Result<Tick, String>),
+}
+
+/// Checks a decoded `/law/tick` (message number `index`) against the mission.
+fn check(
     path: &Path,
     mission: &Mission,
     index: usize,
-    data: &[u8],
+    tick: Result<Tick, String>,
 ) -> Result<LoggedTick, ReplayError> {
     let law = &mission.law;
     let bad = |detail: String| ReplayError::BadMessage {
@@ -83,7 +89,7 @@ fn decode(
         topic: "/law/tick".into(),
         detail,
     };
-    let tick: Tick = serde_json::from_slice(data).map_err(|e| bad(e.to_string()))?;
+    let tick = tick.map_err(bad)?;
     if tick.drones.len() != law.drones() || tick.obstacles.len() != law.obstacles() {
         return Err(bad(format!(
             "{} drones and {} obstacles, the mission has {} and {}",
@@ -123,48 +129,37 @@ fn decode(
 }
 
 impl FlightLog {
-    /// Reads and decodes the recording at `path`, up to its first damage.
+    /// Reads and decodes the recording at `path`, up to its first damage. The JSON, most of
+    /// a replay's time, is decoded on every core as the chunks are decompressed.
     pub fn load(path: &Path) -> Result<FlightLog, ReplayError> {
-        let rec = read_topics(path, |t| t == "/mission" || t == "/law/tick")?;
-        let mission = recorded_mission(path, &rec)?;
-        let jobs: Vec<(usize, &[u8])> = rec
-            .messages
+        let read = read_map(
+            path,
+            |t| t == "/mission" || t == "/law/tick",
+            |topic, data| {
+                if topic == "/mission" {
+                    Item::Mission(data.to_vec())
+                } else {
+                    Item::Tick(serde_json::from_slice::<Tick>(data).map_err(|e| e.to_string()))
+                }
+            },
+        )?;
+        let (mission_index, mission_json) = read
+            .items
             .iter()
-            .zip(&rec.indices)
-            .filter(|((topic, _), _)| topic == "/law/tick")
-            .map(|((_, data), &index)| (index, data.as_slice()))
-            .collect();
-        // JSON decoding is most of a replay's time: spread it over the cores, in order.
-        let threads = std::thread::available_parallelism().map_or(1, |n| n.get().min(8));
-        let per = jobs.len().div_ceil(threads).max(1);
-        let parts: Vec<Result<Vec<LoggedTick>, ReplayError>> = std::thread::scope(|s| {
-            let handles: Vec<_> = jobs
-                .chunks(per)
-                .map(|chunk| {
-                    let mission = &mission;
-                    s.spawn(move || {
-                        chunk
-                            .iter()
-                            .map(|&(index, data)| decode(path, mission, index, data))
-                            .collect::<Result<Vec<_>, _>>()
-                    })
-                })
-                .collect();
-            handles
-                .into_iter()
-                .map(|h| {
-                    h.join().unwrap_or_else(|_| {
-                        Err(ReplayError::NotRecording {
-                            path: path.to_path_buf(),
-                            detail: "a decoding thread failed".into(),
-                        })
-                    })
-                })
-                .collect()
-        });
-        let mut ticks = Vec::with_capacity(jobs.len());
-        for part in parts {
-            ticks.extend(part?);
+            .find_map(|(k, item)| match item {
+                Item::Mission(data) => Some((*k, data)),
+                Item::Tick(_) => None,
+            })
+            .ok_or_else(|| ReplayError::NotRecording {
+                path: path.to_path_buf(),
+                detail: "no /mission message".into(),
+            })?;
+        let mission = recorded_mission(path, mission_index, mission_json)?;
+        let mut ticks = Vec::with_capacity(read.items.len());
+        for (index, item) in read.items {
+            if let Item::Tick(tick) = item {
+                ticks.push(check(path, &mission, index, tick)?);
+            }
         }
         let names = mission.drones.iter().map(|d| d.name.clone()).collect();
         Ok(FlightLog {
@@ -172,8 +167,8 @@ impl FlightLog {
             mission,
             names,
             ticks,
-            messages: rec.total,
-            truncated: rec.truncated,
+            messages: read.total,
+            truncated: read.truncated,
         })
     }
 

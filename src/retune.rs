@@ -32,9 +32,11 @@ pub enum RetuneError {
         /// What is wrong.
         detail: String,
     },
-    /// The key does not lead anywhere in the mission.
-    #[error("--set {given}: {detail}")]
+    /// The key does not lead anywhere in the recorded mission.
+    #[error("{}: the recorded mission: --set {given}: {detail}", path.display())]
     Key {
+        /// The recording.
+        path: PathBuf,
         /// What was given.
         given: String,
         /// What is wrong.
@@ -158,8 +160,10 @@ fn describe(v: &toml::Value) -> &'static str {
 impl Override {
     /// Sets the value in the mission document `root`; a missing last key is added (the
     /// mission check then says whether the mission knows it).
-    fn apply_value(&self, root: &mut toml::Value) -> Result<(), RetuneError> {
+    /// `path` is the recording, for errors.
+    fn apply_value(&self, path: &Path, root: &mut toml::Value) -> Result<(), RetuneError> {
         let key_err = |detail: String| RetuneError::Key {
+            path: path.to_path_buf(),
             given: self.given.clone(),
             detail,
         };
@@ -227,7 +231,7 @@ pub fn changed_mission(log: &FlightLog, sets: &[Override]) -> Result<Mission, Re
         })?;
     for s in sets {
         let mut root = toml::Value::Table(std::mem::take(&mut doc));
-        s.apply_value(&mut root)?;
+        s.apply_value(&log.path, &mut root)?;
         if let toml::Value::Table(t) = root {
             doc = t;
         }
@@ -466,7 +470,7 @@ mod tests {
     fn set(s: &str) -> Result<toml::Value, RetuneError> {
         let o: Override = s.parse()?;
         let mut d = doc();
-        o.apply_value(&mut d)?;
+        o.apply_value(Path::new("f.mcap"), &mut d)?;
         Ok(d)
     }
 

@@ -36,8 +36,13 @@ pub enum FigureError {
         detail: String,
     },
     /// A snapshot time outside the recorded law phase.
-    #[error("snapshot time {t} s is outside the recorded law phase (0 to {duration:.2} s)")]
+    #[error(
+        "{}: --at {t}: snapshot time {t} s is outside the recorded law phase (0 to {duration:.2} s)",
+        path.display()
+    )]
     SnapshotTime {
+        /// The recording.
+        path: PathBuf,
         /// The time asked for.
         t: f64,
         /// The law phase recorded.
@@ -92,31 +97,38 @@ struct Chart {
     extreme: Option<(String, bool)>,
 }
 
-/// Keeps at most about `max` points: each bucket's smallest and largest, in time order, so
-/// that no minimum or peak is lost.
+/// Keeps at most about `max` points: in each bucket the points with the smallest and largest
+/// x and y, in order, so that no minimum, peak or turn is lost.
 fn decimate(points: &[(f64, f64)], max: usize) -> Vec<(f64, f64)> {
     if points.len() <= max {
         return points.to_vec();
     }
-    let bucket = points.len().div_ceil(max / 2);
+    let bucket = points.len().div_ceil((max / 4).max(1));
     let mut out = Vec::with_capacity(max + 2);
     for chunk in points.chunks(bucket) {
-        let lo = chunk
-            .iter()
-            .enumerate()
-            .min_by(|a, b| a.1.1.total_cmp(&b.1.1))
-            .map(|(k, _)| k)
-            .unwrap_or(0);
-        let hi = chunk
-            .iter()
-            .enumerate()
-            .max_by(|a, b| a.1.1.total_cmp(&b.1.1))
-            .map(|(k, _)| k)
-            .unwrap_or(0);
-        let (a, b) = (lo.min(hi), lo.max(hi));
-        out.push(chunk[a]);
-        if b != a {
-            out.push(chunk[b]);
+        let arg = |key: &dyn Fn(&(f64, f64)) -> f64, most: bool| {
+            let mut best = 0;
+            for (k, p) in chunk.iter().enumerate() {
+                let (a, b) = (key(p), key(&chunk[best]));
+                if (most && a > b) || (!most && a < b) {
+                    best = k;
+                }
+            }
+            best
+        };
+        let mut keep = [
+            arg(&|p| p.0, false),
+            arg(&|p| p.0, true),
+            arg(&|p| p.1, false),
+            arg(&|p| p.1, true),
+        ];
+        keep.sort_unstable();
+        let mut last = None;
+        for k in keep {
+            if last != Some(k) {
+                out.push(chunk[k]);
+                last = Some(k);
+            }
         }
     }
     if let (Some(&last), Some(&end)) = (out.last(), points.last())
@@ -125,6 +137,15 @@ fn decimate(points: &[(f64, f64)], max: usize) -> Vec<(f64, f64)> {
         out.push(end);
     }
     out
+}
+
+/// The runs of a curve between its gaps (points whose y is not finite: an agent that was not
+/// flying the law).
+fn segments(points: &[(f64, f64)]) -> Vec<&[(f64, f64)]> {
+    points
+        .split(|p| !p.1.is_finite())
+        .filter(|s| !s.is_empty())
+        .collect()
 }
 
 /// Curve colours: Tableau's ten without its red and grey (kept for the zone lines), then
@@ -194,12 +215,14 @@ fn draw_chart<DB: DrawingBackend>(
         };
         // Grey background curves need less detail than a legend's.
         let budget = if many { MAX_POINTS / 5 } else { MAX_POINTS };
-        let s = c
-            .draw_series(LineSeries::new(decimate(&curve.points, budget), style))
-            .map_err(e)?;
-        if !many {
-            s.label(curve.label.as_str())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
+        for (k, run) in segments(&curve.points).into_iter().enumerate() {
+            let s = c
+                .draw_series(LineSeries::new(decimate(run, budget), style))
+                .map_err(e)?;
+            if !many && k == 0 {
+                s.label(curve.label.as_str())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
+            }
         }
     }
     if many && let Some((label, lowest)) = &chart.extreme {
@@ -215,18 +238,30 @@ fn draw_chart<DB: DrawingBackend>(
         } else {
             f64::NEG_INFINITY
         };
-        // The curves share their time stamps (one per tick).
+        // The curves share their time stamps (one per tick). A gap (NaN) in one curve does
+        // not count; a tick where every curve has one is a gap.
         let env: Vec<(f64, f64)> = (0..k)
             .map(|j| {
-                let y = chart.curves.iter().map(|c| c.points[j].1).fold(start, pick);
+                let y = chart
+                    .curves
+                    .iter()
+                    .map(|c| c.points[j].1)
+                    .filter(|y| y.is_finite())
+                    .fold(start, pick);
+                let y = if y.is_finite() { y } else { f64::NAN };
                 (chart.curves[0].points[j].0, y)
             })
             .collect();
         let style = BLACK.stroke_width(2);
-        c.draw_series(LineSeries::new(decimate(&env, MAX_POINTS), style))
-            .map_err(e)?
-            .label(label.as_str())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
+        for (k, run) in segments(&env).into_iter().enumerate() {
+            let s = c
+                .draw_series(LineSeries::new(decimate(run, MAX_POINTS), style))
+                .map_err(e)?;
+            if k == 0 {
+                s.label(label.as_str())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
+            }
+        }
     }
     for m in &chart.marks {
         let style = m.color.stroke_width(2);
@@ -484,7 +519,11 @@ pub fn write_figures(log: &FlightLog, dir: &Path, at: &[f64]) -> Result<Vec<Path
     let t_end = last.t;
     for &t in at {
         if !(t >= first.t - 1e-9 && t <= t_end + 1e-9) {
-            return Err(FigureError::SnapshotTime { t, duration: t_end });
+            return Err(FigureError::SnapshotTime {
+                path: log.path.clone(),
+                t,
+                duration: t_end,
+            });
         }
     }
     std::fs::create_dir_all(dir).map_err(|source| FigureError::Io {
@@ -502,29 +541,32 @@ pub fn write_figures(log: &FlightLog, dir: &Path, at: &[f64]) -> Result<Vec<Path
     let pairs: Vec<(usize, usize)> = (0..n)
         .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
         .collect();
-    let mut marks = zone_marks(log, pairs.iter().copied());
-    marks.push(Mark {
-        label: format!("{COLLISION_DISTANCE:.2} m: Crazyflies touch"),
-        color: RGBAColor(0, 0, 0, 1.0),
-        at: COLLISION_DISTANCE,
-        vertical: false,
-    });
-    let chart = Chart {
-        title: "Distance between every pair of agents".into(),
-        y_desc: "distance (m)".into(),
-        curves: pairs
-            .iter()
-            .enumerate()
-            .map(|(k, &(i, j))| Curve {
-                label: format!("{} - {}", log.names[i], log.names[j]),
-                color: color(k),
-                points: series(&|t| (t.states[i].p - t.states[j].p).norm()),
-            })
-            .collect(),
-        marks,
-        extreme: Some((format!("smallest of {} pairs", pairs.len()), true)),
-    };
-    files.extend(write(dir, "pair_distances", &Figure::Chart(chart), t_end)?);
+    // With a single agent there is no pair to draw.
+    if !pairs.is_empty() {
+        let mut marks = zone_marks(log, pairs.iter().copied());
+        marks.push(Mark {
+            label: format!("{COLLISION_DISTANCE:.2} m: Crazyflies touch"),
+            color: RGBAColor(0, 0, 0, 1.0),
+            at: COLLISION_DISTANCE,
+            vertical: false,
+        });
+        let chart = Chart {
+            title: "Distance between every pair of agents".into(),
+            y_desc: "distance (m)".into(),
+            curves: pairs
+                .iter()
+                .enumerate()
+                .map(|(k, &(i, j))| Curve {
+                    label: format!("{} - {}", log.names[i], log.names[j]),
+                    color: color(k),
+                    points: series(&|t| (t.states[i].p - t.states[j].p).norm()),
+                })
+                .collect(),
+            marks,
+            extreme: Some((format!("smallest of {} pairs", pairs.len()), true)),
+        };
+        files.extend(write(dir, "pair_distances", &Figure::Chart(chart), t_end)?);
+    }
 
     // Agent to obstacle distances.
     if m > 0 {
@@ -590,13 +632,19 @@ pub fn write_figures(log: &FlightLog, dir: &Path, at: &[f64]) -> Result<Vec<Path
         });
     }
     let chart = Chart {
-        title: "Formation error: distance of each agent from its spot".into(),
+        title: "Formation error: distance of each flying agent from its spot".into(),
         y_desc: "error (m)".into(),
         curves: (0..n)
             .map(|i| Curve {
                 label: log.names[i].clone(),
                 color: color(i),
-                points: series(&|t| (t.states[i].p - law.spot(i, t.t)).norm()),
+                points: series(&|t| {
+                    if t.active[i] {
+                        (t.states[i].p - law.spot(i, t.t)).norm()
+                    } else {
+                        f64::NAN
+                    }
+                }),
             })
             .collect(),
         marks,
@@ -613,7 +661,13 @@ pub fn write_figures(log: &FlightLog, dir: &Path, at: &[f64]) -> Result<Vec<Path
             .map(|i| Curve {
                 label: log.names[i].clone(),
                 color: color(i),
-                points: series(&|t| t.commands[i].u.norm()),
+                points: series(&|t| {
+                    if t.active[i] {
+                        t.commands[i].u.norm()
+                    } else {
+                        f64::NAN
+                    }
+                }),
             })
             .collect(),
         marks: Vec::new(),
@@ -644,5 +698,28 @@ mod tests {
         assert!(d.windows(2).all(|w| w[0].0 < w[1].0));
         let short = decimate(&pts[..10], 500);
         assert_eq!(short, pts[..10].to_vec());
+        // A trail: x turns back at k = 7000 (an overshoot); the turn survives.
+        let trail: Vec<(f64, f64)> = (0..10_000)
+            .map(|k| {
+                let x = if k <= 7000 { k as f64 } else { 14_000.0 - k as f64 };
+                (x * 1e-3, 0.0)
+            })
+            .collect();
+        assert!(decimate(&trail, 500).contains(&(7.0, 0.0)));
+    }
+
+    #[test]
+    fn gaps_split_a_curve() {
+        let pts = [
+            (0.0, 1.0),
+            (1.0, f64::NAN),
+            (2.0, 2.0),
+            (3.0, 3.0),
+            (4.0, f64::NAN),
+            (5.0, f64::NAN),
+        ];
+        let runs = segments(&pts);
+        assert_eq!(runs, vec![&pts[0..1], &pts[2..4]]);
+        assert!(segments(&[(0.0, f64::NAN)]).is_empty());
     }
 }

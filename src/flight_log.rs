@@ -155,10 +155,26 @@ impl FlightLog {
                 detail: "no /mission message".into(),
             })?;
         let mission = recorded_mission(path, mission_index, mission_json)?;
-        let mut ticks = Vec::with_capacity(read.items.len());
+        // Law time runs from 0 to the end of the reference, one tick after the other.
+        let end = mission.law.reference().duration() + 2.0 / mission.rate_hz;
+        let mut ticks: Vec<LoggedTick> = Vec::with_capacity(read.items.len());
         for (index, item) in read.items {
             if let Item::Tick(tick) = item {
-                ticks.push(check(path, &mission, index, tick)?);
+                let tick = check(path, &mission, index, tick)?;
+                let after = ticks.last().map_or(-1.0 / mission.rate_hz, |p| p.t);
+                if !(tick.t > after && tick.t >= 0.0 && tick.t <= end) {
+                    return Err(ReplayError::BadMessage {
+                        path: path.to_path_buf(),
+                        index,
+                        topic: "/law/tick".into(),
+                        detail: format!(
+                            "law time {} s does not follow {after} s within the law phase (0 to {:.2} s)",
+                            tick.t,
+                            end - 2.0 / mission.rate_hz
+                        ),
+                    });
+                }
+                ticks.push(tick);
             }
         }
         let names = mission.drones.iter().map(|d| d.name.clone()).collect();

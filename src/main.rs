@@ -321,17 +321,21 @@ fn print_summary(s: &FlightSummary, json: bool) -> Result<()> {
 }
 
 fn print_metrics(m: &cfbridge::metrics::FlightMetrics) {
-    println!(
-        "  smallest pair distance   {:.3} m ({} - {} at {:.2} s)",
-        m.min_pair_distance_m, m.min_pair.0, m.min_pair.1, m.min_pair.2
-    );
+    if m.min_pair_distance_m.is_finite() {
+        println!(
+            "  smallest pair distance   {:.3} m ({} - {} at {:.2} s)",
+            m.min_pair_distance_m, m.min_pair.0, m.min_pair.1, m.min_pair.2
+        );
+    } else {
+        println!("  smallest pair distance   none (fewer than two agents, or no law tick)");
+    }
     if m.min_obstacle_distance_m.is_finite() {
         println!(
             "  smallest obstacle dist.  {:.3} m",
             m.min_obstacle_distance_m
         );
     } else {
-        println!("  smallest obstacle dist.  no obstacle");
+        println!("  smallest obstacle dist.  none (no obstacle, or no law tick)");
     }
     match m.formation_time_s {
         Some(t) => println!("  in formation (0.05 m)    at {t:.2} s"),
@@ -382,13 +386,21 @@ fn print_retune(r: &cfbridge::retune::Retune) {
     );
     let rows: [Row; 6] = [
         ("smallest pair distance, m", |m| {
-            format!(
-                "{:.3} ({}-{} {:.2} s)",
-                m.min_pair_distance_m, m.min_pair.0, m.min_pair.1, m.min_pair.2
-            )
+            if m.min_pair_distance_m.is_finite() {
+                format!(
+                    "{:.3} ({}-{} {:.2} s)",
+                    m.min_pair_distance_m, m.min_pair.0, m.min_pair.1, m.min_pair.2
+                )
+            } else {
+                "none".into()
+            }
         }),
         ("smallest obstacle dist., m", |m| {
-            format!("{:.3}", m.min_obstacle_distance_m)
+            if m.min_obstacle_distance_m.is_finite() {
+                format!("{:.3}", m.min_obstacle_distance_m)
+            } else {
+                "none".into()
+            }
         }),
         ("in formation (0.05 m), s", |m| {
             m.formation_time_s

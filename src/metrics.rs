@@ -26,7 +26,7 @@ pub struct FlightMetrics {
     pub formation_time_s: Option<f64>,
     /// Largest agent error just before the reference first moves, m.
     pub error_before_first_move_m: Option<f64>,
-    /// Largest agent error at the last tick, m.
+    /// Largest agent error at the last tick at which an agent flew the law, m.
     pub final_formation_error_m: f64,
     /// Fastest agent, m/s.
     pub max_speed_mps: f64,
@@ -92,9 +92,16 @@ impl FlightMetrics {
                     self.min_obstacle_distance_m.min((states[i].p - o).norm());
             }
         }
-        let worst = (0..n)
+        let flying: Vec<usize> = (0..n)
             .filter(|&i| active.get(i).copied().unwrap_or(true))
-            .map(|i| (states[i].p - law.spot(i, t)).norm())
+            .collect();
+        if flying.is_empty() {
+            // Nobody flies the law: no formation to measure at this tick.
+            return;
+        }
+        let worst = flying
+            .iter()
+            .map(|&i| (states[i].p - law.spot(i, t)).norm())
             .fold(0.0, f64::max);
         if worst <= FORMATION_TOLERANCE && self.formation_time_s.is_none() {
             self.formation_time_s = Some(t);
@@ -173,5 +180,18 @@ mod tests {
         let mut m = FlightMetrics::new(&l, &names);
         m.observe(&l, 1.0, &at([-0.5, 3.0], 0.0), &[], &[true, false]);
         assert_eq!(m.formation_time_s, Some(1.0));
+    }
+
+    #[test]
+    fn a_tick_where_nobody_flies_says_nothing_about_the_formation() {
+        let l = law();
+        let names = vec!["a".to_string(), "b".to_string()];
+        let mut m = FlightMetrics::new(&l, &names);
+        m.observe(&l, 1.0, &at([-0.9, 3.0], 0.0), &[], &[true, true]);
+        m.observe(&l, 2.0, &at([-0.9, 3.0], 0.0), &[], &[false, false]);
+        assert_eq!(m.formation_time_s, None, "both were landing, not in formation");
+        assert!((m.final_formation_error_m - 2.5).abs() < 1e-12);
+        // Distances still count.
+        assert!((m.min_pair_distance_m - 3.9).abs() < 1e-12);
     }
 }

@@ -298,6 +298,9 @@ pub struct CommandChange {
     pub mean_change_mps2: f64,
 }
 
+/// Most law ticks a re-flight runs (a day at 100 Hz would be 8.6 M).
+const MAX_STEPS: usize = 10_000_000;
+
 /// What `--set` changes.
 #[derive(Debug, Clone, Serialize)]
 pub struct Retune {
@@ -392,6 +395,8 @@ pub fn reflow(log: &FlightLog, mission: &Mission) -> (FlightMetrics, f64) {
     let (mut ws, mut out) = (Workspace::new(), Vec::<Command>::new());
     let mut states: Vec<DroneState> = Vec::with_capacity(bodies.len());
     let limits = AccelLimits::default();
+    // Bounded: the recorded law times lie inside the law phase, and retune() refuses a rate
+    // that would take more than MAX_STEPS.
     let steps = ((t_end - t0) / dt + 1e-9).floor() as usize;
     for k in 0..=steps {
         let t = t0 + k as f64 * dt;
@@ -432,6 +437,18 @@ pub fn retune(log: &FlightLog, sets: &[Override]) -> Result<Retune, RetuneError>
         });
     }
     let changed = changed_mission(log, sets)?;
+    let span = log.ticks.last().map_or(0.0, |t| t.t) - log.ticks[0].t;
+    if span * changed.rate_hz > MAX_STEPS as f64 {
+        return Err(RetuneError::Shape {
+            path: log.path.clone(),
+            sets: sets_text(sets),
+            detail: format!(
+                "{:.0} law ticks to re-fly {span:.1} s at {} Hz; at most {MAX_STEPS}",
+                span * changed.rate_hz,
+                changed.rate_hz
+            ),
+        });
+    }
     let recorded = crate::report::report_of(log).metrics;
     let (reflown, reflown_s) = reflow(log, &log.mission);
     let (reflown_with_set, _) = reflow(log, &changed);

@@ -529,7 +529,11 @@ pub fn replay_bench(
     let wall = Instant::now();
     let report = crate::report::report(&path).map_err(|e| e.to_string())?;
     let report_s = wall.elapsed().as_secs_f64();
-    let figures = path.with_extension("report");
+    let figures = {
+        let mut name = path.file_stem().unwrap_or_default().to_os_string();
+        name.push("-report");
+        path.with_file_name(name)
+    };
     let wall = Instant::now();
     let log = crate::flight_log::FlightLog::load(&path).map_err(|e| e.to_string())?;
     let r = crate::report::report_of(&log);

@@ -701,7 +701,11 @@ mod tests {
         // A trail: x turns back at k = 7000 (an overshoot); the turn survives.
         let trail: Vec<(f64, f64)> = (0..10_000)
             .map(|k| {
-                let x = if k <= 7000 { k as f64 } else { 14_000.0 - k as f64 };
+                let x = if k <= 7000 {
+                    k as f64
+                } else {
+                    14_000.0 - k as f64
+                };
                 (x * 1e-3, 0.0)
             })
             .collect();

@@ -89,7 +89,7 @@ enum Command {
         /// The recording (.mcap).
         flight: PathBuf,
         /// Change a mission key, as the mission file names it: law.mu=1.0, law.d_r=0.5,
-        /// graph.kind="ring", drone[1].initial_position=[0, 0, 0]. Repeatable.
+        /// graph.kind="ring", drone[1].offset=[-0.5, 0.45, 0]. Repeatable.
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<cfbridge::retune::Override>,
         /// Print the --set comparison as JSON.
@@ -358,6 +358,11 @@ fn print_metrics(m: &cfbridge::metrics::FlightMetrics) {
 
 fn print_retune(r: &cfbridge::retune::Retune) {
     let sets = r.set.join(", ");
+    if !r.law_changed {
+        println!(
+            "note: with {sets} the law and its rate are the recorded ones (only the law's keys: gains, zones, graph, shape, offsets, reference, rate, change a replay)"
+        );
+    }
     let c = &r.commands;
     println!(
         "commands of the law with {sets}, on the {} recorded ticks:",
@@ -477,7 +482,8 @@ enum BenchTarget {
         /// How long they hold the formation, s.
         #[arg(long, default_value_t = 30.0)]
         hold_s: f64,
-        /// Keep the recording there (it is deleted otherwise).
+        /// Keep the recording there, and its figures beside it in <name>-report/ (both are
+        /// deleted otherwise).
         #[arg(long)]
         keep: Option<PathBuf>,
     },

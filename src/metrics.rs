@@ -189,7 +189,10 @@ mod tests {
         let mut m = FlightMetrics::new(&l, &names);
         m.observe(&l, 1.0, &at([-0.9, 3.0], 0.0), &[], &[true, true]);
         m.observe(&l, 2.0, &at([-0.9, 3.0], 0.0), &[], &[false, false]);
-        assert_eq!(m.formation_time_s, None, "both were landing, not in formation");
+        assert_eq!(
+            m.formation_time_s, None,
+            "both were landing, not in formation"
+        );
         assert!((m.final_formation_error_m - 2.5).abs() < 1e-12);
         // Distances still count.
         assert!((m.min_pair_distance_m - 3.9).abs() < 1e-12);

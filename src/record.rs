@@ -66,7 +66,7 @@ fn schema(topic: &str) -> (String, String) {
         "/mission" => r#"{"name":{"type":"string"},"file":{"type":"string"},"text":{"type":"string","description":"the mission file, as read"}}"#.to_string(),
         "/phase" => r#"{"phase":{"type":"string"}}"#.to_string(),
         "/law/tick" => format!(
-            r#"{{"t":{{"type":"number","description":"law time, s"}},"drones":{{"type":"array","items":{{"type":"object","properties":{{"name":{{"type":"string"}},"status":{{"type":"string"}},"p":{V3},"v":{V3},"u":{V3},"u_c":{V3},"u_f":{V3},"gamma":{{"type":"number"}},"setpoint":{setpoint}}}}}}},"obstacles":{{"type":"array","items":{{"type":"object","properties":{{"name":{{"type":"string"}},"p":{V3}}}}}}}}}"#
+            r#"{{"t":{{"type":"number","description":"law time, s"}},"drones":{{"type":"array","items":{{"type":"object","properties":{{"name":{{"type":"string"}},"status":{{"type":"string","description":"flying (in the law), landing or lost, as the law saw it at this tick"}},"p":{V3},"v":{V3},"u":{{"type":"array","items":{{"type":"number"}},"description":"the acceleration of the last setpoint sent (kept while landing or lost)"}},"u_c":{V3},"u_f":{V3},"gamma":{{"type":"number"}},"setpoint":{setpoint}}}}}}},"obstacles":{{"type":"array","items":{{"type":"object","properties":{{"name":{{"type":"string"}},"p":{V3}}}}}}}}}"#
         ),
         "/position" => format!(
             r#"{{"name":{{"type":"string"}},"p":{V3},"v":{V3},"firmware_ms":{{"type":"integer","description":"the Crazyflie's log timestamp, ms"}},"received_s":{{"type":"number","description":"when the ground station received it, s since the flight started"}}}}"#

@@ -1,6 +1,7 @@
-//! `cfbridge report`: the numbers of a recorded flight, from the recorded positions (figures
-//! to follow). Formation time is the first law-phase time at which every agent was within
-//! 0.05 m of its spot.
+//! `cfbridge report`: the numbers of a recorded flight, from the states the law was given
+//! (`/law/tick`), through the same accumulator as the live summary (`metrics.rs`); the
+//! figures are `figures.rs`. Formation time is the first law-phase time at which every agent
+//! flying the law was within 0.05 m of its spot.
 
 use std::path::Path;
 

@@ -75,7 +75,7 @@ pub enum RetuneError {
 pub struct Override {
     /// As given on the command line.
     pub given: String,
-    /// The key's path: table keys and array indices (`drone[1].initial_position`).
+    /// The key's path: table keys and array indices (`drone[1].offset`).
     path: Vec<Segment>,
     /// The value.
     value: toml::Value,
@@ -306,6 +306,8 @@ const MAX_STEPS: usize = 10_000_000;
 pub struct Retune {
     /// The overrides, as given.
     pub set: Vec<String>,
+    /// Whether the change reaches the law or its rate (a key such as `safety.*` does not).
+    pub law_changed: bool,
     /// The changed law on the recorded inputs.
     pub commands: CommandChange,
     /// Law time re-flown, s.
@@ -454,6 +456,7 @@ pub fn retune(log: &FlightLog, sets: &[Override]) -> Result<Retune, RetuneError>
     let (reflown_with_set, _) = reflow(log, &changed);
     Ok(Retune {
         set: sets.iter().map(|s| s.given.clone()).collect(),
+        law_changed: changed.law != log.mission.law || changed.rate_hz != log.mission.rate_hz,
         commands: compare_commands(log, &changed),
         reflown_s,
         recorded,

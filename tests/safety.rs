@@ -40,15 +40,34 @@ where
     let (op_tx, op_rx) = watch::channel(Operator::Fly);
     let (pr_tx, pr_rx) = watch::channel(Progress::default());
     let side = tokio::spawn(during(world.clone(), pr_rx, op_tx));
+    static RUN: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let path = std::env::temp_dir().join(format!(
+        "cfbridge-safety-{}-{}.mcap",
+        std::process::id(),
+        RUN.fetch_add(1, std::sync::atomic::Ordering::SeqCst)
+    ));
+    let recorder = Arc::new(std::sync::Mutex::new(
+        cfbridge::record::Recorder::create(&path).unwrap(),
+    ));
     let opts = FlightOptions {
         operator: Some(op_rx),
         progress: Some(pr_tx),
+        recorder: Some(recorder.clone()),
         ..FlightOptions::default()
     };
     let summary = fly(&m, Arc::new(Transport::new(Some(world.clone()))), &opts)
         .await
         .expect("the flight itself succeeds");
     side.abort();
+    // Whatever went wrong in the air, the recording replays to the bit and reports the
+    // numbers the flight printed.
+    recorder.lock().unwrap().finish().unwrap();
+    let replayed = cfbridge::replay::replay(&path).unwrap();
+    assert_eq!(replayed.mismatch, None, "{:?}", summary.safety_events);
+    assert_eq!(replayed.ticks as u64, summary.ticks);
+    let report = cfbridge::report::report(&path).unwrap();
+    let _ = std::fs::remove_file(&path);
+    assert_eq!(report.metrics, summary.metrics, "{:?}", summary.safety_events);
     (summary, world)
 }
 

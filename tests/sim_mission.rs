@@ -603,11 +603,13 @@ fn replay_set_changes_the_law_and_reports_how_the_metrics_change() {
     let same = json(&set(&["law.mu=0.5"]));
     assert_eq!(same["commands"]["ticks"], 2801, "{same}");
     assert_eq!(same["commands"]["ticks_changed"], 0, "{same}");
+    assert_eq!(same["law_changed"], false, "{same}");
     assert_eq!(same["reflown"], same["reflown_with_set"]);
 
     // A stronger potential: the commands change near the crossing, and the closest pair of
     // the re-flight moves apart.
     let r = json(&set(&["law.mu=1.0"]));
+    assert_eq!(r["law_changed"], true, "{r}");
     assert!(r["commands"]["ticks_changed"].as_u64().unwrap() > 0, "{r}");
     assert!(
         r["commands"]["max_change_mps2"].as_f64().unwrap() > 0.1,

@@ -524,7 +524,7 @@ struct TickDrone<'a> {
     u_c: [f64; 3],
     u_f: [f64; 3],
     gamma: f64,
-    /// What went on the air this tick (none while landing or lost).
+    /// What went on the air this tick (none while landing or lost, or when the send failed).
     setpoint: Option<output::Setpoint>,
 }
 
@@ -792,7 +792,7 @@ async fn fly_connected(
         mission: mission.name.clone(),
         output: format!("{:?}", opts.output),
         connected: flyers.len(),
-        metrics: FlightMetrics::new(law, &names),
+        metrics: FlightMetrics::new(law, &names[..n]),
         ticks: 0,
         lowest_battery_v: f64::INFINITY,
         saturated_commands: 0,
@@ -988,6 +988,9 @@ async fn fly_connected(
             }
         }
         let active: Vec<bool> = status.iter().map(|s| *s == Status::Flying).collect();
+        // Who flew the law at this tick, as the recording keeps it (a failed send below
+        // changes `status` for the next tick, not for this one).
+        let law_status: Vec<&'static str> = status.iter().map(|s| s.name()).collect();
         law.inputs_active(
             &Snapshot {
                 t,
@@ -1063,6 +1066,7 @@ async fn fly_connected(
                 }
             };
             if let Err(e) = sent {
+                sent_setpoints[i] = None;
                 summary
                     .safety_events
                     .push(format!("{t:.2} s: {}: link lost ({e})", names[i]));
@@ -1089,7 +1093,7 @@ async fn fly_connected(
             let drones: Vec<TickDrone> = (0..n)
                 .map(|i| TickDrone {
                     name: &names[i],
-                    status: status[i].name(),
+                    status: law_status[i],
                     p: v3(&states[i].p),
                     v: v3(&states[i].v),
                     u: v3(&last_u[i]),
@@ -1124,7 +1128,7 @@ async fn fly_connected(
                         p: states[i].p,
                         zones: zones(i, i),
                         spot: Some(law.spot(i, t)),
-                        status: status[i].name(),
+                        status: law_status[i],
                     })
                     .collect();
                 let obs: Vec<SceneObject> = obstacles
@@ -1215,6 +1219,13 @@ async fn fly_connected(
             sleep(Duration::from_millis(20)).await;
         }
         drop(keepalive);
+        record_positions(opts, t0, &source, &names, &mut samples);
+        record(
+            opts,
+            t0,
+            "/phase",
+            &serde_json::json!({"phase": "EmergencyStop"}),
+        );
         return Ok(summary);
     }
 

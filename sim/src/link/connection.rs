@@ -24,8 +24,9 @@ pub struct SimConnection {
     rx: Mutex<mpsc::UnboundedReceiver<Packet>>,
     status: watch::Receiver<ConnectionStatus>,
     counters: std::sync::Mutex<(u64, u64)>,
-    /// Where the statistics' measurement window starts.
-    window: std::sync::Mutex<Window>,
+    /// Where the statistics' measurement window starts, and the last complete window's
+    /// statistics.
+    window: std::sync::Mutex<(Window, Option<RadioLinkStatistics>)>,
 }
 
 /// Counters at the start of a statistics window.
@@ -54,13 +55,16 @@ impl SimConnection {
             rx: Mutex::new(rx),
             status,
             counters: std::sync::Mutex::new((0, 0)),
-            window: std::sync::Mutex::new(Window {
-                at: tokio::time::Instant::now(),
-                sent: 0,
-                received: 0,
-                attempts,
-                acks,
-            }),
+            window: std::sync::Mutex::new((
+                Window {
+                    at: tokio::time::Instant::now(),
+                    sent: 0,
+                    received: 0,
+                    attempts,
+                    acks,
+                },
+                None,
+            )),
         }
     }
 
@@ -162,17 +166,31 @@ impl ConnectionTrait for SimConnection {
         }
     }
 
-    /// Rates over the window since the last call that closed one (at least [`WINDOW_S`] of
-    /// tokio time), as crazyflie-link measures them. The packet rates are this connection's;
-    /// quality and retries are its radio's, which its Crazyflies share.
+    /// A snapshot refreshed once a window of at least [`WINDOW_S`] of tokio time is over, as
+    /// crazyflie-link's: until the first window ends, the rates so far. The uplink and
+    /// downlink rates are this connection's; quality, retries and the radio send rate are
+    /// its radio's, which the Crazyflies on one dongle share (the simulated radio counts
+    /// attempts per dongle).
     async fn link_statistics(&self) -> Option<RadioLinkStatistics> {
         let (sent, received) = self.counters.lock().map(|c| *c).unwrap_or_default();
         let (attempts, acks) = radio_counters(&self.shared, self.slot);
         let now = tokio::time::Instant::now();
-        let mut w = self.window.lock().ok()?;
+        let mut guard = self.window.lock().ok()?;
+        let (w, last) = &mut *guard;
         let dt = now.saturating_duration_since(w.at).as_secs_f64();
-        let (d_sent, d_received) = (sent - w.sent.min(sent), received - w.received.min(received));
-        let (d_attempts, d_acks) = (attempts - w.attempts.min(attempts), acks - w.acks.min(acks));
+        if dt < WINDOW_S
+            && let Some(last) = last
+        {
+            return Some(last.clone());
+        }
+        let (d_sent, d_received) = (
+            sent.saturating_sub(w.sent),
+            received.saturating_sub(w.received),
+        );
+        let (d_attempts, d_acks) = (
+            attempts.saturating_sub(w.attempts),
+            acks.saturating_sub(w.acks),
+        );
         let rate = |n: u64| {
             if dt > 0.0 {
                 (n as f64 / dt) as f32
@@ -192,7 +210,7 @@ impl ConnectionTrait for SimConnection {
             avg_retries: if d_acks == 0 {
                 0.0
             } else {
-                (d_attempts - d_acks.min(d_attempts)) as f32 / d_acks as f32
+                d_attempts.saturating_sub(d_acks) as f32 / d_acks as f32
             },
             power_detector_rate: 0.0,
             rssi: Some(-40.0),
@@ -205,6 +223,7 @@ impl ConnectionTrait for SimConnection {
                 attempts,
                 acks,
             };
+            *last = Some(stats.clone());
         }
         Some(stats)
     }

@@ -67,7 +67,11 @@ where
     assert_eq!(replayed.ticks as u64, summary.ticks);
     let report = cfbridge::report::report(&path).unwrap();
     let _ = std::fs::remove_file(&path);
-    assert_eq!(report.metrics, summary.metrics, "{:?}", summary.safety_events);
+    assert_eq!(
+        report.metrics, summary.metrics,
+        "{:?}",
+        summary.safety_events
+    );
     (summary, world)
 }
 

@@ -12,7 +12,7 @@ use nalgebra::Vector3;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::flight_log::FlightLog;
+use crate::flight_log::{FlightLog, LoggedTick};
 use crate::metrics::{COLLISION_DISTANCE, FORMATION_TOLERANCE};
 
 /// Why a figure could not be written.
@@ -148,20 +148,9 @@ fn segments(points: &[(f64, f64)]) -> Vec<&[(f64, f64)]> {
         .collect()
 }
 
-/// Curve colours: Tableau's ten without its red and grey (kept for the zone lines), then
-/// plotters' 99-colour palette.
+/// Curve colours: the agents' (colours.rs), then plotters' 99-colour palette.
 fn color(i: usize) -> RGBAColor {
-    const TABLEAU: [(u8, u8, u8); 8] = [
-        (31, 119, 180),
-        (255, 127, 14),
-        (44, 160, 44),
-        (148, 103, 189),
-        (140, 86, 75),
-        (227, 119, 194),
-        (188, 189, 34),
-        (23, 190, 207),
-    ];
-    match TABLEAU.get(i) {
+    match crate::colours::AGENTS.get(i) {
         Some(&(r, g, b)) => RGBAColor(r, g, b, 1.0),
         None => Palette99::pick(i).to_rgba(),
     }
@@ -480,6 +469,22 @@ pub fn default_snapshot_times(duration: f64) -> Vec<f64> {
     (0..6).map(|k| duration * k as f64 / 5.0).collect()
 }
 
+/// One curve per agent of `f(tick, agent)`, with a gap wherever the agent was not flying the
+/// law.
+fn flying_curves(log: &FlightLog, f: impl Fn(&LoggedTick, usize) -> f64) -> Vec<Curve> {
+    (0..log.names.len())
+        .map(|i| Curve {
+            label: log.names[i].clone(),
+            color: color(i),
+            points: log
+                .ticks
+                .iter()
+                .map(|t| (t.t, if t.active[i] { f(t, i) } else { f64::NAN }))
+                .collect(),
+        })
+        .collect()
+}
+
 /// The distinct (d_r, d_c) of the pairs `pairs` as labelled marks.
 fn zone_marks(log: &FlightLog, pairs: impl Iterator<Item = (usize, usize)>) -> Vec<Mark> {
     let mut seen: Vec<(f64, f64)> = Vec::new();
@@ -532,7 +537,7 @@ pub fn write_figures(log: &FlightLog, dir: &Path, at: &[f64]) -> Result<Vec<Path
     })?;
     let law = &log.mission.law;
     let (n, m) = (law.drones(), law.obstacles());
-    let series = |f: &dyn Fn(&crate::flight_log::LoggedTick) -> f64| -> Vec<(f64, f64)> {
+    let series = |f: &dyn Fn(&LoggedTick) -> f64| -> Vec<(f64, f64)> {
         log.ticks.iter().map(|t| (t.t, f(t))).collect()
     };
     let mut files = Vec::new();
@@ -634,19 +639,7 @@ pub fn write_figures(log: &FlightLog, dir: &Path, at: &[f64]) -> Result<Vec<Path
     let chart = Chart {
         title: "Formation error: distance of each flying agent from its spot".into(),
         y_desc: "error (m)".into(),
-        curves: (0..n)
-            .map(|i| Curve {
-                label: log.names[i].clone(),
-                color: color(i),
-                points: series(&|t| {
-                    if t.active[i] {
-                        (t.states[i].p - law.spot(i, t.t)).norm()
-                    } else {
-                        f64::NAN
-                    }
-                }),
-            })
-            .collect(),
+        curves: flying_curves(log, |t, i| (t.states[i].p - law.spot(i, t.t)).norm()),
         marks,
         extreme: Some((format!("largest of {n} agents"), false)),
     };
@@ -657,19 +650,7 @@ pub fn write_figures(log: &FlightLog, dir: &Path, at: &[f64]) -> Result<Vec<Path
         title: "Commanded acceleration sent: |u|, u = u_c + u_f within the Crazyflie's limits"
             .into(),
         y_desc: "acceleration (m/s^2)".into(),
-        curves: (0..n)
-            .map(|i| Curve {
-                label: log.names[i].clone(),
-                color: color(i),
-                points: series(&|t| {
-                    if t.active[i] {
-                        t.commands[i].u.norm()
-                    } else {
-                        f64::NAN
-                    }
-                }),
-            })
-            .collect(),
+        curves: flying_curves(log, |t, i| t.commands[i].u.norm()),
         marks: Vec::new(),
         extreme: Some((format!("largest of {n} agents"), false)),
     };

@@ -191,19 +191,9 @@ fn ball(p: &Vector3<f64>, diameter: f64, color: Rgba) -> Shape {
     }
 }
 
-/// Agent colours (Tableau's, as the report's figures use).
+/// Agent `i`'s colour, as in the report's figures.
 fn agent_color(i: usize) -> Rgba {
-    const TABLEAU: [(u8, u8, u8); 8] = [
-        (31, 119, 180),
-        (255, 127, 14),
-        (44, 160, 44),
-        (148, 103, 189),
-        (140, 86, 75),
-        (227, 119, 194),
-        (188, 189, 34),
-        (23, 190, 207),
-    ];
-    let (r, g, b) = TABLEAU[i % TABLEAU.len()];
+    let (r, g, b) = crate::colours::AGENTS[i % crate::colours::AGENTS.len()];
     Rgba {
         r: r as f64 / 255.0,
         g: g as f64 / 255.0,

@@ -8,6 +8,7 @@
 
 pub mod bench;
 pub mod check;
+pub mod colours;
 pub mod export;
 pub mod figures;
 pub mod flight_log;

@@ -9,8 +9,21 @@ use std::time::{Duration, Instant};
 
 const PAPER: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/config/paper.toml");
 
+/// The cfbridge binary under test.
+fn cfbridge() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+}
+
+/// An empty folder of this test run's own.
+fn scratch(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("cfbridge-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
 fn sim(extra: &[&str]) -> serde_json::Value {
-    let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+    let out = cfbridge()
         .args(["sim", PAPER, "--json", "--no-record", "--toc-cache"])
         .arg(std::env::temp_dir().join(format!("cfbridge-toc-{}", std::process::id())))
         .args(extra)
@@ -72,7 +85,7 @@ fn same_seed_same_flight() {
 #[test]
 fn fly_without_a_crazyradio_fails_fast_naming_it() {
     let started = Instant::now();
-    let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+    let out = cfbridge()
         .args(["fly", PAPER, "--no-record"])
         .output()
         .expect("run cfbridge fly");
@@ -97,11 +110,10 @@ fn too_many_drones_on_one_radio_fail_the_budget_check() {
             k as f64 * 0.5 - 3.0
         ));
     }
-    let dir = std::env::temp_dir().join(format!("cfbridge-budget-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("budget");
     let path = dir.join("crowded.toml");
     std::fs::write(&path, text).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+    let out = cfbridge()
         .arg("sim")
         .arg(&path)
         .arg("--no-record")
@@ -118,10 +130,7 @@ fn too_many_drones_on_one_radio_fail_the_budget_check() {
 
 #[test]
 fn scan_without_a_dongle_says_so_and_exits_1() {
-    let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
-        .arg("scan")
-        .output()
-        .unwrap();
+    let out = cfbridge().arg("scan").output().unwrap();
     if std::path::Path::new("/dev/bus/usb").exists() && out.status.success() {
         return; // a machine with a dongle
     }
@@ -143,11 +152,10 @@ fn messages(path: &std::path::Path) -> Vec<(String, Vec<u8>)> {
 
 #[test]
 fn every_flight_is_recorded_and_the_same_seed_records_the_same_commands() {
-    let dir = std::env::temp_dir().join(format!("cfbridge-rec-test-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("rec-test");
     let run = |name: &str| {
         let path = dir.join(name);
-        let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+        let out = cfbridge()
             .args(["sim", PAPER, "--seed", "1", "--record"])
             .arg(&path)
             // As a user runs it, twice in one folder: `sim` keeps no TOC cache unless told
@@ -277,22 +285,15 @@ fn every_flight_is_recorded_and_the_same_seed_records_the_same_commands() {
 
 #[test]
 fn replay_is_bit_exact_recovers_cut_files_and_finds_a_changed_command() {
-    let dir = std::env::temp_dir().join(format!("cfbridge-replay-test-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("replay-test");
     let path = dir.join("flight.mcap");
-    let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+    let out = cfbridge()
         .args(["sim", PAPER, "--mode", "velocity", "--record"])
         .arg(&path)
         .output()
         .unwrap();
     assert!(out.status.success());
-    let replay = |p: &std::path::Path| {
-        Command::new(env!("CARGO_BIN_EXE_cfbridge"))
-            .arg("replay")
-            .arg(p)
-            .output()
-            .unwrap()
-    };
+    let replay = |p: &std::path::Path| cfbridge().arg("replay").arg(p).output().unwrap();
     let r = replay(&path);
     assert_eq!(
         r.status.code(),
@@ -306,7 +307,7 @@ fn replay_is_bit_exact_recovers_cut_files_and_finds_a_changed_command() {
 
     // One CSV per topic.
     let csv = dir.join("csv");
-    let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+    let out = cfbridge()
         .arg("export")
         .arg(&path)
         .arg("--csv")
@@ -362,10 +363,9 @@ fn replay_is_bit_exact_recovers_cut_files_and_finds_a_changed_command() {
 
 #[test]
 fn a_recording_killed_mid_flight_still_replays() {
-    let dir = std::env::temp_dir().join(format!("cfbridge-kill-test-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("kill-test");
     let path = dir.join("killed.mcap");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+    let mut child = cfbridge()
         .args(["sim", PAPER, "--realtime", "--record"])
         .arg(&path)
         .stdout(std::process::Stdio::null())
@@ -377,11 +377,7 @@ fn a_recording_killed_mid_flight_still_replays() {
     std::thread::sleep(Duration::from_secs(9));
     child.kill().unwrap(); // SIGKILL
     let _ = child.wait();
-    let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
-        .arg("replay")
-        .arg(&path)
-        .output()
-        .unwrap();
+    let out = cfbridge().arg("replay").arg(&path).output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert_eq!(
         out.status.code(),
@@ -398,7 +394,7 @@ fn a_recording_killed_mid_flight_still_replays() {
     assert!(ticks > 50, "recovered {ticks} ticks: {stdout}");
 
     // And reports it: the numbers and figures of what was recovered, saying how much.
-    let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+    let out = cfbridge()
         .arg("report")
         .arg(&path)
         .arg("--json")
@@ -423,10 +419,9 @@ fn a_recording_killed_mid_flight_still_replays() {
 
 #[test]
 fn report_reads_back_the_numbers_the_flight_printed() {
-    let dir = std::env::temp_dir().join(format!("cfbridge-report-test-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("report-test");
     let path = dir.join("flight.mcap");
-    let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+    let out = cfbridge()
         .args(["sim", PAPER, "--json", "--record"])
         .arg(&path)
         .output()
@@ -434,7 +429,7 @@ fn report_reads_back_the_numbers_the_flight_printed() {
     assert!(out.status.success());
     let live: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let report = |p: &std::path::Path| {
-        Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+        cfbridge()
             .arg("report")
             .arg(p)
             .arg("--json")
@@ -524,7 +519,7 @@ fn report_reads_back_the_numbers_the_flight_printed() {
     assert_eq!(listed.len(), 10, "{listed:?}");
 
     // Snapshot times outside the flight are refused, naming the time.
-    let r = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+    let r = cfbridge()
         .arg("report")
         .arg(&path)
         .args(["--at", "5,99"])
@@ -552,7 +547,7 @@ fn report_reads_back_the_numbers_the_flight_printed() {
 #[test]
 fn bench_replay_records_replays_and_reports_a_flight() {
     // Only that it runs end to end and is consistent; the speeds belong to the benchmark.
-    let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+    let out = cfbridge()
         .args([
             "bench", "replay", "--json", "--drones", "3", "--hold-s", "1",
         ])
@@ -575,10 +570,9 @@ fn bench_replay_records_replays_and_reports_a_flight() {
 
 #[test]
 fn replay_set_changes_the_law_and_reports_how_the_metrics_change() {
-    let dir = std::env::temp_dir().join(format!("cfbridge-set-test-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("set-test");
     let path = dir.join("flight.mcap");
-    let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+    let out = cfbridge()
         .args(["sim", PAPER, "--seed", "1", "--toc-cache"])
         .arg(dir.join("cache"))
         .arg("--record")
@@ -587,7 +581,7 @@ fn replay_set_changes_the_law_and_reports_how_the_metrics_change() {
         .unwrap();
     assert!(out.status.success());
     let set = |sets: &[&str]| {
-        let mut c = Command::new(env!("CARGO_BIN_EXE_cfbridge"));
+        let mut c = cfbridge();
         c.arg("replay").arg(&path).arg("--json");
         for s in sets {
             c.args(["--set", s]);
@@ -623,7 +617,7 @@ fn replay_set_changes_the_law_and_reports_how_the_metrics_change() {
         d("reflown")
     );
     // The recorded metrics are the report's.
-    let rep = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+    let rep = cfbridge()
         .arg("report")
         .arg(&path)
         .args(["--json", "--no-figures"])
@@ -633,7 +627,7 @@ fn replay_set_changes_the_law_and_reports_how_the_metrics_change() {
     assert_eq!(r["recorded"]["min_pair"], rep["min_pair"]);
 
     // The text form names the change and the three columns.
-    let text = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+    let text = cfbridge()
         .arg("replay")
         .arg(&path)
         .args(["--set", "law.mu=1.0"])

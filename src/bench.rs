@@ -349,6 +349,9 @@ pub struct LoopBench {
     /// Wall-clock processing time of one control tick (latest samples, law, setpoints
     /// queued), µs, by drone count.
     pub tick_us: BTreeMap<usize, Percentiles>,
+    /// The same with the flight recorded (every tick, position sample, scene and health
+    /// record serialised and written in the loop), µs, by drone count.
+    pub tick_us_recording: BTreeMap<usize, Percentiles>,
     /// Seconds to connect 10 simulated drones in real time with the default radio model:
     /// without ("cold") and with ("warm") the TOC cache.
     pub connect_s: BTreeMap<&'static str, f64>,
@@ -426,15 +429,40 @@ pub fn loop_bench() -> Result<LoopBench, String> {
     use std::sync::{Arc, Mutex};
 
     let mut tick_us = BTreeMap::new();
+    let mut tick_us_recording = BTreeMap::new();
     for n in [10usize, 50] {
-        let times = Arc::new(Mutex::new(Vec::new()));
-        let opts = FlightOptions {
-            tick_times: Some(times.clone()),
-            ..FlightOptions::default()
-        };
-        fly_point_mass_grid(n, 3.0, opts)?;
-        let v = times.lock().map_err(|e| e.to_string())?.clone();
-        tick_us.insert(n, percentiles(v));
+        for recording in [false, true] {
+            let times = Arc::new(Mutex::new(Vec::new()));
+            let path = std::env::temp_dir().join(format!(
+                "cfbridge-bench-loop-{}-{n}.mcap",
+                std::process::id()
+            ));
+            let recorder = if recording {
+                let r = crate::record::Recorder::create(&path).map_err(|e| e.to_string())?;
+                Some(Arc::new(Mutex::new(r)))
+            } else {
+                None
+            };
+            let opts = FlightOptions {
+                tick_times: Some(times.clone()),
+                recorder: recorder.clone(),
+                ..FlightOptions::default()
+            };
+            fly_point_mass_grid(n, 3.0, opts)?;
+            if let Some(r) = recorder {
+                r.lock()
+                    .map_err(|e| e.to_string())?
+                    .finish()
+                    .map_err(|e| e.to_string())?;
+                let _ = std::fs::remove_file(&path);
+            }
+            let v = times.lock().map_err(|e| e.to_string())?.clone();
+            if recording {
+                tick_us_recording.insert(n, percentiles(v));
+            } else {
+                tick_us.insert(n, percentiles(v));
+            }
+        }
     }
 
     let mut connect_s = BTreeMap::new();
@@ -472,7 +500,11 @@ pub fn loop_bench() -> Result<LoopBench, String> {
         connect_s.insert(label, (secs * 1000.0).round() / 1000.0);
     }
     let _ = std::fs::remove_dir_all(&cache);
-    Ok(LoopBench { tick_us, connect_s })
+    Ok(LoopBench {
+        tick_us,
+        tick_us_recording,
+        connect_s,
+    })
 }
 
 /// Replay and report speed on a recorded flight.

@@ -455,7 +455,8 @@ enum BenchTarget {
     /// The control loop: processing time of one tick at 10 and 50 drones, and the time to
     /// connect 10 simulated drones in real time, without and with the TOC cache.
     Loop {
-        /// Print JSON: {"tick_us": {N: {"p50", "p99"}}, "connect_s": {"cold", "warm"}}.
+        /// Print JSON: {"tick_us": {N: {"p50", "p99"}}, "tick_us_recording": {N: {..}},
+        /// "connect_s": {"cold", "warm"}}.
         #[arg(long)]
         json: bool,
     },
@@ -798,6 +799,12 @@ fn run(cli: Cli) -> Result<ExitCode> {
                         "{n:>3} drones: tick p50 {:.1} us, p99 {:.1} us",
                         p.p50, p.p99
                     );
+                    if let Some(q) = r.tick_us_recording.get(n) {
+                        println!(
+                            "{n:>3} drones, recorded: tick p50 {:.1} us, p99 {:.1} us",
+                            q.p50, q.p99
+                        );
+                    }
                 }
                 for (k, s) in &r.connect_s {
                     println!("connect 10 drones ({k}): {s:.3} s");

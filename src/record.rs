@@ -1,6 +1,7 @@
 //! Flight recordings: an MCAP file per flight, JSON messages with JSON schemas (Foxglove
-//! opens them). Written in small chunks and flushed at least every 100 ms of wall time, so that
-//! a flight killed mid-air loses at most the last tenth of a second.
+//! opens them). Written by a thread of its own in small chunks and flushed at least every
+//! 100 ms of wall time, so that a flight killed mid-air loses at most the last tenth of a
+//! second, and the control loop only serialises.
 //!
 //! Topics: `/mission` (the mission file), `/phase`, `/law/tick` (every tick's inputs and
 //! outputs per drone, and the setpoint sent), `/position` (every position sample, with the
@@ -13,6 +14,7 @@ use std::collections::HashMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, mpsc};
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
@@ -42,14 +44,26 @@ pub enum RecordError {
     },
 }
 
-/// An open recording.
+/// An open recording. Messages are serialised by the caller and handed to a writer thread,
+/// which compresses and writes them and flushes at least every 100 ms, so that the control
+/// loop never waits on zstd or the disk.
 pub struct Recorder {
     path: PathBuf,
-    writer: mcap::Writer<BufWriter<File>>,
-    channels: HashMap<&'static str, u16>,
-    sequence: u32,
-    last_flush: Instant,
+    tx: Option<mpsc::Sender<Message>>,
+    thread: Option<std::thread::JoinHandle<Result<(), RecordError>>>,
+    /// The writer thread's first error, for the next `write`.
+    failed: Arc<Mutex<Option<String>>>,
 }
+
+/// One serialised message on its way to the writer thread.
+struct Message {
+    topic: &'static str,
+    log_time: u64,
+    data: Vec<u8>,
+}
+
+/// How often the writer thread flushes, at least.
+const FLUSH_EVERY: Duration = Duration::from_millis(100);
 
 const V3: &str = r#"{"type":"array","items":{"type":"number"},"minItems":3,"maxItems":3}"#;
 
@@ -90,8 +104,65 @@ impl std::fmt::Debug for Recorder {
     }
 }
 
+/// The writer thread: channels made on first use, messages in arrival order, a flush at
+/// least every [`FLUSH_EVERY`], the summary when the sender is dropped.
+fn write_loop(
+    path: &Path,
+    mut writer: mcap::Writer<BufWriter<File>>,
+    rx: mpsc::Receiver<Message>,
+) -> Result<(), RecordError> {
+    let err = |e: mcap::McapError| RecordError::Mcap {
+        path: path.to_path_buf(),
+        detail: e.to_string(),
+    };
+    let mut channels: HashMap<&'static str, u16> = HashMap::new();
+    let mut sequence = 0u32;
+    let mut last_flush = Instant::now();
+    loop {
+        match rx.recv_timeout(FLUSH_EVERY) {
+            Ok(m) => {
+                let channel = match channels.get(m.topic) {
+                    Some(&c) => c,
+                    None => {
+                        let (name, text) = schema(m.topic);
+                        let s = writer
+                            .add_schema(&name, "jsonschema", text.as_bytes())
+                            .map_err(err)?;
+                        let mut meta = std::collections::BTreeMap::new();
+                        meta.insert(
+                            "cfbridge_schema_version".to_string(),
+                            SCHEMA_VERSION.to_string(),
+                        );
+                        let c = writer.add_channel(s, m.topic, "json", &meta).map_err(err)?;
+                        channels.insert(m.topic, c);
+                        c
+                    }
+                };
+                sequence += 1;
+                let header = mcap::records::MessageHeader {
+                    channel_id: channel,
+                    sequence,
+                    log_time: m.log_time,
+                    publish_time: m.log_time,
+                };
+                writer
+                    .write_to_known_channel(&header, &m.data)
+                    .map_err(err)?;
+            }
+            Err(mpsc::RecvTimeoutError::Timeout) => {}
+            Err(mpsc::RecvTimeoutError::Disconnected) => break,
+        }
+        if last_flush.elapsed() >= FLUSH_EVERY {
+            writer.flush().map_err(err)?;
+            last_flush = Instant::now();
+        }
+    }
+    writer.finish().map_err(err)?;
+    Ok(())
+}
+
 impl Recorder {
-    /// Creates `path` (and its folder).
+    /// Creates `path` (and its folder) and starts its writer thread.
     pub fn create(path: impl AsRef<Path>) -> Result<Recorder, RecordError> {
         let path = path.as_ref().to_path_buf();
         let io = |source| RecordError::Io {
@@ -110,12 +181,26 @@ impl Recorder {
                 path: path.clone(),
                 detail: e.to_string(),
             })?;
+        let (tx, rx) = mpsc::channel();
+        let failed = Arc::new(Mutex::new(None));
+        let (thread_path, thread_failed) = (path.clone(), failed.clone());
+        let thread = std::thread::Builder::new()
+            .name("cfbridge-recorder".into())
+            .spawn(move || {
+                let r = write_loop(&thread_path, writer, rx);
+                if let Err(e) = &r
+                    && let Ok(mut f) = thread_failed.lock()
+                {
+                    *f = Some(e.to_string());
+                }
+                r
+            })
+            .map_err(io)?;
         Ok(Recorder {
             path,
-            writer,
-            channels: HashMap::new(),
-            sequence: 0,
-            last_flush: Instant::now(),
+            tx: Some(tx),
+            thread: Some(thread),
+            failed,
         })
     }
 
@@ -124,66 +209,55 @@ impl Recorder {
         &self.path
     }
 
-    fn mcap_err(&self, e: mcap::McapError) -> RecordError {
+    fn stopped(&self, detail: String) -> RecordError {
         RecordError::Mcap {
             path: self.path.clone(),
-            detail: e.to_string(),
+            detail,
         }
     }
 
-    /// Records `msg` on `topic` at `log_time` (ns since the flight started).
+    /// Records `msg` on `topic` at `log_time` (ns since the flight started): serialised
+    /// here, written by the recorder's thread.
     pub fn write<T: Serialize>(
         &mut self,
         topic: &'static str,
         log_time: u64,
         msg: &T,
     ) -> Result<(), RecordError> {
-        let channel = match self.channels.get(topic) {
-            Some(&c) => c,
-            None => {
-                let (name, text) = schema(topic);
-                let s = self
-                    .writer
-                    .add_schema(&name, "jsonschema", text.as_bytes())
-                    .map_err(|e| self.mcap_err(e))?;
-                let mut meta = std::collections::BTreeMap::new();
-                meta.insert(
-                    "cfbridge_schema_version".to_string(),
-                    SCHEMA_VERSION.to_string(),
-                );
-                let c = self
-                    .writer
-                    .add_channel(s, topic, "json", &meta)
-                    .map_err(|e| self.mcap_err(e))?;
-                self.channels.insert(topic, c);
-                c
-            }
-        };
-        let data = serde_json::to_vec(msg).map_err(|e| RecordError::Mcap {
-            path: self.path.clone(),
-            detail: e.to_string(),
-        })?;
-        self.sequence += 1;
-        let header = mcap::records::MessageHeader {
-            channel_id: channel,
-            sequence: self.sequence,
-            log_time,
-            publish_time: log_time,
-        };
-        self.writer
-            .write_to_known_channel(&header, &data)
-            .map_err(|e| self.mcap_err(e))?;
-        if self.last_flush.elapsed() >= Duration::from_millis(100) {
-            self.writer.flush().map_err(|e| self.mcap_err(e))?;
-            self.last_flush = Instant::now();
+        if let Some(e) = self.failed.lock().ok().and_then(|f| f.clone()) {
+            return Err(self.stopped(e));
         }
-        Ok(())
+        let data = serde_json::to_vec(msg).map_err(|e| self.stopped(e.to_string()))?;
+        let Some(tx) = &self.tx else {
+            return Err(self.stopped("the recording is closed".into()));
+        };
+        tx.send(Message {
+            topic,
+            log_time,
+            data,
+        })
+        .map_err(|_| self.stopped("the recording's writer stopped".into()))
     }
 
-    /// Writes the summary and closes the file (later writes fail).
+    /// Writes what is queued and the summary, and closes the file (later writes fail).
     pub fn finish(&mut self) -> Result<PathBuf, RecordError> {
-        self.writer.finish().map_err(|e| self.mcap_err(e))?;
+        self.tx = None;
+        match self.thread.take() {
+            Some(t) => t
+                .join()
+                .map_err(|_| self.stopped("the recording's writer failed".into()))??,
+            None => return Err(self.stopped("the recording is closed".into())),
+        }
         Ok(self.path.clone())
+    }
+}
+
+impl Drop for Recorder {
+    /// A recorder dropped without `finish` still writes what it was given and its summary.
+    fn drop(&mut self) {
+        if self.thread.is_some() {
+            let _ = self.finish();
+        }
     }
 }
 

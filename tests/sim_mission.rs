@@ -196,10 +196,11 @@ fn every_flight_is_recorded_and_the_same_seed_records_the_same_commands() {
         .iter()
         .enumerate()
     {
-        // The acceleration sent is u, rounded to crazyflie-lib's f32.
+        // The acceleration sent is u, rounded to crazyflie-lib's f32 (recorded as the
+        // shortest decimal that reads back as that f32).
         assert_eq!(
-            sp["a"][k].as_f64().unwrap(),
-            u.as_f64().unwrap() as f32 as f64
+            sp["a"][k].as_f64().unwrap() as f32,
+            u.as_f64().unwrap() as f32
         );
     }
 

@@ -498,19 +498,37 @@ fn record_positions(
     let Ok(mut r) = rec.lock() else { return };
     for (k, s) in buf.iter() {
         let at = s.received.saturating_duration_since(start);
-        let msg = serde_json::json!({
-            "name": names.get(*k).map_or("?", String::as_str),
+        let msg = PositionRecord {
+            name: names.get(*k).map_or("?", String::as_str),
             // The firmware logs f32: print them as such (exact, and half the digits).
-            "p": [s.p.x as f32, s.p.y as f32, s.p.z as f32],
-            "v": [s.v.x as f32, s.v.y as f32, s.v.z as f32],
-            "firmware_ms": s.source_ms,
-            "received_s": at.as_secs_f64(),
-        });
+            p: [s.p.x as f32, s.p.y as f32, s.p.z as f32],
+            v: [s.v.x as f32, s.v.y as f32, s.v.z as f32],
+            firmware_ms: s.source_ms,
+            received_s: at.as_secs_f64(),
+        };
         if let Err(e) = r.write("/position", at.as_nanos() as u64, &msg) {
             warn!("recording stopped: {e}");
             return;
         }
     }
+}
+
+/// A `/position` record.
+#[derive(Debug, Serialize)]
+struct PositionRecord<'a> {
+    name: &'a str,
+    p: [f32; 3],
+    v: [f32; 3],
+    firmware_ms: u32,
+    received_s: f64,
+}
+
+/// A `/law/tick` record.
+#[derive(Debug, Serialize)]
+struct TickRecord<'a> {
+    t: f64,
+    drones: &'a [TickDrone<'a>],
+    obstacles: &'a [TickObstacle<'a>],
 }
 
 /// One drone in a `/law/tick` record.
@@ -1115,7 +1133,11 @@ async fn fly_connected(
                 opts,
                 t0,
                 "/law/tick",
-                &serde_json::json!({"t": t, "drones": drones, "obstacles": obs}),
+                &TickRecord {
+                    t,
+                    drones: &drones,
+                    obstacles: &obs,
+                },
             );
             if (tick - 1) % SCENE_EVERY == 0 {
                 let zones = |i: usize, j: usize| {

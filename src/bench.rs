@@ -568,11 +568,11 @@ pub fn replay_bench(
     };
     let wall = Instant::now();
     let log = crate::flight_log::FlightLog::load(&path).map_err(|e| e.to_string())?;
-    let r = crate::report::report_of(&log);
+    std::hint::black_box(crate::report::report_of(&log));
     crate::figures::write_figures(
         &log,
         &figures,
-        &crate::figures::default_snapshot_times(r.duration_s),
+        &crate::figures::default_snapshot_times(&log),
     )
     .map_err(|e| e.to_string())?;
     let report_with_figures_s = wall.elapsed().as_secs_f64();

@@ -464,9 +464,13 @@ fn write(
     Ok(vec![png, svg])
 }
 
-/// The snapshot times used when none are asked for: six, evenly over the law phase.
-pub fn default_snapshot_times(duration: f64) -> Vec<f64> {
-    (0..6).map(|k| duration * k as f64 / 5.0).collect()
+/// The snapshot times used when none are asked for: six, evenly over the recorded law phase.
+pub fn default_snapshot_times(log: &FlightLog) -> Vec<f64> {
+    let (t0, t1) = match (log.ticks.first(), log.ticks.last()) {
+        (Some(a), Some(b)) => (a.t, b.t),
+        _ => (0.0, 0.0),
+    };
+    (0..6).map(|k| t0 + (t1 - t0) * k as f64 / 5.0).collect()
 }
 
 /// One curve per agent of `f(tick, agent)`, with a gap wherever the agent was not flying the

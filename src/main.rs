@@ -659,7 +659,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     flight.with_file_name(name)
                 });
                 let at = if at.is_empty() {
-                    cfbridge::figures::default_snapshot_times(r.duration_s)
+                    cfbridge::figures::default_snapshot_times(&log)
                 } else {
                     at
                 };

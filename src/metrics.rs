@@ -22,7 +22,8 @@ pub struct FlightMetrics {
     pub min_pair: (String, String, f64),
     /// Smallest distance from an agent to an obstacle, m.
     pub min_obstacle_distance_m: f64,
-    /// First law time at which every agent was within [`FORMATION_TOLERANCE`] of its spot, s.
+    /// First law time at which every agent flying the law was within [`FORMATION_TOLERANCE`]
+    /// of its spot, s.
     pub formation_time_s: Option<f64>,
     /// Largest agent error just before the reference first moves, m.
     pub error_before_first_move_m: Option<f64>,

@@ -147,15 +147,19 @@ pub fn read_map<T: Send>(
 }
 
 /// Refuses a channel that is not cfbridge's, or of another recording format version.
-fn check_channel(path: &Path, channel: &mcap::Channel<'_>) -> Result<(), ReplayError> {
-    match channel.metadata.get("cfbridge_schema_version") {
+fn check_channel(
+    path: &Path,
+    topic: &str,
+    metadata: &std::collections::BTreeMap<String, String>,
+) -> Result<(), ReplayError> {
+    match metadata.get("cfbridge_schema_version") {
         None => Err(ReplayError::NotRecording {
             path: path.to_path_buf(),
-            detail: format!("channel {} has no cfbridge_schema_version", channel.topic),
+            detail: format!("channel {topic} has no cfbridge_schema_version"),
         }),
         Some(v) if v != SCHEMA_VERSION => Err(ReplayError::SchemaVersion {
             path: path.to_path_buf(),
-            topic: channel.topic.clone(),
+            topic: topic.to_string(),
             found: v.clone(),
             supported: SCHEMA_VERSION,
         }),
@@ -163,38 +167,85 @@ fn check_channel(path: &Path, channel: &mcap::Channel<'_>) -> Result<(), ReplayE
     }
 }
 
-/// Reads from the start of the file, message by message, up to the first damage.
+/// Largest chunk or record this reader decompresses or accepts, bytes (cfbridge writes
+/// 64 KiB chunks): a damaged size field must not make it allocate the impossible.
+const MAX_RECORD: usize = 256 << 20;
+
+/// Walks the records of `data` (a whole file, or one chunk record of it when `chunk_only`)
+/// with mcap's sans-IO reader, which checks every chunk's CRC before it yields any of its
+/// records and refuses records longer than [`MAX_RECORD`]. Channels are declared into
+/// `channels` (each checked to be cfbridge's), and `on_message(topic, data)` sees every message
+/// in order. Returns the damage that stopped the walk, if any.
+fn walk(
+    path: &Path,
+    data: &[u8],
+    chunk_only: bool,
+    channels: &mut std::collections::HashMap<u16, String>,
+    mut on_message: impl FnMut(&str, &[u8]),
+) -> Result<Option<String>, ReplayError> {
+    use mcap::records::Record;
+    use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_skip_start_magic(chunk_only)
+            .with_skip_end_magic(true)
+            .with_prevalidate_chunk_crcs(true)
+            .with_record_length_limit(MAX_RECORD),
+    );
+    let mut pos = 0;
+    loop {
+        let need = match reader.next_event() {
+            None => return Ok(None),
+            Some(Err(e)) => return Ok(Some(e.to_string())),
+            Some(Ok(LinearReadEvent::ReadRequest(n))) => n,
+            Some(Ok(LinearReadEvent::Record { data, opcode })) => {
+                match mcap::parse_record(opcode, data) {
+                    Ok(Record::Channel(c)) => {
+                        check_channel(path, &c.topic, &c.metadata)?;
+                        channels.insert(c.id, c.topic);
+                    }
+                    Ok(Record::Message { header, data }) => {
+                        let Some(topic) = channels.get(&header.channel_id) else {
+                            return Ok(Some(format!(
+                                "a message on channel {}, which was never declared",
+                                header.channel_id
+                            )));
+                        };
+                        on_message(topic, &data);
+                    }
+                    Ok(_) => {}
+                    Err(e) => return Ok(Some(e.to_string())),
+                }
+                continue;
+            }
+        };
+        let k = need.min(data.len() - pos);
+        reader.insert(k).copy_from_slice(&data[pos..pos + k]);
+        reader.notify_read(k);
+        pos += k;
+    }
+}
+
+/// Reads from the start of the file, record by record, up to the first damage.
 fn read_linear<T>(
     path: &Path,
     bytes: &[u8],
     keep: &(impl Fn(&str) -> bool + Sync),
     map: &(impl Fn(&str, &[u8]) -> T + Sync),
 ) -> Result<Mapped<T>, ReplayError> {
-    let stream =
-        mcap::MessageStream::new_with_options(bytes, mcap::read::Options::IgnoreEndMagic.into())
-            .map_err(|e| ReplayError::NotRecording {
-                path: path.to_path_buf(),
-                detail: e.to_string(),
-            })?;
-    let (mut items, mut total, mut truncated) = (Vec::new(), 0, None);
-    let mut checked = std::collections::BTreeSet::new();
-    for m in stream {
-        match m {
-            Ok(m) => {
-                if checked.insert(m.channel.id) {
-                    check_channel(path, &m.channel)?;
-                }
-                if keep(&m.channel.topic) {
-                    items.push((total, map(&m.channel.topic, &m.data)));
-                }
-                total += 1;
+    let (mut items, mut total) = (Vec::new(), 0);
+    let truncated = walk(
+        path,
+        bytes,
+        false,
+        &mut Default::default(),
+        |topic, data| {
+            if keep(topic) {
+                items.push((total, map(topic, data)));
             }
-            Err(e) => {
-                truncated = Some(e.to_string());
-                break;
-            }
-        }
-    }
+            total += 1;
+        },
+    )?;
     Ok(Mapped {
         items,
         total,
@@ -202,8 +253,39 @@ fn read_linear<T>(
     })
 }
 
+/// Whether the chunk record at `index` says what its index says (a damaged size field would
+/// otherwise be trusted when the chunk is decompressed).
+fn chunk_matches(bytes: &[u8], index: &mcap::records::ChunkIndex) -> Result<(), String> {
+    let at = |o: u64, n: usize| -> Option<&[u8]> {
+        let o = usize::try_from(o).ok()?;
+        bytes.get(o..o.checked_add(n)?)
+    };
+    let u64_at = |o: u64| at(o, 8).map(|b| u64::from_le_bytes(b.try_into().unwrap_or([0; 8])));
+    let u32_at = |o: u64| at(o, 4).map(|b| u32::from_le_bytes(b.try_into().unwrap_or([0; 4])));
+    let o = index.chunk_start_offset;
+    let bad = |what: &str| Err(format!("chunk at byte {o}: {what} differs from its index"));
+    // opcode, record length, start and end time, uncompressed size, CRC, compression, records.
+    if at(o, 1) != Some(&[0x06][..]) {
+        return bad("the record type");
+    }
+    if u64_at(o + 1).and_then(|l| l.checked_add(9)) != Some(index.chunk_length) {
+        return bad("the record length");
+    }
+    let uncompressed = u64_at(o + 25);
+    if uncompressed != Some(index.uncompressed_size) || index.uncompressed_size > MAX_RECORD as u64
+    {
+        return bad("the uncompressed size");
+    }
+    let name_len = u32_at(o + 37).unwrap_or(u32::MAX) as u64;
+    if name_len > 64 || u64_at(o + 41 + name_len) != Some(index.compressed_size) {
+        return bad("the compressed size");
+    }
+    Ok(())
+}
+
 /// Reads a complete file through its chunk index: each core takes a run of chunks, and the
-/// runs are put back in file order.
+/// runs are put back in file order. A chunk is used whole or not at all (its CRC is checked
+/// after its messages are read); reading stops at the first damaged chunk, wherever it falls.
 fn read_indexed<T: Send>(
     path: &Path,
     bytes: &[u8],
@@ -214,44 +296,58 @@ fn read_indexed<T: Send>(
     let mut channels: Vec<_> = summary.channels.values().collect();
     channels.sort_by_key(|c| c.id);
     for c in channels {
-        check_channel(path, c)?;
+        check_channel(path, &c.topic, &c.metadata)?;
     }
     let mut chunks: Vec<&mcap::records::ChunkIndex> = summary.chunk_indexes.iter().collect();
     chunks.sort_by_key(|c| c.chunk_start_offset);
+    // One chunk: its kept messages with positions inside it, and how many it holds.
+    let declared: std::collections::HashMap<u16, String> = summary
+        .channels
+        .iter()
+        .map(|(id, c)| (*id, c.topic.clone()))
+        .collect();
+    let one = |index: &mcap::records::ChunkIndex| -> Result<(Vec<(usize, T)>, usize), String> {
+        chunk_matches(bytes, index)?;
+        let (start, len) = (
+            index.chunk_start_offset as usize,
+            index.chunk_length as usize,
+        );
+        let record = bytes
+            .get(start..start.saturating_add(len))
+            .ok_or_else(|| format!("chunk at byte {start} runs past the end of the file"))?;
+        let (mut items, mut seen) = (Vec::new(), 0);
+        let mut channels = declared.clone();
+        let damage = walk(path, record, true, &mut channels, |topic, data| {
+            if keep(topic) {
+                items.push((seen, map(topic, data)));
+            }
+            seen += 1;
+        })
+        .map_err(|e| e.to_string())?;
+        match damage {
+            Some(d) => Err(d),
+            None => Ok((items, seen)),
+        }
+    };
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get().min(8));
     let per = chunks.len().div_ceil(threads).max(1);
-    // Each run: its items with positions within the run, then it is shifted into place.
-    let runs: Vec<Mapped<T>> = std::thread::scope(|s| {
+    // Each run: its chunks in order, up to and including its first damaged one.
+    type Run<T> = Vec<Result<(Vec<(usize, T)>, usize), String>>;
+    let runs: Vec<Run<T>> = std::thread::scope(|s| {
         let handles: Vec<_> = chunks
             .chunks(per)
             .map(|run| {
+                let one = &one;
                 s.spawn(move || {
-                    let mut out = Mapped {
-                        items: Vec::new(),
-                        total: 0,
-                        truncated: None,
-                    };
+                    let mut out = Vec::with_capacity(run.len());
                     for index in run {
-                        let stream = match summary.stream_chunk(bytes, index) {
-                            Ok(s) => s,
-                            Err(e) => {
-                                out.truncated = Some(e.to_string());
-                                return out;
-                            }
-                        };
-                        for m in stream {
-                            match m {
-                                Ok(m) => {
-                                    if keep(&m.channel.topic) {
-                                        out.items.push((out.total, map(&m.channel.topic, &m.data)));
-                                    }
-                                    out.total += 1;
-                                }
-                                Err(e) => {
-                                    out.truncated = Some(e.to_string());
-                                    return out;
-                                }
-                            }
+                        let r =
+                            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| one(index)))
+                                .unwrap_or_else(|_| Err("the chunk could not be decoded".into()));
+                        let stop = r.is_err();
+                        out.push(r);
+                        if stop {
+                            break;
                         }
                     }
                     out
@@ -261,11 +357,8 @@ fn read_indexed<T: Send>(
         handles
             .into_iter()
             .map(|h| {
-                h.join().unwrap_or_else(|_| Mapped {
-                    items: Vec::new(),
-                    total: 0,
-                    truncated: Some("a reading thread failed".into()),
-                })
+                h.join()
+                    .unwrap_or_else(|_| vec![Err("a reading thread failed".into())])
             })
             .collect()
     });
@@ -274,15 +367,20 @@ fn read_indexed<T: Send>(
         total: 0,
         truncated: None,
     };
-    for run in runs {
-        let offset = all.total;
-        all.items
-            .extend(run.items.into_iter().map(|(k, t)| (offset + k, t)));
-        all.total += run.total;
-        if run.truncated.is_some() {
-            // Nothing after the first damage, as a linear read would.
-            all.truncated = run.truncated;
-            break;
+    'runs: for run in runs {
+        for chunk in run {
+            match chunk {
+                Ok((items, seen)) => {
+                    let offset = all.total;
+                    all.items
+                        .extend(items.into_iter().map(|(k, t)| (offset + k, t)));
+                    all.total += seen;
+                }
+                Err(e) => {
+                    all.truncated = Some(e);
+                    break 'runs;
+                }
+            }
         }
     }
     Ok(all)
@@ -449,6 +547,23 @@ mod tests {
         assert!(a.items == b.items, "same messages at the same positions");
         assert_eq!(a.items[0].0, 1);
         assert_eq!(a.items[3999].0, 5999);
+        // One byte damaged in the middle: both reads stop at the chunk before it, whatever
+        // the number of cores, and keep nothing of the damaged chunk.
+        let mut damaged = bytes.clone();
+        let mid = summary.chunk_indexes[summary.chunk_indexes.len() / 2].chunk_start_offset
+            as usize
+            + 100;
+        damaged[mid] ^= 0xFF;
+        let a2 = read_indexed(&path, &damaged, &summary, &keep, &map).unwrap();
+        let b2 = read_linear(&path, &damaged, &keep, &map).unwrap();
+        assert!(a2.truncated.is_some() && b2.truncated.is_some());
+        assert_eq!(a2.total, b2.total);
+        assert!(a2.items == b2.items);
+        assert!(a2.total > 0 && a2.total < 6000, "{}", a2.total);
+        assert!(
+            a2.items[..] == a.items[..a2.items.len()],
+            "an undamaged prefix"
+        );
         // Cut in half: no index, so the linear read takes what is there.
         let cut = path.with_extension("cut.mcap");
         std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();

@@ -438,7 +438,8 @@ pub fn loop_bench() -> Result<LoopBench, String> {
                 std::process::id()
             ));
             let recorder = if recording {
-                let r = crate::record::Recorder::create(&path).map_err(|e| e.to_string())?;
+                let r = crate::record::Recorder::create(&path, crate::record::Flush::LogTime)
+                    .map_err(|e| e.to_string())?;
                 Some(Arc::new(Mutex::new(r)))
             } else {
                 None
@@ -540,7 +541,8 @@ pub fn replay_bench(
             std::process::id()
         ))
     });
-    let recorder = crate::record::Recorder::create(&path).map_err(|e| e.to_string())?;
+    let recorder = crate::record::Recorder::create(&path, crate::record::Flush::LogTime)
+        .map_err(|e| e.to_string())?;
     let recorder = Arc::new(Mutex::new(recorder));
     let opts = crate::station::flight::FlightOptions {
         recorder: Some(recorder.clone()),

@@ -196,8 +196,14 @@ impl From<Mode> for OutputMode {
 
 impl FlightArgs {
     /// The flight options: the command line over the mission's [station] over the defaults;
-    /// `default_cache` is the TOC cache used when none is given.
-    fn options(&self, mission: &Mission, default_cache: Option<&str>) -> Result<FlightOptions> {
+    /// `default_cache` is the TOC cache used when none is given; `flush` says which clocks
+    /// decide when the recording is flushed.
+    fn options(
+        &self,
+        mission: &Mission,
+        default_cache: Option<&str>,
+        flush: cfbridge::record::Flush,
+    ) -> Result<FlightOptions> {
         let defaults = FlightOptions::default();
         let timeout = self
             .connect_timeout
@@ -221,7 +227,7 @@ impl FlightArgs {
                 .clone()
                 .unwrap_or_else(|| cfbridge::record::default_path(&mission.name));
             Some(Arc::new(std::sync::Mutex::new(
-                cfbridge::record::Recorder::create(&path)?,
+                cfbridge::record::Recorder::create(&path, flush)?,
             )))
         };
         Ok(FlightOptions {
@@ -530,7 +536,11 @@ fn run(cli: Cli) -> Result<ExitCode> {
         }
         Command::Fly { mission, flight } => {
             let mission = Mission::load(&mission)?;
-            let opts = flight.options(&mission, Some("cache/toc"))?;
+            let opts = flight.options(
+                &mission,
+                Some("cache/toc"),
+                cfbridge::record::Flush::WallAndLogTime,
+            )?;
             let runtime = tokio::runtime::Builder::new_multi_thread()
                 .enable_all()
                 .build()
@@ -556,7 +566,14 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let mut mission = Mission::load(&mission)?;
             // No disk cache by default: a warm cache connects sooner in virtual time and so
             // shifts the whole flight.
-            let opts = flight.options(&mission, None)?;
+            // In virtual time the wall clock must not decide the chunk boundaries: the same
+            // seed then records the same file, byte for byte.
+            let flush = if realtime {
+                cfbridge::record::Flush::WallAndLogTime
+            } else {
+                cfbridge::record::Flush::LogTime
+            };
+            let opts = flight.options(&mission, None, flush)?;
             let runtime = if realtime {
                 tokio::runtime::Builder::new_multi_thread()
                     .enable_all()

@@ -1,7 +1,9 @@
 //! Flight recordings: an MCAP file per flight, JSON messages with JSON schemas (Foxglove
 //! opens them). Written by a thread of its own in small chunks and flushed at least every
-//! 100 ms of wall time, so that a flight killed mid-air loses at most the last tenth of a
-//! second, and the control loop only serialises.
+//! 100 ms, so that a flight killed mid-air loses at most the last tenth of a second, and the
+//! control loop only serialises. A flight in real time flushes on the wall clock as well as
+//! the recording's; a run in virtual time flushes on the recording's clock only, so that the
+//! same inputs give the same file, byte for byte ([`Flush`]).
 //!
 //! Topics: `/mission` (the mission file), `/phase`, `/law/tick` (every tick's inputs and
 //! outputs per drone, and the setpoint sent), `/position` (every position sample, with the
@@ -65,6 +67,19 @@ struct Message {
 /// How often the writer thread flushes, at least.
 const FLUSH_EVERY: Duration = Duration::from_millis(100);
 
+/// Which clocks decide when the writer thread flushes: every [`FLUSH_EVERY`] of one of them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Flush {
+    /// The recording's clock (the messages' log time) and the wall clock: for flights in
+    /// real time, where a SIGKILL loses at most the last tenth of a second even if the
+    /// control loop stalls.
+    WallAndLogTime,
+    /// The recording's clock only: for runs in virtual time, where the wall clock has no
+    /// meaning and would make the chunk boundaries, and so the file's bytes, depend on how
+    /// busy the machine was.
+    LogTime,
+}
+
 const V3: &str = r#"{"type":"array","items":{"type":"number"},"minItems":3,"maxItems":3}"#;
 
 /// The schema name and JSON schema of a topic's messages.
@@ -110,6 +125,7 @@ fn write_loop(
     path: &Path,
     mut writer: mcap::Writer<BufWriter<File>>,
     rx: mpsc::Receiver<Message>,
+    flush: Flush,
 ) -> Result<(), RecordError> {
     let err = |e: mcap::McapError| RecordError::Mcap {
         path: path.to_path_buf(),
@@ -118,8 +134,10 @@ fn write_loop(
     let mut channels: HashMap<&'static str, u16> = HashMap::new();
     let mut sequence = 0u32;
     let mut last_flush = Instant::now();
+    let mut last_flush_log = 0u64;
+    let every_ns = FLUSH_EVERY.as_nanos() as u64;
     loop {
-        match rx.recv_timeout(FLUSH_EVERY) {
+        let due = match rx.recv_timeout(FLUSH_EVERY) {
             Ok(m) => {
                 let channel = match channels.get(m.topic) {
                     Some(&c) => c,
@@ -148,11 +166,17 @@ fn write_loop(
                 writer
                     .write_to_known_channel(&header, &m.data)
                     .map_err(err)?;
+                let due = m.log_time >= last_flush_log.saturating_add(every_ns);
+                if due {
+                    last_flush_log = m.log_time;
+                }
+                due
             }
-            Err(mpsc::RecvTimeoutError::Timeout) => {}
+            Err(mpsc::RecvTimeoutError::Timeout) => false,
             Err(mpsc::RecvTimeoutError::Disconnected) => break,
-        }
-        if last_flush.elapsed() >= FLUSH_EVERY {
+        };
+        let wall_due = flush == Flush::WallAndLogTime && last_flush.elapsed() >= FLUSH_EVERY;
+        if due || wall_due {
             writer.flush().map_err(err)?;
             last_flush = Instant::now();
         }
@@ -162,8 +186,9 @@ fn write_loop(
 }
 
 impl Recorder {
-    /// Creates `path` (and its folder) and starts its writer thread.
-    pub fn create(path: impl AsRef<Path>) -> Result<Recorder, RecordError> {
+    /// Creates `path` (and its folder) and starts its writer thread, which flushes as
+    /// `flush` says.
+    pub fn create(path: impl AsRef<Path>, flush: Flush) -> Result<Recorder, RecordError> {
         let path = path.as_ref().to_path_buf();
         let io = |source| RecordError::Io {
             path: path.clone(),
@@ -187,7 +212,7 @@ impl Recorder {
         let thread = std::thread::Builder::new()
             .name("cfbridge-recorder".into())
             .spawn(move || {
-                let r = write_loop(&thread_path, writer, rx);
+                let r = write_loop(&thread_path, writer, rx, flush);
                 if let Err(e) = &r
                     && let Ok(mut f) = thread_failed.lock()
                 {
@@ -304,7 +329,7 @@ mod tests {
     #[test]
     fn writes_a_readable_file() {
         let path = std::env::temp_dir().join(format!("cfbridge-rec-{}.mcap", std::process::id()));
-        let mut r = Recorder::create(&path).unwrap();
+        let mut r = Recorder::create(&path, Flush::LogTime).unwrap();
         assert!(format!("{r:?}").contains("cfbridge-rec"));
         r.write("/phase", 1, &serde_json::json!({"phase": "Law"}))
             .unwrap();
@@ -319,6 +344,82 @@ mod tests {
         assert_eq!(msgs.len(), 2);
         assert_eq!(msgs[1].channel.topic, "/phase");
         assert_eq!(&msgs[1].data[..], br#"{"phase":"Done"}"#);
+        let _ = std::fs::remove_file(path);
+    }
+
+    /// The chunks of a finished recording, from its summary.
+    fn chunks(path: &Path) -> usize {
+        let bytes = std::fs::read(path).unwrap();
+        mcap::Summary::read(&bytes)
+            .unwrap()
+            .unwrap()
+            .chunk_indexes
+            .len()
+    }
+
+    #[test]
+    fn in_log_time_a_chunk_ends_every_tenth_of_a_recorded_second() {
+        // One second of a 100 Hz topic, written as fast as the machine goes: the chunks
+        // follow the messages' clock, whatever the wall clock did, so the same messages
+        // give the same file.
+        let write = |name: &str| {
+            let path = std::env::temp_dir()
+                .join(format!("cfbridge-rec-{name}-{}.mcap", std::process::id()));
+            let mut r = Recorder::create(&path, Flush::LogTime).unwrap();
+            for k in 0..100u64 {
+                r.write("/phase", k * 10_000_000, &serde_json::json!({"k": k}))
+                    .unwrap();
+                if k == 50 {
+                    // A stall longer than the flush period changes nothing.
+                    std::thread::sleep(FLUSH_EVERY * 2);
+                }
+            }
+            r.finish().unwrap();
+            path
+        };
+        let (a, b) = (write("a"), write("b"));
+        // Flushed at 0.1, 0.2, ... 0.9 s; the rest when the file is finished.
+        assert_eq!(chunks(&a), 10);
+        assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+        let _ = (std::fs::remove_file(a), std::fs::remove_file(b));
+    }
+
+    #[test]
+    fn in_real_time_a_stall_still_flushes_what_came_before() {
+        let path =
+            std::env::temp_dir().join(format!("cfbridge-rec-stall-{}.mcap", std::process::id()));
+        let mut r = Recorder::create(&path, Flush::WallAndLogTime).unwrap();
+        r.write("/phase", 1, &serde_json::json!({"phase": "Law"}))
+            .unwrap();
+        // The control loop stalls: what it wrote is on disk, in a complete chunk, before the
+        // recording's clock moves on.
+        std::thread::sleep(FLUSH_EVERY * 4);
+        let bytes = std::fs::read(&path).unwrap();
+        let mut reader = mcap::sans_io::LinearReader::new();
+        // The reader opens complete chunks only and hands out the records inside them.
+        let mut message = false;
+        let mut at = 0;
+        while let Some(event) = reader.next_event() {
+            match event.unwrap() {
+                mcap::sans_io::LinearReadEvent::ReadRequest(n) => {
+                    let n = n.min(bytes.len() - at);
+                    if n == 0 {
+                        break;
+                    }
+                    reader.insert(n).copy_from_slice(&bytes[at..at + n]);
+                    reader.notify_read(n);
+                    at += n;
+                }
+                mcap::sans_io::LinearReadEvent::Record { opcode, .. } => {
+                    message |= opcode == mcap::records::op::MESSAGE;
+                }
+            }
+        }
+        assert!(
+            message,
+            "the message is not on disk, in a complete chunk, after a stall"
+        );
+        r.finish().unwrap();
         let _ = std::fs::remove_file(path);
     }
 }

@@ -520,7 +520,7 @@ mod tests {
     #[test]
     fn the_chunk_index_and_a_linear_read_agree() {
         let path = std::env::temp_dir().join(format!("cfbridge-idx-{}.mcap", std::process::id()));
-        let mut r = crate::record::Recorder::create(&path).unwrap();
+        let mut r = crate::record::Recorder::create(&path, crate::record::Flush::LogTime).unwrap();
         for k in 0..6000u64 {
             let topic = if k % 3 == 0 { "/phase" } else { "/law/tick" };
             r.write(

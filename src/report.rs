@@ -61,7 +61,7 @@ mod tests {
             "cfbridge-report-{name}-{}.mcap",
             std::process::id()
         ));
-        let mut r = Recorder::create(&path).unwrap();
+        let mut r = Recorder::create(&path, crate::record::Flush::LogTime).unwrap();
         r.write(
             "/mission",
             0,

@@ -47,7 +47,7 @@ where
         RUN.fetch_add(1, std::sync::atomic::Ordering::SeqCst)
     ));
     let recorder = Arc::new(std::sync::Mutex::new(
-        cfbridge::record::Recorder::create(&path).unwrap(),
+        cfbridge::record::Recorder::create(&path, cfbridge::record::Flush::LogTime).unwrap(),
     ));
     let opts = FlightOptions {
         operator: Some(op_rx),

@@ -151,7 +151,7 @@ fn messages(path: &std::path::Path) -> Vec<(String, Vec<u8>)> {
 }
 
 #[test]
-fn every_flight_is_recorded_and_the_same_seed_records_the_same_commands() {
+fn every_flight_is_recorded_and_the_same_seed_records_the_same_file() {
     let dir = scratch("rec-test");
     let run = |name: &str| {
         let path = dir.join(name);
@@ -280,6 +280,12 @@ fn every_flight_is_recorded_and_the_same_seed_records_the_same_commands() {
         ticks(&a) == ticks(&b),
         "the same seed gives the same command stream"
     );
+    // And the same file, byte for byte: in virtual time the chunk boundaries follow the
+    // recording's clock, not the machine's load.
+    assert!(
+        std::fs::read(dir.join("a.mcap")).unwrap() == std::fs::read(dir.join("b.mcap")).unwrap(),
+        "the same seed records the same file"
+    );
     assert!(!dir.join("cache").exists(), "sim wrote a TOC cache");
     let _ = std::fs::remove_dir_all(dir);
 }
@@ -331,7 +337,8 @@ fn replay_is_bit_exact_recovers_cut_files_and_finds_a_changed_command() {
     // One command changed: the replay names it.
     let rec = cfbridge::replay::read(&path).unwrap();
     let changed = dir.join("changed.mcap");
-    let mut w = cfbridge::record::Recorder::create(&changed).unwrap();
+    let mut w =
+        cfbridge::record::Recorder::create(&changed, cfbridge::record::Flush::LogTime).unwrap();
     let mut seen = 0;
     for (k, (topic, data)) in rec.messages.iter().enumerate() {
         let mut v: serde_json::Value = serde_json::from_slice(data).unwrap();

@@ -125,17 +125,34 @@ pub fn read_map<T: Send>(
         path: path.to_path_buf(),
         source,
     })?;
+    map_bytes(path, &bytes, keep, map)
+}
+
+/// [`read_map`] on the bytes of a file already in memory (`path` names it in errors).
+pub fn map_bytes<T: Send>(
+    path: &Path,
+    bytes: &[u8],
+    keep: impl Fn(&str) -> bool + Sync,
+    map: impl Fn(&str, &[u8]) -> T + Sync,
+) -> Result<Mapped<T>, ReplayError> {
     if !bytes.starts_with(b"\x89MCAP0\r\n") {
         return Err(ReplayError::NotRecording {
             path: path.to_path_buf(),
             detail: "it does not start with the MCAP magic".into(),
         });
     }
-    let m = match mcap::Summary::read(&bytes) {
-        Ok(Some(summary)) if !summary.chunk_indexes.is_empty() => {
-            read_indexed(path, &bytes, &summary, &keep, &map)?
+    let m = match mcap::Summary::read(bytes) {
+        // A summary whose CRC fails (mcap does not check it), or an index that does not list
+        // every chunk of the data section in file order, is not trusted: the file is read
+        // from the start instead.
+        Ok(Some(summary))
+            if !summary.chunk_indexes.is_empty()
+                && summary_crc_matches(bytes)
+                && index_lists_every_chunk(bytes, &summary) =>
+        {
+            read_indexed(path, bytes, &summary, &keep, &map)?
         }
-        _ => read_linear(path, &bytes, &keep, &map)?,
+        _ => read_linear(path, bytes, &keep, &map)?,
     };
     if m.total == 0 {
         return Err(ReplayError::NotRecording {
@@ -193,9 +210,24 @@ fn walk(
             .with_record_length_limit(MAX_RECORD),
     );
     let mut pos = 0;
+    let mut footer = false;
     loop {
         let need = match reader.next_event() {
-            None => return Ok(None),
+            None if footer || chunk_only => return Ok(None),
+            // Every record whole, but the writer never finished: a file cut between chunks.
+            None => {
+                return Ok(Some(format!(
+                    "the file stops at byte {pos}, after a complete record but before the \
+                     MCAP footer: it was cut short"
+                )));
+            }
+            // Out of bytes in the middle of a record: a file cut short, as a killed writer
+            // leaves it.
+            Some(Err(_)) if pos == data.len() && !chunk_only => {
+                return Ok(Some(format!(
+                    "the file stops at byte {pos}, inside a record: it was cut short"
+                )));
+            }
             Some(Err(e)) => return Ok(Some(e.to_string())),
             Some(Ok(LinearReadEvent::ReadRequest(n))) => n,
             Some(Ok(LinearReadEvent::Record { data, opcode })) => {
@@ -212,6 +244,14 @@ fn walk(
                             )));
                         };
                         on_message(topic, &data);
+                    }
+                    Ok(Record::Footer(_)) => footer = true,
+                    // cfbridge writes none: a damaged record type, whose record the reader
+                    // would otherwise skip, and the messages after it would follow a gap.
+                    Ok(Record::Unknown { opcode, .. }) => {
+                        return Ok(Some(format!(
+                            "a record of unknown type 0x{opcode:02x} before byte {pos}"
+                        )));
                     }
                     Ok(_) => {}
                     Err(e) => return Ok(Some(e.to_string())),
@@ -251,6 +291,65 @@ fn read_linear<T>(
         total,
         truncated,
     })
+}
+
+/// Whether the footer's CRC of the summary section (channels, chunk indexes, statistics)
+/// matches it: a damaged channel's topic in the summary would otherwise silently drop that
+/// topic's messages from every chunk that does not declare the channel itself.
+fn summary_crc_matches(bytes: &[u8]) -> bool {
+    // The footer: opcode, length, summary start, summary offset start, summary CRC; then the
+    // closing magic.
+    let Some(footer) = bytes.len().checked_sub(8 + 29) else {
+        return false;
+    };
+    let field = |o: usize| -> u64 {
+        let mut b = [0u8; 8];
+        b.copy_from_slice(&bytes[o..o + 8]);
+        u64::from_le_bytes(b)
+    };
+    if bytes[footer] != mcap::records::op::FOOTER || field(footer + 1) != 20 {
+        return false;
+    }
+    let start = field(footer + 9);
+    let mut crc = [0u8; 4];
+    crc.copy_from_slice(&bytes[footer + 25..footer + 29]);
+    let crc = u32::from_le_bytes(crc);
+    match usize::try_from(start) {
+        Ok(s) if s > 0 && s <= footer && crc != 0 => crc32fast::hash(&bytes[s..footer + 25]) == crc,
+        _ => false,
+    }
+}
+
+/// Whether the summary's chunk indexes are exactly the chunk records of the data section, in
+/// file order: the top-level records are stepped through by their headers alone (opcode and
+/// length) from the file's start to the data end record.
+fn index_lists_every_chunk(bytes: &[u8], summary: &mcap::Summary) -> bool {
+    use mcap::records::op;
+    let mut at = 8usize; // after the magic
+    let mut listed = summary.chunk_indexes.iter();
+    loop {
+        let Some(header) = bytes.get(at..at.saturating_add(9)) else {
+            return false;
+        };
+        let opcode = header[0];
+        let mut len = [0u8; 8];
+        len.copy_from_slice(&header[1..]);
+        let Some(next) = usize::try_from(u64::from_le_bytes(len))
+            .ok()
+            .and_then(|l| at.checked_add(9)?.checked_add(l))
+        else {
+            return false;
+        };
+        match opcode {
+            op::DATA_END => return listed.next().is_none(),
+            op::CHUNK => match listed.next() {
+                Some(index) if index.chunk_start_offset == at as u64 => {}
+                _ => return false,
+            },
+            _ => {}
+        }
+        at = next;
+    }
 }
 
 /// Whether the chunk record at `index` says what its index says (a damaged size field would
@@ -298,8 +397,8 @@ fn read_indexed<T: Send>(
     for c in channels {
         check_channel(path, &c.topic, &c.metadata)?;
     }
-    let mut chunks: Vec<&mcap::records::ChunkIndex> = summary.chunk_indexes.iter().collect();
-    chunks.sort_by_key(|c| c.chunk_start_offset);
+    // In file order (map_bytes checked).
+    let chunks: Vec<&mcap::records::ChunkIndex> = summary.chunk_indexes.iter().collect();
     // One chunk: its kept messages with positions inside it, and how many it holds.
     let declared: std::collections::HashMap<u16, String> = summary
         .channels
@@ -572,6 +671,18 @@ mod tests {
         assert!(c.truncated.is_some());
         assert!(c.total > 1000 && c.total < 6000, "{}", c.total);
         assert!(c.items[..] == a.items[..c.items.len()]);
+        // Cut just after a chunk, as a writer killed between two flushes leaves it: every
+        // record is whole, but the missing footer still says the file is not all there.
+        let third = &summary.chunk_indexes[2];
+        let end = (third.chunk_start_offset + third.chunk_length) as usize;
+        std::fs::write(&cut, &bytes[..end]).unwrap();
+        let d = read_map(&cut, keep, map).unwrap();
+        let _ = std::fs::remove_file(&cut);
+        let why = d.truncated.expect("a file without its footer is cut short");
+        assert!(why.contains(&format!("stops at byte {end}")), "{why}");
+        assert!(why.contains("before the MCAP footer"), "{why}");
+        assert!(d.total > 0 && d.total < c.total, "{}", d.total);
+        assert!(d.items[..] == a.items[..d.items.len()]);
     }
 
     #[test]
@@ -598,5 +709,66 @@ mod tests {
             ),
             "{e}"
         );
+    }
+
+    /// A recording's bytes, and the (position, data) of the messages a read keeps.
+    type Sample = (Vec<u8>, Vec<(usize, Vec<u8>)>);
+
+    /// A recording of 3000 messages on two topics, in several chunks, and what a read of
+    /// it keeps.
+    fn sample() -> &'static Sample {
+        static SAMPLE: std::sync::OnceLock<Sample> = std::sync::OnceLock::new();
+        SAMPLE.get_or_init(|| {
+            let path =
+                std::env::temp_dir().join(format!("cfbridge-fuzz-{}.mcap", std::process::id()));
+            let mut r =
+                crate::record::Recorder::create(&path, crate::record::Flush::LogTime).unwrap();
+            for k in 0..3000u64 {
+                let topic = if k % 3 == 0 { "/phase" } else { "/law/tick" };
+                r.write(topic, k * 1_000_000, &serde_json::json!({"k": k}))
+                    .unwrap();
+            }
+            r.finish().unwrap();
+            let bytes = std::fs::read(&path).unwrap();
+            let _ = std::fs::remove_file(&path);
+            let whole = map_bytes(&path, &bytes, |t| t == "/law/tick", |_, d| d.to_vec()).unwrap();
+            assert!(whole.truncated.is_none());
+            assert_eq!(whole.total, 3000);
+            (bytes, whole.items)
+        })
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(300))]
+
+        /// Damage anywhere (flipped bytes, then perhaps a cut) is never a crash: the read
+        /// refuses the file, or keeps an undamaged prefix of its messages and says why it
+        /// stopped.
+        #[test]
+        fn a_damaged_recording_is_an_error_or_an_undamaged_prefix(
+            flips in proptest::collection::vec((0.0f64..1.0, 1u8..=255), 0..4),
+            cut in proptest::option::of(0.0f64..1.0),
+        ) {
+            let (bytes, whole) = sample();
+            let mut damaged = bytes.clone();
+            for (at, mask) in &flips {
+                let i = ((*at * damaged.len() as f64) as usize).min(damaged.len() - 1);
+                damaged[i] ^= mask;
+            }
+            if let Some(c) = cut {
+                damaged.truncate((c * damaged.len() as f64) as usize);
+            }
+            let path = Path::new("damaged.mcap");
+            match map_bytes(path, &damaged, |t| t == "/law/tick", |_, d| d.to_vec()) {
+                Err(e) => proptest::prop_assert!(e.to_string().starts_with("damaged.mcap: "), "{e}"),
+                Ok(m) => {
+                    proptest::prop_assert!(m.items.len() <= whole.len());
+                    proptest::prop_assert!(m.items[..] == whole[..m.items.len()], "not a prefix");
+                    if damaged != *bytes && m.items.len() < whole.len() {
+                        proptest::prop_assert!(m.truncated.is_some(), "a short read says why");
+                    }
+                }
+            }
+        }
     }
 }

@@ -80,37 +80,126 @@ pub enum Flush {
     LogTime,
 }
 
-const V3: &str = r#"{"type":"array","items":{"type":"number"},"minItems":3,"maxItems":3}"#;
+/// A JSON object schema: these properties, all of them required, no others (so that a field
+/// added to a message and not to its schema fails the recording test).
+fn object(properties: serde_json::Value) -> serde_json::Value {
+    let required: Vec<String> = properties
+        .as_object()
+        .map(|o| o.keys().cloned().collect())
+        .unwrap_or_default();
+    serde_json::json!({
+        "type": "object",
+        "properties": properties,
+        "required": required,
+        "additionalProperties": false,
+    })
+}
+
+/// The JSON schema of a cfbridge topic's messages, or `None` for a topic it does not know.
+fn topic_schema(topic: &str) -> Option<serde_json::Value> {
+    use serde_json::json;
+    let v3 = || json!({"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3});
+    let name = || json!({"type": "string"});
+    let number = |d: &str| json!({"type": "number", "description": d});
+    // NaN and infinity are written as null by serde_json: a value the firmware may not have
+    // sent yet.
+    let reading = |d: &str| json!({"type": ["number", "null"], "description": d});
+    let setpoint = json!({
+        "description": "what went on the air; null while landing or lost, or when the send failed",
+        "oneOf": [
+            {"type": "null"},
+            object(json!({"type": {"const": "full_state"}, "p": v3(), "v": v3(), "a": v3()})),
+            object(json!({"type": {"const": "velocity_world"}, "v": v3()})),
+            object(json!({
+                "type": {"const": "rpyt"},
+                "roll": number("deg"),
+                "pitch": number("deg, positive nose down"),
+                "thrust": {"type": "integer", "minimum": 0, "maximum": 65535, "description": "PWM"},
+            })),
+        ],
+    });
+    let properties = match topic {
+        "/mission" => json!({
+            "name": name(),
+            "file": {"type": "string", "description": "the mission file's path, as given"},
+            "text": {"type": "string", "description": "the mission file, as read"},
+        }),
+        "/phase" => json!({
+            "phase": {"enum": ["Takeoff", "Law", "Landing", "Done", "EmergencyStop"]},
+        }),
+        "/law/tick" => json!({
+            "t": number("law time, s"),
+            "drones": {"type": "array", "items": object(json!({
+                "name": name(),
+                "status": {
+                    "enum": ["flying", "landing", "lost"],
+                    "description": "flying (in the law), landing or lost, as the law saw it at this tick",
+                },
+                "p": v3(),
+                "v": v3(),
+                "u": {
+                    "type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3,
+                    "description": "the acceleration of the last setpoint sent (kept while landing or lost), m/s^2",
+                },
+                "u_c": v3(),
+                "u_f": v3(),
+                "gamma": number("the potential's weight Gamma"),
+                "setpoint": setpoint,
+            }))},
+            "obstacles": {"type": "array", "items": object(json!({"name": name(), "p": v3()}))},
+        }),
+        "/position" => json!({
+            "name": name(),
+            "p": v3(),
+            "v": v3(),
+            "firmware_ms": {"type": "integer", "minimum": 0, "description": "the Crazyflie's log timestamp, ms"},
+            "received_s": number("when the ground station received it, s since the flight started"),
+        }),
+        "/safety" => json!({"t": number("law time, s"), "event": {"type": "string"}}),
+        "/health" => json!({
+            "t": number("law time, s"),
+            "crazyflies": {"type": "array", "items": object(json!({
+                "name": name(),
+                "vbat": reading("battery, V"),
+                "supervisor_info": {"type": "integer", "minimum": 0, "maximum": 65535, "description": "supervisor.info bit field"},
+                "supervisor": {"type": "array", "items": {"type": "string"}, "description": "the bits of supervisor.info that are set, by name"},
+                "variance": reading("largest Kalman position variance, m^2"),
+            }))},
+        }),
+        "/link" => json!({
+            "t": number("law time, s"),
+            "crazyflies": {"type": "array", "items": object(json!({
+                "name": name(),
+                "link_quality": reading("acknowledged fraction of packets sent"),
+                "uplink_rate": reading("packets a second to the Crazyflie"),
+                "downlink_rate": reading("packets a second from the Crazyflie"),
+                "radio_send_rate": reading("radio packets a second"),
+                "avg_retries": reading("retries a packet"),
+                "power_detector_rate": reading("fraction of packets with the power detector set"),
+                "rssi_dbm": reading("signal strength, dBm (none on the simulator)"),
+            }))},
+        }),
+        _ => return None,
+    };
+    let mut schema = object(properties);
+    schema["$schema"] = json!("https://json-schema.org/draft/2020-12/schema");
+    schema["title"] = json!(format!("cfbridge {topic}"));
+    Some(schema)
+}
 
 /// The schema name and JSON schema of a topic's messages.
-fn schema(topic: &str) -> (String, String) {
+pub fn schema(topic: &str) -> (String, String) {
     if topic == crate::foxglove::SCENE_TOPIC {
         return (
             crate::foxglove::SCENE_UPDATE.to_string(),
             crate::foxglove::SCENE_UPDATE_SCHEMA.to_string(),
         );
     }
-    let setpoint = r#"{"type":["object","null"],"description":"what went on the air: full_state (p, v, a), velocity_world (v) or rpyt (roll, pitch deg, thrust PWM)","properties":{"type":{"type":"string"}}}"#;
-    let properties = match topic {
-        "/mission" => r#"{"name":{"type":"string"},"file":{"type":"string"},"text":{"type":"string","description":"the mission file, as read"}}"#.to_string(),
-        "/phase" => r#"{"phase":{"type":"string"}}"#.to_string(),
-        "/law/tick" => format!(
-            r#"{{"t":{{"type":"number","description":"law time, s"}},"drones":{{"type":"array","items":{{"type":"object","properties":{{"name":{{"type":"string"}},"status":{{"type":"string","description":"flying (in the law), landing or lost, as the law saw it at this tick"}},"p":{V3},"v":{V3},"u":{{"type":"array","items":{{"type":"number"}},"description":"the acceleration of the last setpoint sent (kept while landing or lost)"}},"u_c":{V3},"u_f":{V3},"gamma":{{"type":"number"}},"setpoint":{setpoint}}}}}}},"obstacles":{{"type":"array","items":{{"type":"object","properties":{{"name":{{"type":"string"}},"p":{V3}}}}}}}}}"#
-        ),
-        "/position" => format!(
-            r#"{{"name":{{"type":"string"}},"p":{V3},"v":{V3},"firmware_ms":{{"type":"integer","description":"the Crazyflie's log timestamp, ms"}},"received_s":{{"type":"number","description":"when the ground station received it, s since the flight started"}}}}"#
-        ),
-        "/safety" => r#"{"t":{"type":"number"},"event":{"type":"string"}}"#.to_string(),
-        "/health" => r#"{"t":{"type":"number"},"crazyflies":{"type":"array","items":{"type":"object","properties":{"name":{"type":"string"},"vbat":{"type":"number","description":"battery, V"},"supervisor_info":{"type":"integer","description":"supervisor.info bit field"},"supervisor":{"type":"array","items":{"type":"string"},"description":"the bits of supervisor.info that are set, by name"},"variance":{"type":"number","description":"largest Kalman position variance, m^2"}}}}}"#.to_string(),
-        "/link" => r#"{"t":{"type":"number"},"crazyflies":{"type":"array","items":{"type":"object","properties":{"name":{"type":"string"},"link_quality":{"type":"number","description":"acknowledged fraction of packets sent"},"uplink_rate":{"type":"number"},"downlink_rate":{"type":"number"},"radio_send_rate":{"type":"number"},"avg_retries":{"type":"number"},"power_detector_rate":{"type":"number"},"rssi_dbm":{"type":["number","null"]}}}}}"#.to_string(),
-        _ => "{}".to_string(),
-    };
-    (
-        format!("cfbridge{topic}").replace('/', "."),
-        format!(
-            r#"{{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"cfbridge {topic}","type":"object","properties":{properties}}}"#
-        ),
-    )
+    let text = topic_schema(topic).map_or_else(
+        || format!(r#"{{"title":"cfbridge {topic}","type":"object"}}"#),
+        |s| s.to_string(),
+    );
+    (format!("cfbridge{topic}").replace('/', "."), text)
 }
 
 impl std::fmt::Debug for Recorder {

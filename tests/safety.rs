@@ -3,6 +3,9 @@
 //! (the others go on around its last position, or all land), Ctrl-C (all land), a second
 //! Ctrl-C (emergency stop), and the emergency-stop watchdog keepalive.
 
+#[path = "common/recording.rs"]
+mod recording;
+
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -62,6 +65,7 @@ where
     // Whatever went wrong in the air, the recording replays to the bit and reports the
     // numbers the flight printed.
     recorder.lock().unwrap().finish().unwrap();
+    recording::assert_messages_match_their_schemas(&std::fs::read(&path).unwrap());
     let replayed = cfbridge::replay::replay(&path).unwrap();
     assert_eq!(replayed.mismatch, None, "{:?}", summary.safety_events);
     assert_eq!(replayed.ticks as u64, summary.ticks);

@@ -4,6 +4,9 @@
 //! Crazyradio fails at once, naming the radio. (How fast a dry run is belongs to the
 //! benchmarks; here it runs in a debug build.)
 
+#[path = "common/recording.rs"]
+mod recording;
+
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -22,9 +25,19 @@ fn scratch(name: &str) -> std::path::PathBuf {
     dir
 }
 
+/// Runs `cfbridge sim` on the paper's mission and returns its JSON summary; every message
+/// of its recording (each output mode has setpoints of its own) must match its schema.
 fn sim(extra: &[&str]) -> serde_json::Value {
+    static RUN: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let record = std::env::temp_dir().join(format!(
+        "cfbridge-sim-{}-{}.mcap",
+        std::process::id(),
+        RUN.fetch_add(1, std::sync::atomic::Ordering::SeqCst)
+    ));
     let out = cfbridge()
-        .args(["sim", PAPER, "--json", "--no-record", "--toc-cache"])
+        .args(["sim", PAPER, "--json", "--record"])
+        .arg(&record)
+        .arg("--toc-cache")
         .arg(std::env::temp_dir().join(format!("cfbridge-toc-{}", std::process::id())))
         .args(extra)
         .output()
@@ -34,6 +47,8 @@ fn sim(extra: &[&str]) -> serde_json::Value {
         "cfbridge sim {extra:?} failed:\n{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    recording::assert_messages_match_their_schemas(&std::fs::read(&record).unwrap());
+    let _ = std::fs::remove_file(&record);
     serde_json::from_slice(&out.stdout).expect("a JSON summary")
 }
 
@@ -232,6 +247,22 @@ fn every_flight_is_recorded_and_the_same_seed_records_the_same_file() {
             "{name}: received in order"
         );
     }
+
+    // Every message is valid against the JSON schema its channel declares.
+    let topics =
+        recording::assert_messages_match_their_schemas(&std::fs::read(dir.join("a.mcap")).unwrap());
+    assert_eq!(
+        topics,
+        [
+            "/health",
+            "/law/tick",
+            "/link",
+            "/mission",
+            "/phase",
+            "/position",
+            "/scene"
+        ]
+    );
 
     // Foxglove's 3D panel: /scene is a foxglove.SceneUpdate with every drone in it.
     let bytes = std::fs::read(dir.join("a.mcap")).unwrap();

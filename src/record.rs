@@ -99,6 +99,7 @@ fn object(properties: serde_json::Value) -> serde_json::Value {
 fn topic_schema(topic: &str) -> Option<serde_json::Value> {
     use serde_json::json;
     let v3 = || json!({"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3});
+    let reading3 = || json!({"type": "array", "items": {"type": ["number", "null"]}, "minItems": 3, "maxItems": 3});
     let name = || json!({"type": "string"});
     let number = |d: &str| json!({"type": "number", "description": d});
     // NaN and infinity are written as null by serde_json: a value the firmware may not have
@@ -150,8 +151,9 @@ fn topic_schema(topic: &str) -> Option<serde_json::Value> {
         }),
         "/position" => json!({
             "name": name(),
-            "p": v3(),
-            "v": v3(),
+            // Every sample is kept, even one with a value the firmware did not send (NaN).
+            "p": reading3(),
+            "v": reading3(),
             "firmware_ms": {"type": "integer", "minimum": 0, "description": "the Crazyflie's log timestamp, ms"},
             "received_s": number("when the ground station received it, s since the flight started"),
         }),
@@ -224,10 +226,19 @@ fn write_loop(
     let mut sequence = 0u32;
     let mut last_flush = Instant::now();
     let mut last_flush_log = 0u64;
+    // The log time of the last message written.
+    let mut last_log = 0u64;
     let every_ns = FLUSH_EVERY.as_nanos() as u64;
     loop {
-        let due = match rx.recv_timeout(FLUSH_EVERY) {
+        // Wait no longer than the wall-clock flush is due (a message that arrives just before
+        // it must not push it back by another period).
+        let wait = match flush {
+            Flush::WallAndLogTime => FLUSH_EVERY.saturating_sub(last_flush.elapsed()),
+            Flush::LogTime => FLUSH_EVERY,
+        };
+        let due = match rx.recv_timeout(wait) {
             Ok(m) => {
+                last_log = m.log_time;
                 let channel = match channels.get(m.topic) {
                     Some(&c) => c,
                     None => {
@@ -255,11 +266,7 @@ fn write_loop(
                 writer
                     .write_to_known_channel(&header, &m.data)
                     .map_err(err)?;
-                let due = m.log_time >= last_flush_log.saturating_add(every_ns);
-                if due {
-                    last_flush_log = m.log_time;
-                }
-                due
+                m.log_time >= last_flush_log.saturating_add(every_ns)
             }
             Err(mpsc::RecvTimeoutError::Timeout) => false,
             Err(mpsc::RecvTimeoutError::Disconnected) => break,
@@ -268,6 +275,7 @@ fn write_loop(
         if due || wall_due {
             writer.flush().map_err(err)?;
             last_flush = Instant::now();
+            last_flush_log = last_log;
         }
     }
     writer.finish().map_err(err)?;

@@ -65,7 +65,19 @@ where
     // Whatever went wrong in the air, the recording replays to the bit and reports the
     // numbers the flight printed.
     recorder.lock().unwrap().finish().unwrap();
-    recording::assert_messages_match_their_schemas(&std::fs::read(&path).unwrap());
+    let bytes = std::fs::read(&path).unwrap();
+    recording::assert_messages_match_their_schemas(&bytes);
+    // Every safety event of the flight is in the recording, those after the law phase too.
+    let recorded: Vec<String> = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(Result::unwrap)
+        .filter(|m| m.channel.topic == "/safety")
+        .map(|m| {
+            let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+            v["event"].as_str().unwrap().to_string()
+        })
+        .collect();
+    assert_eq!(recorded, summary.safety_events);
     let replayed = cfbridge::replay::replay(&path).unwrap();
     assert_eq!(replayed.mismatch, None, "{:?}", summary.safety_events);
     assert_eq!(replayed.ticks as u64, summary.ticks);

@@ -483,6 +483,26 @@ fn record_at<T: Serialize>(opts: &FlightOptions, log_time: u64, topic: &'static 
     }
 }
 
+/// Records on `/safety` the summary's events from `*recorded` on, at law time `t` (s), and
+/// moves `*recorded` past them.
+fn record_safety(
+    opts: &FlightOptions,
+    start: Instant,
+    t: f64,
+    summary: &FlightSummary,
+    recorded: &mut usize,
+) {
+    for e in summary.safety_events.get(*recorded..).unwrap_or_default() {
+        record(
+            opts,
+            start,
+            "/safety",
+            &serde_json::json!({"t": t, "event": e}),
+        );
+    }
+    *recorded = summary.safety_events.len();
+}
+
 /// Records every position sample that arrived since the last call on `/position`, each at
 /// its receive time.
 fn record_positions(
@@ -1167,15 +1187,7 @@ async fn fly_connected(
                 let ns = Instant::now().saturating_duration_since(t0).as_nanos() as u64;
                 record_at(opts, ns, SCENE_TOPIC, &foxglove::scene(ns, &agents, &obs));
             }
-            for e in &summary.safety_events[recorded_events..] {
-                record(
-                    opts,
-                    t0,
-                    "/safety",
-                    &serde_json::json!({"t": t, "event": e}),
-                );
-            }
-            recorded_events = summary.safety_events.len();
+            record_safety(opts, t0, t, &summary, &mut recorded_events);
             if (tick - 1) % 10 == 0 {
                 let h: Vec<_> = flyers
                     .iter()
@@ -1242,6 +1254,7 @@ async fn fly_connected(
         }
         drop(keepalive);
         record_positions(opts, t0, &source, &names, &mut samples);
+        record_safety(opts, t0, tick as f64 * dt, &summary, &mut recorded_events);
         record(
             opts,
             t0,
@@ -1253,6 +1266,7 @@ async fn fly_connected(
 
     // Landing: the high-level commander takes over again at once.
     info!("landing");
+    record_safety(opts, t0, tick as f64 * dt, &summary, &mut recorded_events);
     record(opts, t0, "/phase", &serde_json::json!({"phase": "Landing"}));
     report(opts, Phase::Landing, duration, &summary, &health);
     for (k, f) in flyers.iter().enumerate().filter(|(_, f)| f.spec.flown) {
@@ -1280,6 +1294,7 @@ async fn fly_connected(
     }
     drop(keepalive);
     record_positions(opts, t0, &source, &names, &mut samples);
+    record_safety(opts, t0, tick as f64 * dt, &summary, &mut recorded_events);
     record(opts, t0, "/phase", &serde_json::json!({"phase": "Done"}));
     report(opts, Phase::Done, duration, &summary, &health);
     for k in 0..flyers.len() {

@@ -141,14 +141,17 @@ pub fn map_bytes<T: Send>(
             detail: "it does not start with the MCAP magic".into(),
         });
     }
-    let m = match mcap::Summary::read(bytes) {
-        // A summary whose CRC fails (mcap does not check it), or an index that does not list
-        // every chunk of the data section in file order, is not trusted: the file is read
-        // from the start instead.
+    // A summary whose CRC fails (mcap does not check it) is not even parsed, and an index
+    // that does not list every chunk of the data section in file order is not trusted: the
+    // file is read from the start instead.
+    let summary = if summary_crc_matches(bytes) {
+        mcap::Summary::read(bytes)
+    } else {
+        Ok(None)
+    };
+    let m = match summary {
         Ok(Some(summary))
-            if !summary.chunk_indexes.is_empty()
-                && summary_crc_matches(bytes)
-                && index_lists_every_chunk(bytes, &summary) =>
+            if !summary.chunk_indexes.is_empty() && index_lists_every_chunk(bytes, &summary) =>
         {
             read_indexed(path, bytes, &summary, &keep, &map)?
         }
@@ -211,6 +214,7 @@ fn walk(
     );
     let mut pos = 0;
     let mut footer = false;
+    let mut past_data = false;
     loop {
         let need = match reader.next_event() {
             None if footer || chunk_only => return Ok(None),
@@ -222,16 +226,28 @@ fn walk(
                 )));
             }
             // Out of bytes in the middle of a record: a file cut short, as a killed writer
-            // leaves it.
+            // leaves it; or, when the file does end with its footer, a length field that
+            // claims more than the file holds.
             Some(Err(_)) if pos == data.len() && !chunk_only => {
-                return Ok(Some(format!(
-                    "the file stops at byte {pos}, inside a record: it was cut short"
-                )));
+                return Ok(Some(if footer_at(data).is_some() {
+                    format!(
+                        "a record before byte {pos} claims more bytes than the file holds: \
+                         the file is damaged"
+                    )
+                } else {
+                    format!("the file stops at byte {pos}, inside a record: it was cut short")
+                }));
             }
             Some(Err(e)) => return Ok(Some(e.to_string())),
             Some(Ok(LinearReadEvent::ReadRequest(n))) => n,
             Some(Ok(LinearReadEvent::Record { data, opcode })) => {
                 match mcap::parse_record(opcode, data) {
+                    // The summary section repeats what the data section said: a damaged copy
+                    // there must not refuse an intact file (its CRC decides whether the
+                    // index is used).
+                    Ok(Record::DataEnd(_)) => past_data = true,
+                    Ok(Record::Footer(_)) => footer = true,
+                    Ok(_) if past_data => {}
                     Ok(Record::Channel(c)) => {
                         check_channel(path, &c.topic, &c.metadata)?;
                         channels.insert(c.id, c.topic);
@@ -245,7 +261,6 @@ fn walk(
                         };
                         on_message(topic, &data);
                     }
-                    Ok(Record::Footer(_)) => footer = true,
                     // cfbridge writes none: a damaged record type, whose record the reader
                     // would otherwise skip, and the messages after it would follow a gap.
                     Ok(Record::Unknown { opcode, .. }) => {
@@ -293,13 +308,22 @@ fn read_linear<T>(
     })
 }
 
+/// Where the footer record starts, if the file ends with one and the closing magic (as a
+/// finished recording does): opcode, length (20), summary start, summary offset start,
+/// summary CRC.
+fn footer_at(bytes: &[u8]) -> Option<usize> {
+    let footer = bytes.len().checked_sub(8 + 29)?;
+    let whole = bytes[footer] == mcap::records::op::FOOTER
+        && bytes[footer + 1..footer + 9] == 20u64.to_le_bytes()
+        && bytes[footer + 29..] == *b"\x89MCAP0\r\n";
+    whole.then_some(footer)
+}
+
 /// Whether the footer's CRC of the summary section (channels, chunk indexes, statistics)
 /// matches it: a damaged channel's topic in the summary would otherwise silently drop that
 /// topic's messages from every chunk that does not declare the channel itself.
 fn summary_crc_matches(bytes: &[u8]) -> bool {
-    // The footer: opcode, length, summary start, summary offset start, summary CRC; then the
-    // closing magic.
-    let Some(footer) = bytes.len().checked_sub(8 + 29) else {
+    let Some(footer) = footer_at(bytes) else {
         return false;
     };
     let field = |o: usize| -> u64 {
@@ -307,9 +331,6 @@ fn summary_crc_matches(bytes: &[u8]) -> bool {
         b.copy_from_slice(&bytes[o..o + 8]);
         u64::from_le_bytes(b)
     };
-    if bytes[footer] != mcap::records::op::FOOTER || field(footer + 1) != 20 {
-        return false;
-    }
     let start = field(footer + 9);
     let mut crc = [0u8; 4];
     crc.copy_from_slice(&bytes[footer + 25..footer + 29]);
@@ -736,6 +757,47 @@ mod tests {
             assert_eq!(whole.total, 3000);
             (bytes, whole.items)
         })
+    }
+
+    #[test]
+    fn a_whole_file_with_a_damaged_length_or_summary_is_not_called_cut_short() {
+        let (bytes, whole) = sample();
+        let summary = mcap::Summary::read(bytes).unwrap().unwrap();
+        let keep = |t: &str| t == "/law/tick";
+        let map = |_: &str, d: &[u8]| d.to_vec();
+        // The second chunk's length field claims 100 MiB: the file still ends with its
+        // footer, so this is damage, not a cut.
+        let mut long = bytes.clone();
+        let at = summary.chunk_indexes[1].chunk_start_offset as usize + 1;
+        long[at..at + 8].copy_from_slice(&(100u64 << 20).to_le_bytes());
+        let m = map_bytes(Path::new("long.mcap"), &long, keep, map).unwrap();
+        let why = m.truncated.expect("a damaged file says so");
+        assert!(
+            why.contains("claims more bytes than the file holds"),
+            "{why}"
+        );
+        assert!(!why.contains("cut short"), "{why}");
+        assert!(!m.items.is_empty() && m.items[..] == whole[..m.items.len()]);
+        // The summary's copy of a channel loses its format version: the summary's CRC fails,
+        // and the intact data section is read in full, from the start.
+        let mut meta = bytes.clone();
+        let key = b"cfbridge_schema_version";
+        let summary_start = summary_start(bytes);
+        let k = summary_start
+            + meta[summary_start..]
+                .windows(key.len())
+                .position(|w| w == key)
+                .expect("the summary repeats the channels");
+        meta[k] ^= 0x20;
+        let m = map_bytes(Path::new("meta.mcap"), &meta, keep, map).unwrap();
+        assert_eq!(m.truncated, None);
+        assert!(m.items == *whole);
+    }
+
+    /// Where the summary section of a finished recording starts (from its footer).
+    fn summary_start(bytes: &[u8]) -> usize {
+        let f = footer_at(bytes).unwrap();
+        u64::from_le_bytes(bytes[f + 9..f + 17].try_into().unwrap()) as usize
     }
 
     proptest::proptest! {

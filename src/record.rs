@@ -190,7 +190,7 @@ fn topic_schema(topic: &str) -> Option<serde_json::Value> {
 }
 
 /// The schema name and JSON schema of a topic's messages.
-pub fn schema(topic: &str) -> (String, String) {
+fn schema(topic: &str) -> (String, String) {
     if topic == crate::foxglove::SCENE_TOPIC {
         return (
             crate::foxglove::SCENE_UPDATE.to_string(),

@@ -564,27 +564,29 @@ fn run(cli: Cli) -> Result<ExitCode> {
             flight,
         } => {
             let mut mission = Mission::load(&mission)?;
+            // The clock: real, or virtual (a paused runtime), where the wall clock must not
+            // decide the recording's chunk boundaries either: the same seed then records the
+            // same file, byte for byte.
+            let (runtime, flush) = if realtime {
+                (
+                    tokio::runtime::Builder::new_multi_thread()
+                        .enable_all()
+                        .build(),
+                    cfbridge::record::Flush::WallAndLogTime,
+                )
+            } else {
+                (
+                    tokio::runtime::Builder::new_current_thread()
+                        .enable_all()
+                        .start_paused(true)
+                        .build(),
+                    cfbridge::record::Flush::LogTime,
+                )
+            };
+            let runtime = runtime.context("cannot start the async runtime")?;
             // No disk cache by default: a warm cache connects sooner in virtual time and so
             // shifts the whole flight.
-            // In virtual time the wall clock must not decide the chunk boundaries: the same
-            // seed then records the same file, byte for byte.
-            let flush = if realtime {
-                cfbridge::record::Flush::WallAndLogTime
-            } else {
-                cfbridge::record::Flush::LogTime
-            };
             let opts = flight.options(&mission, None, flush)?;
-            let runtime = if realtime {
-                tokio::runtime::Builder::new_multi_thread()
-                    .enable_all()
-                    .build()
-            } else {
-                tokio::runtime::Builder::new_current_thread()
-                    .enable_all()
-                    .start_paused(true)
-                    .build()
-            }
-            .context("cannot start the async runtime")?;
             let wall = std::time::Instant::now();
             let summary = runtime.block_on(async {
                 // Every Crazyflie now answers at its simulator address.

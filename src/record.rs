@@ -492,28 +492,10 @@ mod tests {
         // recording's clock moves on.
         std::thread::sleep(FLUSH_EVERY * 4);
         let bytes = std::fs::read(&path).unwrap();
-        let mut reader = mcap::sans_io::LinearReader::new();
-        // The reader opens complete chunks only and hands out the records inside them.
-        let mut message = false;
-        let mut at = 0;
-        while let Some(event) = reader.next_event() {
-            match event.unwrap() {
-                mcap::sans_io::LinearReadEvent::ReadRequest(n) => {
-                    let n = n.min(bytes.len() - at);
-                    if n == 0 {
-                        break;
-                    }
-                    reader.insert(n).copy_from_slice(&bytes[at..at + n]);
-                    reader.notify_read(n);
-                    at += n;
-                }
-                mcap::sans_io::LinearReadEvent::Record { opcode, .. } => {
-                    message |= opcode == mcap::records::op::MESSAGE;
-                }
-            }
-        }
+        // replay's reader keeps whole chunks only.
+        let read = crate::replay::map_bytes(&path, &bytes, |_| true, |_, _| ());
         assert!(
-            message,
+            read.is_ok_and(|m| m.total == 1),
             "the message is not on disk, in a complete chunk, after a stall"
         );
         r.finish().unwrap();

@@ -229,7 +229,7 @@ fn walk(
             // leaves it; or, when the file does end with its footer, a length field that
             // claims more than the file holds.
             Some(Err(_)) if pos == data.len() && !chunk_only => {
-                return Ok(Some(if footer_at(data).is_some() {
+                return Ok(Some(if read_footer(data).is_some() {
                     format!(
                         "a record before byte {pos} claims more bytes than the file holds: \
                          the file is damaged"
@@ -308,35 +308,45 @@ fn read_linear<T>(
     })
 }
 
-/// Where the footer record starts, if the file ends with one and the closing magic (as a
-/// finished recording does): opcode, length (20), summary start, summary offset start,
-/// summary CRC.
-fn footer_at(bytes: &[u8]) -> Option<usize> {
-    let footer = bytes.len().checked_sub(8 + 29)?;
-    let whole = bytes[footer] == mcap::records::op::FOOTER
-        && bytes[footer + 1..footer + 9] == 20u64.to_le_bytes()
-        && bytes[footer + 29..] == *b"\x89MCAP0\r\n";
-    whole.then_some(footer)
+/// A finished recording's footer record.
+struct Footer {
+    /// Where the footer record starts.
+    at: usize,
+    /// Where the summary section starts.
+    summary_start: u64,
+    /// CRC of the summary section, up to the footer's CRC field (0: none written).
+    summary_crc: u32,
+}
+
+/// The footer, if the file ends with one and the closing magic (as a finished recording
+/// does): opcode, length (20), summary start, summary offset start, summary CRC.
+fn read_footer(bytes: &[u8]) -> Option<Footer> {
+    let at = bytes.len().checked_sub(8 + 29)?;
+    let record = &bytes[at..];
+    if record[0] != mcap::records::op::FOOTER
+        || record[1..9] != 20u64.to_le_bytes()
+        || record[29..] != *b"\x89MCAP0\r\n"
+    {
+        return None;
+    }
+    Some(Footer {
+        at,
+        summary_start: u64::from_le_bytes(record[9..17].try_into().ok()?),
+        summary_crc: u32::from_le_bytes(record[25..29].try_into().ok()?),
+    })
 }
 
 /// Whether the footer's CRC of the summary section (channels, chunk indexes, statistics)
 /// matches it: a damaged channel's topic in the summary would otherwise silently drop that
 /// topic's messages from every chunk that does not declare the channel itself.
 fn summary_crc_matches(bytes: &[u8]) -> bool {
-    let Some(footer) = footer_at(bytes) else {
+    let Some(f) = read_footer(bytes) else {
         return false;
     };
-    let field = |o: usize| -> u64 {
-        let mut b = [0u8; 8];
-        b.copy_from_slice(&bytes[o..o + 8]);
-        u64::from_le_bytes(b)
-    };
-    let start = field(footer + 9);
-    let mut crc = [0u8; 4];
-    crc.copy_from_slice(&bytes[footer + 25..footer + 29]);
-    let crc = u32::from_le_bytes(crc);
-    match usize::try_from(start) {
-        Ok(s) if s > 0 && s <= footer && crc != 0 => crc32fast::hash(&bytes[s..footer + 25]) == crc,
+    match usize::try_from(f.summary_start) {
+        Ok(s) if s > 0 && s <= f.at && f.summary_crc != 0 => {
+            crc32fast::hash(&bytes[s..f.at + 25]) == f.summary_crc
+        }
         _ => false,
     }
 }
@@ -782,7 +792,7 @@ mod tests {
         // and the intact data section is read in full, from the start.
         let mut meta = bytes.clone();
         let key = b"cfbridge_schema_version";
-        let summary_start = summary_start(bytes);
+        let summary_start = read_footer(bytes).unwrap().summary_start as usize;
         let k = summary_start
             + meta[summary_start..]
                 .windows(key.len())
@@ -792,12 +802,6 @@ mod tests {
         let m = map_bytes(Path::new("meta.mcap"), &meta, keep, map).unwrap();
         assert_eq!(m.truncated, None);
         assert!(m.items == *whole);
-    }
-
-    /// Where the summary section of a finished recording starts (from its footer).
-    fn summary_start(bytes: &[u8]) -> usize {
-        let f = footer_at(bytes).unwrap();
-        u64::from_le_bytes(bytes[f + 9..f + 17].try_into().unwrap()) as usize
     }
 
     proptest::proptest! {

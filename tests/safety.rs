@@ -68,12 +68,12 @@ where
     let bytes = std::fs::read(&path).unwrap();
     recording::assert_messages_match_their_schemas(&bytes);
     // Every safety event of the flight is in the recording, those after the law phase too.
-    let recorded: Vec<String> = mcap::MessageStream::new(&bytes)
+    let recorded: Vec<String> = cfbridge::replay::read_topics(&path, |t| t == "/safety")
         .unwrap()
-        .map(Result::unwrap)
-        .filter(|m| m.channel.topic == "/safety")
-        .map(|m| {
-            let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        .messages
+        .iter()
+        .map(|(_, data)| {
+            let v: serde_json::Value = serde_json::from_slice(data).unwrap();
             v["event"].as_str().unwrap().to_string()
         })
         .collect();

@@ -1,13 +1,21 @@
 //! `cfbridge check`: load a mission, run the Theorem 1 check, and say so as a table or JSON.
 //! Exit 0 when every condition holds, 1 when one fails, 2 when the file is invalid.
+//!
+//! Besides the theorem's conditions, a "separation" condition: with the separation filter on,
+//! no two formation spots may come closer than `separation.min_distance` (the filter would
+//! never let the agents reach them).
 
 use std::fmt::Write as _;
 use std::path::Path;
 
 use serde::Serialize;
 
-use crate::mission::{Mission, Problem};
+use crate::mission::{Mission, Problem, closest_spots};
+use crate::separation::FilterMode;
 use crate::theorem::{self, Condition, TheoremReport};
+
+/// Name of the separation condition in the table and the JSON.
+pub const SEPARATION_CONDITION: &str = "separation: spot distance > min_distance";
 
 /// The result of checking one mission file.
 #[derive(Debug)]
@@ -16,8 +24,10 @@ pub enum CheckOutcome {
     Checked {
         /// The mission.
         mission: Box<Mission>,
-        /// The Theorem 1 report.
+        /// The Theorem 1 report, with the separation condition last.
         report: TheoremReport,
+        /// The formation's closest spots against the separation filter.
+        separation: SeparationCheck,
     },
     /// The file is not a valid mission.
     Invalid {
@@ -37,6 +47,102 @@ pub struct CheckJson<'a> {
     pub conditions: &'a [Condition],
     /// Problems with the file.
     pub errors: &'a [Problem],
+    /// The formation against the separation filter (null when the file is invalid).
+    pub separation: Option<&'a SeparationCheck>,
+}
+
+/// The two closest formation spots of the law phase.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ClosestSpots {
+    /// One drone.
+    pub a: String,
+    /// The other.
+    pub b: String,
+    /// Law-phase time, s.
+    pub t: f64,
+    /// Their distance (vertical part divided by z_scale), m.
+    pub distance: f64,
+    /// `distance - min_distance`, m (the condition fails when <= 0).
+    pub margin: f64,
+}
+
+/// The formation's spots against the separation filter's `min_distance`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SeparationCheck {
+    /// The filter's mode.
+    pub mode: FilterMode,
+    /// Whether the condition applies (not with mode = "off").
+    pub applies: bool,
+    /// Smallest allowed distance, m.
+    pub min_distance: f64,
+    /// Vertical distances count divided by this.
+    pub z_scale: f64,
+    /// The closest two spots (None with a single drone).
+    pub closest: Option<ClosestSpots>,
+}
+
+impl SeparationCheck {
+    /// Looks at `mission`'s formation spots.
+    pub fn of(mission: &Mission) -> SeparationCheck {
+        let s = &mission.separation;
+        let closest = closest_spots(mission).map(|(i, j, t, distance)| ClosestSpots {
+            a: mission.drones[i].name.clone(),
+            b: mission.drones[j].name.clone(),
+            t,
+            distance,
+            margin: distance - s.min_distance,
+        });
+        SeparationCheck {
+            mode: s.mode,
+            applies: s.mode != FilterMode::Off,
+            min_distance: s.min_distance,
+            z_scale: s.z_scale,
+            closest,
+        }
+    }
+
+    /// The condition for the table: holds when the closest spots are farther apart than
+    /// `min_distance`, when the filter is off, or when there is no pair.
+    pub fn condition(&self) -> Condition {
+        let zs = if self.z_scale == 1.0 {
+            String::new()
+        } else {
+            format!(", dz / {}", self.z_scale)
+        };
+        let (holds, margin, detail) = match (&self.closest, self.applies) {
+            (_, false) => (
+                true,
+                f64::MAX,
+                "not checked: mode = \"off\" (the paper's law alone)".to_string(),
+            ),
+            (None, true) => (true, f64::MAX, "a single drone: no pair".to_string()),
+            (Some(c), true) => {
+                let detail = if c.margin > 0.0 {
+                    format!(
+                        "closest spots {}-{} at t = {:.2} s: {:.4} m vs min_distance {} m{zs}",
+                        c.a, c.b, c.t, c.distance, self.min_distance
+                    )
+                } else {
+                    format!(
+                        "spots of {} and {} are {:.4} m apart at t = {:.2} s, closer than min_distance {} m{zs}: the {} filter cannot reach the formation",
+                        c.a,
+                        c.b,
+                        c.distance,
+                        c.t,
+                        self.min_distance,
+                        self.mode.name()
+                    )
+                };
+                (c.margin > 0.0 && c.margin.is_finite(), c.margin, detail)
+            }
+        };
+        Condition {
+            name: SEPARATION_CONDITION.to_string(),
+            holds,
+            margin,
+            detail,
+        }
+    }
 }
 
 impl CheckOutcome {
@@ -44,14 +150,17 @@ impl CheckOutcome {
     pub fn run(path: &Path) -> CheckOutcome {
         match Mission::load(path) {
             Ok(mission) => {
-                let report = theorem::check(
+                let mut report = theorem::check(
                     &mission.law,
                     &mission.law_start_positions(),
                     &mission.object_names(),
                 );
+                let separation = SeparationCheck::of(&mission);
+                report.conditions.push(separation.condition());
                 CheckOutcome::Checked {
                     mission: Box::new(mission),
                     report,
+                    separation,
                 }
             }
             Err(e) => CheckOutcome::Invalid {
@@ -72,17 +181,21 @@ impl CheckOutcome {
     /// The JSON document of `--json`.
     pub fn json(&self) -> String {
         let doc = match self {
-            CheckOutcome::Checked { report, .. } => CheckJson {
+            CheckOutcome::Checked {
+                report, separation, ..
+            } => CheckJson {
                 ok: report.ok(),
                 eigenvalues: &report.eigenvalues,
                 conditions: &report.conditions,
                 errors: &[],
+                separation: Some(separation),
             },
             CheckOutcome::Invalid { problems } => CheckJson {
                 ok: false,
                 eigenvalues: &[],
                 conditions: &[],
                 errors: problems,
+                separation: None,
             },
         };
         serde_json::to_string_pretty(&doc).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
@@ -98,7 +211,9 @@ impl CheckOutcome {
                     let _ = writeln!(s, "  {p}");
                 }
             }
-            CheckOutcome::Checked { mission, report } => {
+            CheckOutcome::Checked {
+                mission, report, ..
+            } => {
                 let _ = writeln!(s, "{mission}");
                 let ev: Vec<String> = report
                     .eigenvalues

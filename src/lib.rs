@@ -21,6 +21,7 @@ pub mod replay;
 pub mod report;
 pub mod retune;
 pub mod scan;
+pub mod separation;
 pub mod sim_server;
 pub mod station;
 pub mod theorem;

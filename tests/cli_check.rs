@@ -1,5 +1,6 @@
 //! `cfbridge check` end to end: the paper passes, a failing gain exits 1 naming the condition,
-//! a misspelled key exits 2 naming the line, and `--json` has the documented shape.
+//! a misspelled key exits 2 naming the line, a formation too tight for the separation filter
+//! exits 1 naming the pair, and `--json` has the documented shape.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -15,14 +16,27 @@ fn cfbridge(args: &[&str]) -> Output {
 
 /// A copy of the paper's mission with one replacement, in a fresh temporary folder.
 fn variant(tag: &str, from: &str, to: &str) -> PathBuf {
-    let text = std::fs::read_to_string(PAPER).unwrap();
-    assert_eq!(text.matches(from).count(), 1);
+    variants(tag, &[(from, to)])
+}
+
+/// A copy of the paper's mission with replacements, in a fresh temporary folder.
+fn variants(tag: &str, changes: &[(&str, &str)]) -> PathBuf {
+    let mut text = std::fs::read_to_string(PAPER).unwrap();
+    for (from, to) in changes {
+        assert_eq!(text.matches(from).count(), 1, "`{from}`");
+        text = text.replacen(from, to, 1);
+    }
     let dir = std::env::temp_dir().join(format!("cfbridge-check-{}-{tag}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("mission.toml");
-    std::fs::write(&path, text.replacen(from, to, 1)).unwrap();
+    std::fs::write(&path, text).unwrap();
     path
 }
+
+const SEPARATION: &str = "separation: spot distance > min_distance";
+
+/// cf2's spot 0.2 m from cf1's (the paper's are 0.8 m apart).
+const TIGHT: (&str, &str) = ("offset = [-0.4, 0.45, 0.0]", "offset = [0.2, 0.45, 0.0]");
 
 fn text(o: &[u8]) -> String {
     String::from_utf8_lossy(o).into_owned()
@@ -46,6 +60,9 @@ fn paper_mission_passes_with_margins() {
         "0.700000",
         "(gamma_v - theta_v) M^2 - gamma M > 0",
         "mu_ij > Phi_ij(d_ij(0))",
+        SEPARATION,
+        "closest spots cf1-cf2 at t = 0.00 s: 0.8000 m vs min_distance 0.25 m",
+        "0.550000",
         "every condition holds",
     ] {
         assert!(stdout.contains(needle), "missing `{needle}` in\n{stdout}");
@@ -60,6 +77,82 @@ fn paper_mission_passes_with_margins() {
         assert!(c["margin"].as_f64().unwrap() > 0.0);
         assert!(c["name"].is_string());
     }
+    let sep = &v["separation"];
+    assert_eq!(sep["mode"], "centralised");
+    assert_eq!(sep["applies"], true);
+    assert_eq!(sep["min_distance"], 0.25);
+    assert_eq!(sep["closest"]["a"], "cf1");
+    assert_eq!(sep["closest"]["b"], "cf2");
+    assert!((sep["closest"]["distance"].as_f64().unwrap() - 0.8).abs() < 1e-9);
+    assert!((sep["closest"]["margin"].as_f64().unwrap() - 0.55).abs() < 1e-9);
+}
+
+#[test]
+fn spots_closer_than_min_distance_exit_1_naming_both_drones() {
+    let path = variants("tight", &[TIGHT]);
+    let out = cfbridge(&["check", path.to_str().unwrap()]);
+    let stdout = text(&out.stdout);
+    assert_eq!(out.status.code(), Some(1), "{stdout}{}", text(&out.stderr));
+    let fails: Vec<&str> = stdout.lines().filter(|l| l.starts_with("FAILS")).collect();
+    assert_eq!(fails.len(), 1, "{stdout}");
+    for needle in [
+        SEPARATION,
+        "spots of cf1 and cf2 are 0.2000 m apart at t = 0.00 s",
+        "min_distance 0.25 m",
+        "margin -0.050000",
+    ] {
+        assert!(fails[0].contains(needle), "missing `{needle}` in\n{stdout}");
+    }
+    let (code, v) = json(&path);
+    assert_eq!(code, 1);
+    assert_eq!(v["ok"], false);
+    let failed: Vec<&str> = v["conditions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|c| c["holds"] == false)
+        .map(|c| c["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(failed, [SEPARATION]);
+    let closest = &v["separation"]["closest"];
+    assert_eq!(
+        (closest["a"].as_str(), closest["b"].as_str()),
+        (Some("cf1"), Some("cf2"))
+    );
+    assert!((closest["distance"].as_f64().unwrap() - 0.2).abs() < 1e-9);
+    assert!(closest["margin"].as_f64().unwrap() < 0.0);
+}
+
+#[test]
+fn spots_closer_than_min_distance_pass_with_the_filter_off() {
+    let path = variants(
+        "tight-off",
+        &[TIGHT, ("mode = \"centralised\"", "mode = \"off\"")],
+    );
+    let out = cfbridge(&["check", path.to_str().unwrap()]);
+    let stdout = text(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{stdout}{}", text(&out.stderr));
+    assert!(stdout.contains("every condition holds"), "{stdout}");
+    let row = stdout
+        .lines()
+        .find(|l| l.trim_start().starts_with(SEPARATION))
+        .expect("a separation row");
+    assert!(
+        row.contains("yes") && row.contains("mode = \"off\""),
+        "{row}"
+    );
+    let (code, v) = json(&path);
+    assert_eq!(code, 0);
+    assert_eq!(v["ok"], true);
+    assert_eq!(v["separation"]["mode"], "off");
+    assert_eq!(v["separation"]["applies"], false);
+    let c = v["conditions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["name"] == SEPARATION)
+        .unwrap();
+    assert_eq!(c["holds"], true);
 }
 
 #[test]
@@ -106,6 +199,7 @@ fn misspelled_key_exits_2_naming_the_line() {
     assert_eq!(code, 2);
     assert_eq!(v["errors"][0]["line"], line);
     assert_eq!(v["errors"][0]["key"], "law.theta_w");
+    assert!(v["separation"].is_null());
 }
 
 #[test]

@@ -63,6 +63,9 @@ pub struct MissionFile {
     /// `[safety]`: what to do when something goes wrong.
     #[serde(default)]
     pub safety: Option<Spanned<SafetyTable>>,
+    /// `[separation]`: the separation filter.
+    #[serde(default)]
+    pub separation: Option<Spanned<SeparationTable>>,
     /// `[[drone]]`: the agents, in order.
     #[serde(default)]
     pub drone: Vec<Spanned<DroneTable>>,
@@ -197,6 +200,27 @@ pub struct SafetyTable {
     /// Send the supervisor's emergency-stop watchdog keepalive (the drones stop themselves
     /// when the ground station goes silent for a second).
     pub estop_keepalive: Option<bool>,
+}
+
+/// `[separation]` (every key optional; absent keys take
+/// [`crate::separation::Separation::default`]'s values).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SeparationTable {
+    /// "centralised", "decentralised" or "off".
+    pub mode: Option<Spanned<String>>,
+    /// Smallest allowed distance between two objects, centre to centre, m.
+    pub min_distance: Option<Spanned<f64>>,
+    /// Braking acceleration, and the largest given on each axis while the filter acts, m/s^2.
+    pub max_acceleration: Option<Spanned<f64>>,
+    /// Largest speed of an agent, m/s.
+    pub max_speed: Option<Spanned<f64>>,
+    /// How far ahead every state is predicted before filtering, s.
+    pub latency: Option<Spanned<f64>>,
+    /// Vertical distances count divided by this.
+    pub z_scale: Option<Spanned<f64>>,
+    /// Added to `min_distance` inside the filter, m.
+    pub margin: Option<Spanned<f64>>,
 }
 
 /// `[phases]`.

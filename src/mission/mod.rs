@@ -3,10 +3,12 @@
 //! [`Mission::load`] reads a TOML file (see `config/paper.toml` for every key, commented) and
 //! validates it completely: every problem is reported with the file, line, column and key.
 //! A loaded mission always has a connected graph and at least one drone that knows the
-//! reference; whether its gains satisfy Theorem 1 is [`crate::theorem`]'s business.
+//! reference; whether its gains satisfy Theorem 1 is [`crate::theorem`]'s business, and
+//! whether its formation leaves room for the separation filter is [`closest_spots`]'.
 
 mod error;
 mod file;
+mod spots;
 mod validate;
 
 use std::fmt;
@@ -15,8 +17,11 @@ use std::path::{Path, PathBuf};
 use nalgebra::Vector3;
 
 pub use error::{MissionError, Problem, line_col};
+pub use spots::{SPOT_STEP, closest_spots, scaled_norm};
+pub use validate::{MAX_SEPARATION_ACCELERATION, MAX_SEPARATION_LATENCY, MAX_Z_SCALE};
 
 use crate::law::{FormationLaw, Zones};
+use crate::separation::{FilterMode, Separation};
 use crate::uri::LinkUri;
 
 /// One agent of the formation.
@@ -219,6 +224,8 @@ pub struct Mission {
     pub safety: Safety,
     /// How the ground station flies it.
     pub station: Station,
+    /// The separation filter (`[separation]`; the defaults when the table is absent).
+    pub separation: Separation,
 }
 
 impl Mission {
@@ -419,7 +426,26 @@ impl fmt::Display for Mission {
                 write!(f, "; {t0}-{t1} s at {} m/s", v3(&v))?;
             }
         }
-        writeln!(f)
+        writeln!(f)?;
+        let s = &self.separation;
+        if s.mode == FilterMode::Off {
+            writeln!(f, "separation: off (the paper's law alone)")
+        } else {
+            let speed = s.max_speed.map_or_else(
+                || "no speed limit".to_string(),
+                |v| format!("max_speed {v} m/s"),
+            );
+            writeln!(
+                f,
+                "separation: {} filter, min_distance {} m + margin {} m, max_acceleration {} m/s^2, {speed}, latency {} s, z_scale {}",
+                s.mode.name(),
+                s.min_distance,
+                s.margin,
+                s.max_acceleration,
+                s.latency,
+                s.z_scale
+            )
+        }
     }
 }
 

@@ -420,3 +420,269 @@ fn unreadable_file_names_the_path() {
     let e = Mission::load("/nonexistent/mission.toml").unwrap_err();
     assert!(e.to_string().contains("/nonexistent/mission.toml"));
 }
+
+// [separation].
+
+#[test]
+fn separation_defaults() {
+    use crate::separation::{FilterMode, Separation};
+    let paper = load(PAPER).unwrap();
+    assert_eq!(
+        paper.separation,
+        Separation::default(),
+        "the paper's file writes the defaults"
+    );
+    let start = PAPER.find("[separation]").unwrap();
+    let end = start + PAPER[start..].find("\n\n").unwrap();
+    let without = format!("{}{}", &PAPER[..start], &PAPER[end..]);
+    assert!(!without.contains("min_distance ="));
+    assert_eq!(load(&without).unwrap().separation, Separation::default());
+    let empty = format!("{}[separation]{}", &PAPER[..start], &PAPER[end..]);
+    let m = load(&empty).unwrap();
+    assert_eq!(m.separation, Separation::default());
+    assert_eq!(m.separation.mode, FilterMode::Centralised);
+    assert_eq!(m.separation.min_distance, 0.25);
+    assert_eq!(m.separation.max_acceleration, 2.0);
+    assert_eq!(m.separation.max_speed, Some(1.5));
+    assert_eq!(m.separation.latency, 0.1);
+    assert_eq!(m.separation.z_scale, 1.0);
+    assert_eq!(m.separation.margin, 0.03);
+    assert!(m.to_string().contains("separation: centralised filter"));
+}
+
+#[test]
+fn separation_values_are_read() {
+    use crate::separation::FilterMode;
+    let text = PAPER
+        .replacen("mode = \"centralised\"", "mode = \"decentralised\"", 1)
+        .replacen("min_distance = 0.25", "min_distance = 0.3", 1)
+        .replacen("max_acceleration = 2.0", "max_acceleration = 4.2", 1)
+        .replacen("max_speed = 1.5", "max_speed = 1", 1)
+        .replacen("latency = 0.1", "latency = 0", 1)
+        .replacen("z_scale = 1.0", "z_scale = 2.5", 1)
+        .replacen("margin = 0.03", "margin = 0.0", 1);
+    let s = load(&text).unwrap().separation;
+    assert_eq!(s.mode, FilterMode::Decentralised);
+    assert_eq!(
+        (
+            s.min_distance,
+            s.max_acceleration,
+            s.max_speed,
+            s.latency,
+            s.z_scale,
+            s.margin
+        ),
+        (0.3, 4.2, Some(1.0), 0.0, 2.5, 0.0)
+    );
+    let off = load(&PAPER.replacen("mode = \"centralised\"", "mode = \"off\"", 1)).unwrap();
+    assert_eq!(off.separation.mode, FilterMode::Off);
+    assert!(off.to_string().contains("separation: off"));
+}
+
+/// Replacing `from` (a whole `key = value` of the paper's [separation]) with `to` gives one
+/// problem, about `key`, on that line, saying `says`.
+fn bad_separation(from: &str, to: &str, key: &str, says: &str) {
+    let p = problems_with(from, to);
+    assert_one(&p, key, line_of(PAPER, from), says);
+}
+
+#[test]
+fn separation_mode_must_be_known() {
+    bad_separation(
+        "mode = \"centralised\"",
+        "mode = \"centralized\"",
+        "separation.mode",
+        "unknown mode \"centralized\": expected \"centralised\", \"decentralised\" or \"off\"",
+    );
+    bad_separation(
+        "mode = \"centralised\"",
+        "mode = 1",
+        "separation.mode",
+        "invalid type",
+    );
+}
+
+#[test]
+fn separation_min_distance_must_be_positive_and_finite() {
+    for bad in ["0", "-0.25", "nan", "inf"] {
+        bad_separation(
+            "min_distance = 0.25",
+            &format!("min_distance = {bad}"),
+            "separation.min_distance",
+            "must be a positive number",
+        );
+    }
+}
+
+#[test]
+fn separation_max_acceleration_fits_the_airframe() {
+    for bad in ["0", "-1.0", "4.25", "6.0", "nan", "inf"] {
+        bad_separation(
+            "max_acceleration = 2.0",
+            &format!("max_acceleration = {bad}"),
+            "separation.max_acceleration",
+            "must be above 0 and at most 4.2 m/s^2",
+        );
+    }
+    let p = problems_with("max_acceleration = 2.0", "max_acceleration = 5");
+    assert!(p[0].message.contains("6/sqrt(2)"), "{}", p[0]);
+}
+
+#[test]
+fn separation_max_speed_must_be_a_positive_number() {
+    for bad in ["0", "-1.5", "nan", "inf"] {
+        bad_separation(
+            "max_speed = 1.5",
+            &format!("max_speed = {bad}"),
+            "separation.max_speed",
+            "must be a positive number",
+        );
+    }
+    bad_separation(
+        "max_speed = 1.5",
+        "max_speed = \"none\"",
+        "separation.max_speed",
+        "invalid type",
+    );
+}
+
+#[test]
+fn separation_latency_is_at_most_half_a_second() {
+    for bad in ["-0.01", "0.6", "nan", "inf"] {
+        bad_separation(
+            "latency = 0.1",
+            &format!("latency = {bad}"),
+            "separation.latency",
+            "must be at least 0 and at most 0.5 s",
+        );
+    }
+    assert!(load(&PAPER.replacen("latency = 0.1", "latency = 0.5", 1)).is_ok());
+}
+
+#[test]
+fn separation_z_scale_is_positive_and_at_most_10() {
+    for bad in ["0", "-1.0", "10.5", "nan", "inf"] {
+        bad_separation(
+            "z_scale = 1.0",
+            &format!("z_scale = {bad}"),
+            "separation.z_scale",
+            "must be above 0 and at most 10",
+        );
+    }
+    assert!(load(&PAPER.replacen("z_scale = 1.0", "z_scale = 10", 1)).is_ok());
+}
+
+#[test]
+fn separation_margin_is_below_min_distance() {
+    for bad in ["-0.01", "nan", "inf"] {
+        bad_separation(
+            "margin = 0.03",
+            &format!("margin = {bad}"),
+            "separation.margin",
+            "must be a number at least 0",
+        );
+    }
+    for bad in ["0.25", "0.3"] {
+        bad_separation(
+            "margin = 0.03",
+            &format!("margin = {bad}"),
+            "separation.margin",
+            "must be below min_distance (0.25 m)",
+        );
+    }
+    // Without min_distance, the default's 0.25 m is the bound.
+    let text =
+        PAPER
+            .replacen("min_distance = 0.25", "", 1)
+            .replacen("margin = 0.03", "margin = 0.26", 1);
+    let p = load(&text).unwrap_err().problems();
+    assert_one(
+        &p,
+        "separation.margin",
+        line_of(&text, "margin = 0.26"),
+        "below min_distance (0.25 m, its default)",
+    );
+    // Without margin, a min_distance not above the default margin is blamed.
+    let text = PAPER.replacen("margin = 0.03", "", 1).replacen(
+        "min_distance = 0.25",
+        "min_distance = 0.02",
+        1,
+    );
+    let p = load(&text).unwrap_err().problems();
+    assert_one(
+        &p,
+        "separation.min_distance",
+        line_of(&text, "min_distance = 0.02"),
+        "above margin (0.03 m, its default)",
+    );
+}
+
+#[test]
+fn separation_unknown_key_names_the_line() {
+    bad_separation(
+        "max_speed = 1.5",
+        "max_sped = 1.5",
+        "separation.max_sped",
+        "unknown key `max_sped`",
+    );
+}
+
+// The formation's closest spots.
+
+#[test]
+fn closest_spots_of_the_paper() {
+    let m = load(PAPER).unwrap();
+    let (i, j, t, d) = closest_spots(&m).unwrap();
+    assert_eq!(
+        (i, j, t),
+        (0, 1, 0.0),
+        "cf1 and cf2, 0.8 m apart at every time"
+    );
+    assert!((d - 0.8).abs() < 1e-12, "{d}");
+}
+
+#[test]
+fn closest_spots_of_a_single_drone() {
+    let one = &PAPER[..PAPER.find("[[drone]]\nname = \"cf2\"").unwrap()];
+    let m = load(one).unwrap();
+    assert_eq!(m.drones.len(), 1);
+    assert_eq!(closest_spots(&m), None);
+}
+
+#[test]
+fn closest_spots_follow_a_scaling_shape() {
+    // 1 + 0.5 sin(2 pi t / 8) is smallest (0.5) at t = 6 s: cf1-cf2 0.4 m apart.
+    let text = PAPER.replacen(
+        "shape = \"constant\"",
+        "shape = \"scaling\"\namplitude = 0.5\nperiod_s = 8.0",
+        1,
+    );
+    let m = load(&text).unwrap();
+    let (i, j, t, d) = closest_spots(&m).unwrap();
+    assert_eq!((i, j), (0, 1));
+    assert!((t - 6.0).abs() < 1e-4, "{t}");
+    assert!((d - 0.4).abs() < 1e-9, "{d}");
+}
+
+#[test]
+fn closest_spots_use_z_scale_on_a_rotating_shape() {
+    // About x at 10 deg/s, cf1-cf3's 0.9 m along y turns vertical at t = 9 s; with z_scale 2
+    // it counts as 0.45 m there.
+    let text = PAPER
+        .replacen(
+            "shape = \"constant\"",
+            "shape = \"rotating\"\nrate_deg_s = 10.0\naxis = [1.0, 0.0, 0.0]",
+            1,
+        )
+        .replacen("z_scale = 1.0", "z_scale = 2.0", 1);
+    let m = load(&text).unwrap();
+    let (i, j, t, d) = closest_spots(&m).unwrap();
+    assert_eq!((i, j), (0, 2));
+    assert!((t - 9.0).abs() < 1e-4, "{t}");
+    assert!((d - 0.45).abs() < 1e-9, "{d}");
+    // With z_scale 1 a rotation changes no distance.
+    let m = load(&text.replacen("z_scale = 2.0", "z_scale = 1.0", 1)).unwrap();
+    let (i, j, _, d) = closest_spots(&m).unwrap();
+    assert_eq!((i, j), (0, 1));
+    assert!((d - 0.8).abs() < 1e-9, "{d}");
+}

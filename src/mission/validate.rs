@@ -10,7 +10,8 @@ use toml::Spanned;
 
 use super::error::Problems;
 use super::file::{
-    DroneTable, FormationTable, LegTable, MissionFile, ObstacleTable, PairTable, Vec3,
+    DroneTable, FormationTable, LegTable, MissionFile, ObstacleTable, PairTable, SeparationTable,
+    Vec3,
 };
 use super::{
     BreachAction, Drone, GraphKind, Land, LinkLostAction, Mission, MissionError, Obstacle,
@@ -20,6 +21,7 @@ use crate::law::{
     FormationLaw, Gains, Graph, LawSpec, LegSpec, Reference, ReferenceError, Shape, ZoneTable,
     Zones,
 };
+use crate::separation::{FilterMode, Separation};
 use crate::uri::LinkUri;
 
 /// Default law rate, Hz.
@@ -33,6 +35,13 @@ pub const MAX_GAIN: f64 = 1e4;
 pub const MAX_RADIUS: f64 = 100.0;
 /// Fastest reference leg, m/s.
 pub const MAX_REFERENCE_SPEED: f64 = 50.0;
+/// Largest `separation.max_acceleration`, m/s^2: the filter's per-axis box must fit inside the
+/// airframe's 6 m/s^2 horizontal limit (6 / sqrt(2) = 4.24).
+pub const MAX_SEPARATION_ACCELERATION: f64 = 4.2;
+/// Largest `separation.latency`, s.
+pub const MAX_SEPARATION_LATENCY: f64 = 0.5;
+/// Largest `separation.z_scale`.
+pub const MAX_Z_SCALE: f64 = 10.0;
 
 pub(super) fn parse(text: &str, path: &Path) -> Result<Mission, MissionError> {
     let file = path.display().to_string();
@@ -515,6 +524,7 @@ fn build(raw: MissionFile, text: &str, path: &Path, p: &mut Problems) -> Option<
 
     let safety = safety(p, raw.safety.as_ref());
     let station = station(p, raw.station.as_ref());
+    let separation = separation(p, raw.separation.as_ref());
 
     let name = match raw.mission.as_ref().and_then(|m| m.name.as_ref()) {
         Some(s) if valid_name(s.get_ref()) => s.get_ref().clone(),
@@ -574,7 +584,102 @@ fn build(raw: MissionFile, text: &str, path: &Path, p: &mut Problems) -> Option<
         land,
         safety,
         station,
+        separation,
     })
+}
+
+fn separation(p: &mut Problems, t: Option<&Spanned<SeparationTable>>) -> Separation {
+    let mut out = Separation::default();
+    let Some(st) = t else { return out };
+    let s = st.get_ref();
+    if let Some(m) = &s.mode {
+        match FilterMode::parse(m.get_ref()) {
+            Some(mode) => out.mode = mode,
+            None => p.at(
+                span(m),
+                "separation.mode",
+                format!(
+                    "unknown mode \"{}\": expected \"centralised\", \"decentralised\" or \"off\"",
+                    m.get_ref()
+                ),
+            ),
+        }
+    }
+    if let Some(v) = &s.min_distance {
+        out.min_distance = positive(p, v, "separation.min_distance");
+    }
+    if let Some(v) = &s.max_acceleration {
+        let x = *v.get_ref();
+        if !(x.is_finite() && x > 0.0 && x <= MAX_SEPARATION_ACCELERATION) {
+            p.at(
+                span(v),
+                "separation.max_acceleration",
+                format!(
+                    "must be above 0 and at most {MAX_SEPARATION_ACCELERATION} m/s^2 (the per-axis \
+                     box must fit inside the airframe's 6 m/s^2 horizontal limit: 6/sqrt(2)), got {x}"
+                ),
+            );
+        }
+        out.max_acceleration = x;
+    }
+    if let Some(v) = &s.max_speed {
+        out.max_speed = Some(positive(p, v, "separation.max_speed"));
+    }
+    if let Some(v) = &s.latency {
+        let x = *v.get_ref();
+        if !(x.is_finite() && (0.0..=MAX_SEPARATION_LATENCY).contains(&x)) {
+            p.at(
+                span(v),
+                "separation.latency",
+                format!("must be at least 0 and at most {MAX_SEPARATION_LATENCY} s, got {x}"),
+            );
+        }
+        out.latency = x;
+    }
+    if let Some(v) = &s.z_scale {
+        let x = *v.get_ref();
+        if !(x.is_finite() && x > 0.0 && x <= MAX_Z_SCALE) {
+            p.at(
+                span(v),
+                "separation.z_scale",
+                format!("must be above 0 and at most {MAX_Z_SCALE}, got {x}"),
+            );
+        }
+        out.z_scale = x;
+    }
+    if let Some(v) = &s.margin {
+        let x = *v.get_ref();
+        let min = out.min_distance;
+        if !(x.is_finite() && x >= 0.0) {
+            p.at(
+                span(v),
+                "separation.margin",
+                format!("must be a number at least 0, got {x}"),
+            );
+        } else if min.is_finite() && min > 0.0 && x >= min {
+            let whence = if s.min_distance.is_some() {
+                ""
+            } else {
+                ", its default"
+            };
+            p.at(
+                span(v),
+                "separation.margin",
+                format!("must be below min_distance ({min} m{whence}), got {x}"),
+            );
+        }
+        out.margin = x;
+    } else if let Some(v) = &s.min_distance {
+        let (min, margin) = (out.min_distance, out.margin);
+        if min.is_finite() && min > 0.0 && min <= margin {
+            p.at(
+                span(v),
+                "separation.min_distance",
+                format!("must be above margin ({margin} m, its default), got {min}"),
+            );
+        }
+    }
+    out
 }
 
 fn station(p: &mut Problems, t: Option<&Spanned<super::file::StationTable>>) -> Station {

@@ -1,0 +1,305 @@
+//! The constraints of the filter: the braking-distance barrier of every pair of objects, the
+//! speed barrier of every agent, and the right-hand tie-breaker. Pure geometry.
+//!
+//! For a pair at scaled offset q = S (p_i - p_j) (S = diag(1, 1, 1/z_scale)), relative
+//! velocity w, distance d = |q|, closing rate d' = q.w/d, and a relative braking acceleration
+//! alpha (the sum of what the controlled sides can brake with), the barrier
+//!
+//! ```text
+//! h = sqrt(2 alpha (d - D)) + d'
+//! ```
+//!
+//! is non-negative exactly when braking at alpha stops the approach before d = D. Asking
+//! h' >= -kappa h, with h' = alpha d' / sqrt(2 alpha (d - D)) + (|w|^2 - d'^2)/d + n.S(u_i - u_j),
+//! gives a linear row in u_i - u_j. Inside D the row asks for a critically damped way out.
+
+use nalgebra::Vector3;
+
+use super::solver::{Block, Row};
+
+/// Rate of the barrier's class-K function, 1/s: how fast h may fall towards zero.
+pub const KAPPA: f64 = 4.0;
+/// Rate of the speed barrier, 1/s.
+pub const KAPPA_SPEED: f64 = 4.0;
+/// Inside the separation distance: the way out, stiffness (1/s^2) and damping (1/s).
+pub const RECOVER_K: f64 = 4.0;
+/// See [`RECOVER_K`].
+pub const RECOVER_D: f64 = 4.0;
+/// Below this barrier value (m/s) two objects are in conflict and the tie-breaker acts.
+pub const CONFLICT_H: f64 = 1.0;
+/// The tie-breaker's largest push, as a fraction of the braking acceleration. (Tuned on the
+/// paper mission: at 0.3 the agents circle each other so slowly inside d_r, where the law's
+/// formation term is off, that the formation comes 50 % later than without the filter.)
+pub const TIE_BREAK: f64 = 1.0;
+/// How far to an agent's right (sine of the angle off its heading) another object must be
+/// for the tie-breaker to push the agent left instead of right.
+pub const TIE_SIDE: f64 = 0.17;
+
+/// An object as the filter sees it, already predicted forward by the latency.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Object {
+    /// Position, m.
+    pub p: Vector3<f64>,
+    /// Velocity, m/s.
+    pub v: Vector3<f64>,
+    /// The variable block of a controlled agent, or None for an object that goes its way
+    /// (an obstacle, a drone out of the formation).
+    pub var: Option<usize>,
+}
+
+/// The geometry the rows need.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Geometry {
+    /// The distance the barrier keeps (min_distance + margin), m.
+    pub distance: f64,
+    /// One agent's braking acceleration in scaled space, m/s^2.
+    pub alpha: f64,
+    /// The vertical scale (S = diag(1, 1, 1/z_scale)).
+    pub z_scale: f64,
+    /// Half-widths of the command box, m/s^2 (for pruning rows that can never bind).
+    pub box_abs: Vector3<f64>,
+}
+
+/// One pair's barrier, before it is split between its agents.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PairBarrier {
+    /// Row coefficient of u_i (u_j's is its negative): S n.
+    pub c: Vector3<f64>,
+    /// Right-hand side of `c . (u_i - u_j) >= b`.
+    pub b: f64,
+    /// The barrier's value h, m/s (negative inside the distance).
+    pub h: f64,
+    /// Unit direction from j to i, scaled space.
+    pub n: Vector3<f64>,
+}
+
+impl Geometry {
+    fn scale(&self, v: &Vector3<f64>) -> Vector3<f64> {
+        Vector3::new(v.x, v.y, v.z / self.z_scale)
+    }
+
+    /// The barrier of the pair (a, b), or None when no command inside the box could violate
+    /// it (or the pair's numbers are not finite).
+    pub fn pair(&self, a: &Object, b: &Object) -> Option<PairBarrier> {
+        let controlled = a.var.is_some() as u8 + b.var.is_some() as u8;
+        if controlled == 0 {
+            return None;
+        }
+        let alpha = self.alpha * controlled as f64;
+        let q = self.scale(&(a.p - b.p));
+        let w = self.scale(&(a.v - b.v));
+        let d = q.norm();
+        if !(d.is_finite() && w.iter().all(|x| x.is_finite())) || d < 1e-9 {
+            return None;
+        }
+        let n = q / d;
+        let closing = n.dot(&w);
+        let tangential = ((w.norm_squared() - closing * closing) / d).max(0.0);
+        let gap = d - self.distance;
+        let (h, rhs) = if gap > 1e-4 {
+            let s = (2.0 * alpha * gap).sqrt();
+            let h = s + closing;
+            (h, -KAPPA * h - alpha * closing / s - tangential)
+        } else {
+            (
+                gap + closing,
+                RECOVER_K * -gap - RECOVER_D * closing - tangential,
+            )
+        };
+        let c = self.scale(&n);
+        let reach: f64 = c.abs().dot(&self.box_abs) * controlled as f64;
+        (rhs > -reach).then_some(PairBarrier { c, b: rhs, h, n })
+    }
+
+    /// The speed row of an agent at velocity `v` under the limit `max_speed`, or None when no
+    /// command inside the box could violate it.
+    pub fn speed(&self, var: usize, v: &Vector3<f64>, max_speed: f64) -> Option<Row> {
+        let b = -0.5 * KAPPA_SPEED * (max_speed * max_speed - v.norm_squared());
+        let c = -v;
+        let reach = c.abs().dot(&self.box_abs);
+        (b.is_finite() && b > -reach).then_some(single(var, c, b))
+    }
+}
+
+/// A row on one agent.
+pub fn single(var: usize, coeff: Vector3<f64>, b: f64) -> Row {
+    let block = Block { var, coeff };
+    Row {
+        blocks: [block, block],
+        pair: false,
+        b,
+    }
+}
+
+/// The rows of one pair barrier between `a` and `b`: one row on both agents (`shared`
+/// false), or each controlled agent's own share (`shared` true: half each between two agents,
+/// all of it against an object that goes its way).
+pub fn rows(a: &Object, b: &Object, barrier: &PairBarrier, shared: bool, out: &mut Vec<Row>) {
+    match (a.var, b.var, shared) {
+        (Some(i), Some(j), false) => out.push(Row {
+            blocks: [
+                Block {
+                    var: i,
+                    coeff: barrier.c,
+                },
+                Block {
+                    var: j,
+                    coeff: -barrier.c,
+                },
+            ],
+            pair: true,
+            b: barrier.b,
+        }),
+        (Some(i), Some(j), true) => {
+            out.push(single(i, barrier.c, 0.5 * barrier.b));
+            out.push(single(j, -barrier.c, 0.5 * barrier.b));
+        }
+        (Some(i), None, _) => out.push(single(i, barrier.c, barrier.b)),
+        (None, Some(j), _) => out.push(single(j, -barrier.c, barrier.b)),
+        (None, None, _) => {}
+    }
+}
+
+/// The right-hand tie-breaker of agent `me` in conflict with `other`: when its way to its
+/// spot (`to_goal`) leads towards the other, a sideways push growing as the barrier nears
+/// zero. (The way to the spot, not the law's command: inside d_r the law's formation term is
+/// off, and two agents held apart by the barrier inside each other's d_r would otherwise sit
+/// there for ever.) The push
+/// goes to the agent's right (seen from above) unless the other is clearly on its right
+/// already (more than [`TIE_SIDE`] of the way), then to its left, so that an agent passing
+/// beside an obstacle keeps to its side. Two agents meeting head on both see the other on the
+/// same side, so both turn the same way and pass; a symmetric jam turns into a roundabout.
+/// Zero for vertical pairs.
+pub fn tie_break(
+    me: &Object,
+    other: &Object,
+    barrier_h: f64,
+    to_goal: &Vector3<f64>,
+    alpha: f64,
+) -> Vector3<f64> {
+    if barrier_h >= CONFLICT_H {
+        return Vector3::zeros();
+    }
+    let towards = other.p - me.p;
+    let horizontal = Vector3::new(towards.x, towards.y, 0.0);
+    let len = horizontal.norm();
+    let heading = Vector3::new(to_goal.x, to_goal.y, 0.0);
+    let speed = heading.norm();
+    if len < 1e-6 || speed < 1e-3 || heading.dot(&horizontal) <= 0.0 {
+        return Vector3::zeros();
+    }
+    // Mostly vertical pairs have no "right".
+    let steep = len / towards.norm();
+    let right = Vector3::new(heading.y, -heading.x, 0.0) / speed;
+    let side = if right.dot(&horizontal) / len > TIE_SIDE {
+        -right
+    } else {
+        right
+    };
+    let weight = (1.0 - barrier_h / CONFLICT_H).clamp(0.0, 1.0) * steep;
+    side * (TIE_BREAK * alpha * weight)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn geo() -> Geometry {
+        Geometry {
+            distance: 0.3,
+            alpha: 2.0,
+            z_scale: 1.0,
+            box_abs: Vector3::new(4.2, 4.2, 5.0),
+        }
+    }
+
+    fn obj(x: f64, vx: f64, var: Option<usize>) -> Object {
+        Object {
+            p: Vector3::new(x, 0.0, 1.0),
+            v: Vector3::new(vx, 0.0, 0.0),
+            var,
+        }
+    }
+
+    #[test]
+    fn far_apart_at_rest_no_row() {
+        assert!(
+            geo()
+                .pair(&obj(0.0, 0.0, Some(0)), &obj(5.0, 0.0, Some(1)))
+                .is_none()
+        );
+    }
+
+    #[test]
+    fn closing_fast_asks_to_brake() {
+        // 0.5 m apart, closing at 2 m/s: braking at 4 m/s^2 stops in 0.5 m: h < 0.
+        let a = obj(0.0, 1.0, Some(0));
+        let b = obj(0.5, -1.0, Some(1));
+        let bar = geo().pair(&a, &b).expect("a row");
+        assert!(bar.h < 0.0);
+        // n points from b to a (-x); the row asks u_a - u_b to push a back along -x.
+        assert!(bar.c.x < 0.0 && bar.b > 0.0);
+        let mut out = Vec::new();
+        rows(&a, &b, &bar, false, &mut out);
+        assert_eq!(out.len(), 1);
+        assert!(out[0].pair);
+        rows(&a, &b, &bar, true, &mut out);
+        assert_eq!(out.len(), 3);
+        assert_eq!(out[1].b, 0.5 * bar.b);
+    }
+
+    #[test]
+    fn the_z_scale_makes_vertical_pairs_farther_in_need() {
+        let g = Geometry {
+            z_scale: 2.0,
+            ..geo()
+        };
+        let a = Object {
+            p: Vector3::new(0.0, 0.0, 1.0),
+            v: Vector3::zeros(),
+            var: Some(0),
+        };
+        let b = Object {
+            p: Vector3::new(0.0, 0.0, 1.5),
+            ..a
+        };
+        // 0.5 m vertically counts as 0.25 m: inside 0.3 m.
+        let bar = g.pair(&a, &b).expect("a row");
+        assert!(bar.h < 0.0);
+        assert!((bar.c.z + 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn head_on_agents_turn_to_their_own_right() {
+        let a = obj(0.0, 1.0, Some(0));
+        let b = obj(1.0, -1.0, Some(1));
+        let ra = tie_break(&a, &b, 0.0, &Vector3::x(), 2.0);
+        let rb = tie_break(&b, &a, 0.0, &-Vector3::x(), 2.0);
+        // a heads +x: its right is -y; b heads -x: its right is +y.
+        assert!(ra.y < 0.0 && rb.y > 0.0);
+        assert_eq!(ra.y, -rb.y);
+        // An obstacle clearly to the right of a's path: a keeps left of it.
+        let ob = Object {
+            p: Vector3::new(1.0, -0.3, 1.0),
+            v: Vector3::zeros(),
+            var: None,
+        };
+        assert!(tie_break(&a, &ob, 0.0, &Vector3::x(), 2.0).y > 0.0);
+        // No push when the law already steers away, or when the barrier is far from zero.
+        assert_eq!(
+            tie_break(&a, &b, 0.0, &-Vector3::x(), 2.0),
+            Vector3::zeros()
+        );
+        assert_eq!(tie_break(&a, &b, 2.0, &Vector3::x(), 2.0), Vector3::zeros());
+    }
+
+    #[test]
+    fn speed_row_appears_near_the_limit() {
+        let g = geo();
+        assert!(g.speed(0, &Vector3::new(0.1, 0.0, 0.0), 1.5).is_none());
+        let row = g
+            .speed(0, &Vector3::new(1.5, 0.0, 0.0), 1.5)
+            .expect("a row");
+        assert_eq!(row.b, 0.0);
+    }
+}

@@ -1,0 +1,393 @@
+//! The separation filter: the acceleration closest to the law's that keeps every pair of
+//! objects at least `min_distance` apart, within the airframe's limits and a speed limit.
+//!
+//! Every law tick, [`Filter::apply`] takes the snapshot (agents' and obstacles' states, who is
+//! flying, the law's commands) and returns the commands to send:
+//! 1. every state is predicted `latency` ahead (constant velocity);
+//! 2. every pair within braking range gives a control-barrier row ([`barrier`]), every fast
+//!    agent a speed row; rows that no command inside the box could violate are pruned;
+//! 3. agents in conflict get the right-hand tie-breaker added to the law's command;
+//! 4. if the (tie-broken) command satisfies every row it is sent as is: with nothing near, the
+//!    law's command to the bit. Otherwise the least-squares problem is solved
+//!    ([`solver`]), every row soft with a heavy slack, the box hard: `centralised` as one
+//!    problem, `decentralised` as one problem per agent with its share of each pair.
+//!
+//! Pure: a function of the snapshot and the settings, no clock, no state between ticks
+//! (buffers only), so `replay` re-computes it to the bit.
+
+pub mod barrier;
+mod config;
+pub mod solver;
+mod stage;
+mod summary;
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+pub use config::{FilterMode, Separation};
+pub use stage::Stage;
+pub use summary::SeparationSummary;
+
+use crate::law::DroneState;
+use barrier::{Geometry, Object, PairBarrier};
+use solver::{Bounds, Convergence, Row, Settings, Solver};
+
+/// Half-widths of the command box while the filter acts, m/s^2: the square inside the
+/// airframe's 6 m/s^2 horizontal disc, and its 5 m/s^2 up and down
+/// (`station::output::AccelLimits::default`), so that the output stage never clips a
+/// filtered command.
+pub const COMMAND_BOX: Vector3<f64> = Vector3::new(4.2, 4.2, 5.0);
+
+/// What the filter did at one tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FilterStatus {
+    /// The filter is off: the law's commands.
+    Off,
+    /// No row could bind: the law's commands.
+    #[default]
+    Clear,
+    /// Rows were near, and the commands (tie-broken) satisfied them.
+    Kept,
+    /// The problem was solved.
+    Solved,
+    /// The solver stopped at its sweep limit; the best iterate was sent.
+    SweepLimit,
+    /// The solver's numbers were not finite: maximum braking along the pair directions.
+    Braking,
+}
+
+/// The snapshot the filter reads.
+#[derive(Debug, Clone, Copy)]
+pub struct Scene<'a> {
+    /// Every agent's state, in the law's order.
+    pub agents: &'a [DroneState],
+    /// Which agents the filter steers (flying the law); the others go their way, as objects.
+    pub controlled: &'a [bool],
+    /// Every obstacle's state (a fixed one has zero velocity).
+    pub obstacles: &'a [DroneState],
+    /// The law's command of every agent.
+    pub u_law: &'a [Vector3<f64>],
+    /// Every agent's formation spot at this tick (where the tie-breaker steers around).
+    pub goals: &'a [Vector3<f64>],
+}
+
+/// The filter's output for one tick.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Outcome {
+    /// The command of every agent (the law's for those not controlled).
+    pub u: Vec<Vector3<f64>>,
+    /// What happened.
+    pub status: FilterStatus,
+    /// Largest |u - u_law| over the agents, m/s^2.
+    pub largest_change: f64,
+    /// Largest violation of any row by `u` (the slack used), m/s^2.
+    pub slack: f64,
+    /// Pairs of objects (agents first, then obstacles, law order) whose row binds.
+    pub active: Vec<[usize; 2]>,
+    /// Rows in the problem.
+    pub rows: usize,
+    /// Solver sweeps (0 when it did not run).
+    pub sweeps: usize,
+}
+
+impl Outcome {
+    /// Whether any agent's command differs from the law's.
+    pub fn changed(&self) -> bool {
+        self.largest_change > 0.0
+    }
+}
+
+/// A row and the pair it came from (None for a speed row).
+type Tagged = (Row, Option<[usize; 2]>);
+
+/// The filter, with its reusable buffers.
+#[derive(Debug, Clone)]
+pub struct Filter {
+    config: Separation,
+    objects: Vec<Object>,
+    barriers: Vec<([usize; 2], PairBarrier)>,
+    rows: Vec<Tagged>,
+    plain: Vec<Row>,
+    x: Vec<Vector3<f64>>,
+    boxed: Vec<bool>,
+    solver: Solver,
+    settings: Settings,
+}
+
+impl Filter {
+    /// A filter with `config`.
+    pub fn new(config: Separation) -> Filter {
+        Filter {
+            config,
+            objects: Vec::new(),
+            barriers: Vec::new(),
+            rows: Vec::new(),
+            plain: Vec::new(),
+            x: Vec::new(),
+            boxed: Vec::new(),
+            solver: Solver::default(),
+            settings: Settings::default(),
+        }
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &Separation {
+        &self.config
+    }
+
+    fn geometry(&self) -> Geometry {
+        let c = &self.config;
+        Geometry {
+            distance: c.min_distance + c.margin,
+            alpha: c.max_acceleration * (1.0 / c.z_scale).min(1.0),
+            z_scale: c.z_scale,
+            box_abs: COMMAND_BOX,
+        }
+    }
+
+    /// The commands for `scene`, into `out`.
+    pub fn apply(&mut self, scene: &Scene<'_>, out: &mut Outcome) {
+        let n = scene.agents.len();
+        out.u.clear();
+        out.u.extend_from_slice(scene.u_law);
+        out.active.clear();
+        (out.largest_change, out.slack, out.rows, out.sweeps) = (0.0, 0.0, 0, 0);
+        out.status = FilterStatus::Off;
+        if self.config.mode == FilterMode::Off {
+            return;
+        }
+        self.predict(scene);
+        self.find_barriers();
+        let shared = self.config.mode == FilterMode::Decentralised;
+        self.build_rows(scene, shared);
+        out.rows = self.rows.len();
+        // The nominal command: the law's, tie-broken where agents are in conflict.
+        self.x.clear();
+        self.x.extend_from_slice(scene.u_law);
+        self.tie_break(scene);
+        if self.rows.is_empty() {
+            out.status = FilterStatus::Clear;
+            return;
+        }
+        let violated = self.rows.iter().any(|(r, _)| r.lhs(&self.x) < r.b);
+        if !violated {
+            out.status = FilterStatus::Kept;
+        } else {
+            out.status = if shared {
+                self.solve_each(n, &mut out.sweeps)
+            } else {
+                self.solve_all(&mut out.sweeps)
+            };
+            if self.x.iter().any(|u| !u.iter().all(|c| c.is_finite())) {
+                self.brake(scene);
+                out.status = FilterStatus::Braking;
+            }
+        }
+        self.finish(scene, out);
+    }
+
+    /// Every object `latency` ahead at constant velocity.
+    fn predict(&mut self, scene: &Scene<'_>) {
+        let tau = self.config.latency;
+        self.objects.clear();
+        let agents = scene.agents.iter().enumerate().map(|(i, s)| Object {
+            p: s.p + s.v * tau,
+            v: s.v,
+            var: scene
+                .controlled
+                .get(i)
+                .copied()
+                .unwrap_or(false)
+                .then_some(i),
+        });
+        let obstacles = scene.obstacles.iter().map(|s| Object {
+            p: s.p + s.v * tau,
+            v: s.v,
+            var: None,
+        });
+        self.objects.extend(agents.chain(obstacles));
+    }
+
+    /// Every pair whose barrier some command could violate.
+    fn find_barriers(&mut self) {
+        let geo = self.geometry();
+        self.barriers.clear();
+        for a in 0..self.objects.len() {
+            for b in a + 1..self.objects.len() {
+                if let Some(bar) = geo.pair(&self.objects[a], &self.objects[b]) {
+                    self.barriers.push(([a, b], bar));
+                }
+            }
+        }
+    }
+
+    fn build_rows(&mut self, scene: &Scene<'_>, shared: bool) {
+        let geo = self.geometry();
+        self.rows.clear();
+        for (pair, bar) in &self.barriers {
+            let before = self.plain.len();
+            barrier::rows(
+                &self.objects[pair[0]],
+                &self.objects[pair[1]],
+                bar,
+                shared,
+                &mut self.plain,
+            );
+            self.rows
+                .extend(self.plain.drain(before..).map(|r| (r, Some(*pair))));
+        }
+        if let Some(max_speed) = self.config.max_speed {
+            for (i, s) in scene.agents.iter().enumerate() {
+                if self.objects[i].var.is_some()
+                    && let Some(row) = geo.speed(i, &s.v, max_speed)
+                {
+                    self.rows.push((row, None));
+                }
+            }
+        }
+        // The agents some row touches: only they are held to the box.
+        self.boxed.clear();
+        self.boxed.resize(scene.agents.len(), false);
+        for (row, _) in &self.rows {
+            for b in &row.blocks[..1 + row.pair as usize] {
+                self.boxed[b.var] = true;
+            }
+        }
+    }
+
+    fn tie_break(&mut self, scene: &Scene<'_>) {
+        let alpha = self.geometry().alpha;
+        for ([a, b], bar) in &self.barriers {
+            for (me, other) in [(*a, *b), (*b, *a)] {
+                if let Some(i) = self.objects[me].var {
+                    self.x[i] += barrier::tie_break(
+                        &self.objects[me],
+                        &self.objects[other],
+                        bar.h,
+                        &(scene.goals[i] - self.objects[me].p),
+                        alpha,
+                    );
+                }
+            }
+        }
+    }
+
+    /// One problem for the whole swarm.
+    fn solve_all(&mut self, sweeps: &mut usize) -> FilterStatus {
+        self.plain.clear();
+        self.plain.extend(self.rows.iter().map(|(r, _)| *r));
+        let bounds = Bounds {
+            boxed: &self.boxed,
+            lo: -COMMAND_BOX,
+            hi: COMMAND_BOX,
+        };
+        let (conv, k) = self
+            .solver
+            .solve(&self.plain, &mut self.x, &bounds, &self.settings);
+        *sweeps = k;
+        match conv {
+            Convergence::Converged => FilterStatus::Solved,
+            Convergence::SweepLimit => FilterStatus::SweepLimit,
+        }
+    }
+
+    /// One problem per agent, each with its own rows (its share of every pair).
+    fn solve_each(&mut self, n: usize, sweeps: &mut usize) -> FilterStatus {
+        let mut status = FilterStatus::Solved;
+        let mut own = Vec::new();
+        for i in 0..n {
+            own.clear();
+            own.extend(
+                self.rows
+                    .iter()
+                    .filter(|(r, _)| r.blocks[0].var == i)
+                    .map(|(r, _)| Row {
+                        blocks: [
+                            solver::Block {
+                                var: 0,
+                                coeff: r.blocks[0].coeff,
+                            },
+                            solver::Block {
+                                var: 0,
+                                coeff: r.blocks[0].coeff,
+                            },
+                        ],
+                        ..*r
+                    }),
+            );
+            if own.is_empty() || own.iter().all(|r| r.lhs(&self.x[i..=i]) >= r.b) {
+                continue;
+            }
+            let bounds = Bounds {
+                boxed: &[true],
+                lo: -COMMAND_BOX,
+                hi: COMMAND_BOX,
+            };
+            let (conv, k) = self
+                .solver
+                .solve(&own, &mut self.x[i..=i], &bounds, &self.settings);
+            *sweeps = (*sweeps).max(k);
+            if conv == Convergence::SweepLimit {
+                status = FilterStatus::SweepLimit;
+            }
+        }
+        status
+    }
+
+    /// Maximum braking along the pair directions of every agent in a row.
+    fn brake(&mut self, scene: &Scene<'_>) {
+        self.x.clear();
+        self.x.extend_from_slice(scene.u_law);
+        let mut away = vec![Vector3::<f64>::zeros(); scene.agents.len()];
+        for ([a, b], bar) in &self.barriers {
+            if let Some(i) = self.objects[*a].var {
+                away[i] += bar.n;
+            }
+            if let Some(j) = self.objects[*b].var {
+                away[j] -= bar.n;
+            }
+        }
+        for (i, dir) in away.iter().enumerate() {
+            let len = dir.norm();
+            if self.objects[i].var.is_some() && len.is_finite() && len > 1e-9 {
+                self.x[i] = dir * (self.config.max_acceleration / len);
+            }
+        }
+    }
+
+    /// The commands, the change, the slack of the full (unshared) rows, the binding pairs.
+    fn finish(&mut self, scene: &Scene<'_>, out: &mut Outcome) {
+        for (i, u) in self.x.iter_mut().enumerate() {
+            if self.objects[i].var.is_none() {
+                *u = scene.u_law[i];
+            } else if self.boxed[i] && out.status != FilterStatus::Kept {
+                // The solver holds the box to its tolerance: hold it exactly.
+                for a in 0..3 {
+                    u[a] = u[a].clamp(-COMMAND_BOX[a], COMMAND_BOX[a]);
+                }
+            }
+            out.largest_change = out.largest_change.max((*u - scene.u_law[i]).norm());
+        }
+        out.u.clear();
+        out.u.extend_from_slice(&self.x);
+        for (pair, bar) in &self.barriers {
+            let (a, b) = (&self.objects[pair[0]], &self.objects[pair[1]]);
+            let ua = a.var.map_or(Vector3::zeros(), |i| self.x[i]);
+            let ub = b.var.map_or(Vector3::zeros(), |j| self.x[j]);
+            let margin = bar.c.dot(&(ua - ub)) - bar.b;
+            out.slack = out.slack.max(-margin);
+            if margin <= 1e-9 {
+                out.active.push(*pair);
+            }
+        }
+        for (row, pair) in &self.rows {
+            if pair.is_none() {
+                out.slack = out.slack.max(row.b - row.lhs(&self.x));
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,77 @@
+//! The filter as the law's next stage: one call per tick from the law's commands to the
+//! commands to send, with the buffers it needs. The flight, `replay` and `replay --set` all
+//! run it, so that the three compute the same numbers.
+
+use nalgebra::Vector3;
+
+use super::{Filter, Outcome, Scene, Separation};
+use crate::law::{Command, DroneState, FormationLaw};
+
+/// The separation filter after a formation law.
+#[derive(Debug, Clone)]
+pub struct Stage {
+    filter: Filter,
+    u_law: Vec<Vector3<f64>>,
+    goals: Vec<Vector3<f64>>,
+    obstacles: Vec<DroneState>,
+    out: Outcome,
+}
+
+impl Stage {
+    /// A stage with `config`.
+    pub fn new(config: Separation) -> Stage {
+        Stage {
+            filter: Filter::new(config),
+            u_law: Vec::new(),
+            goals: Vec::new(),
+            obstacles: Vec::new(),
+            out: Outcome::default(),
+        }
+    }
+
+    /// The commands to send at law time `t`, given the law's `commands` for `agents`
+    /// (`controlled`: flying the law) among obstacles at `obstacles` moving at `obstacle_v`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn run(
+        &mut self,
+        law: &FormationLaw,
+        t: f64,
+        agents: &[DroneState],
+        controlled: &[bool],
+        commands: &[Command],
+        obstacles: &[Vector3<f64>],
+        obstacle_v: &[Vector3<f64>],
+    ) -> &Outcome {
+        self.u_law.clear();
+        self.u_law.extend(commands.iter().map(|c| c.u));
+        self.goals.clear();
+        self.goals.extend((0..agents.len()).map(|i| law.spot(i, t)));
+        self.obstacles.clear();
+        self.obstacles.extend(
+            obstacles
+                .iter()
+                .zip(
+                    obstacle_v
+                        .iter()
+                        .chain(std::iter::repeat(&Vector3::zeros())),
+                )
+                .map(|(p, v)| DroneState { p: *p, v: *v }),
+        );
+        self.filter.apply(
+            &Scene {
+                agents,
+                controlled,
+                obstacles: &self.obstacles,
+                u_law: &self.u_law,
+                goals: &self.goals,
+            },
+            &mut self.out,
+        );
+        &self.out
+    }
+
+    /// The last tick's outcome.
+    pub fn outcome(&self) -> &Outcome {
+        &self.out
+    }
+}

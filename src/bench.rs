@@ -591,3 +591,107 @@ pub fn replay_bench(
         report_with_figures_s,
     })
 }
+
+/// The figures of `cfbridge bench filter`.
+#[derive(Debug, Clone, Serialize)]
+pub struct FilterBench {
+    /// Microseconds per centralised filter step on crossing scenes, by agent count.
+    pub filter_step_us: BTreeMap<usize, Percentiles>,
+    /// Scenes timed per agent count.
+    pub scenes: usize,
+}
+
+/// Agent counts of `cfbridge bench filter`.
+pub const FILTER_SIZES: [usize; 4] = [4, 10, 50, 100];
+
+/// One crossing scene: the agents' states, the law's commands, the agents' spots.
+pub type CrossingScene = (Vec<DroneState>, Vec<Vector3<f64>>, Vec<Vector3<f64>>);
+
+/// The crossing scenes of `n` agents: on a circle (0.5 m apart, at least 1 m across), each
+/// driven to the antipodal spot by a PD law through the centralised filter; every tick of
+/// the first `seconds` is one scene (states and the law's commands).
+pub fn crossing_scenes(
+    n: usize,
+    seconds: f64,
+) -> Vec<CrossingScene> {
+    use crate::separation::{Filter, Outcome, Scene, Separation};
+    let radius = (n as f64 * 0.5 / std::f64::consts::TAU).max(1.0);
+    let at = |k: f64| {
+        let a = std::f64::consts::TAU * k / n as f64;
+        Vector3::new(radius * a.cos(), radius * a.sin(), 1.0)
+    };
+    let goals: Vec<Vector3<f64>> = (0..n).map(|k| at(k as f64 + n as f64 / 2.0)).collect();
+    let mut states: Vec<DroneState> = (0..n)
+        .map(|k| DroneState {
+            p: at(k as f64),
+            v: Vector3::zeros(),
+        })
+        .collect();
+    let controlled = vec![true; n];
+    let mut filter = Filter::new(Separation::default());
+    let mut out = Outcome::default();
+    let dt = 0.01;
+    let mut scenes = Vec::new();
+    for _ in 0..(seconds / dt) as usize {
+        let u_law: Vec<Vector3<f64>> = states
+            .iter()
+            .zip(&goals)
+            .map(|(s, g)| ((g - s.p) * 2.0 - s.v * 3.0).cap_magnitude(4.0))
+            .collect();
+        scenes.push((states.clone(), u_law.clone(), goals.clone()));
+        filter.apply(
+            &Scene {
+                agents: &states,
+                controlled: &controlled,
+                obstacles: &[],
+                u_law: &u_law,
+                goals: &goals,
+            },
+            &mut out,
+        );
+        for (s, u) in states.iter_mut().zip(&out.u) {
+            s.p += s.v * dt + u * (0.5 * dt * dt);
+            s.v += u * dt;
+        }
+    }
+    scenes
+}
+
+/// Times the centralised filter on every crossing scene of 10 s, for each size.
+pub fn filter_bench(sizes: &[usize]) -> FilterBench {
+    use crate::separation::{Filter, Outcome, Scene, Separation};
+    let mut out = FilterBench {
+        filter_step_us: BTreeMap::new(),
+        scenes: 0,
+    };
+    for &n in sizes {
+        let scenes = crossing_scenes(n, 10.0);
+        out.scenes = scenes.len();
+        let controlled = vec![true; n];
+        let mut filter = Filter::new(Separation::default());
+        let mut result = Outcome::default();
+        let times: Vec<f64> = scenes
+            .iter()
+            .map(|(states, u_law, goals)| {
+                let scene = Scene {
+                    agents: states,
+                    controlled: &controlled,
+                    obstacles: &[],
+                    u_law,
+                    goals,
+                };
+                // The best of three runs of the same scene: the scene's cost, not the
+                // machine's other work.
+                (0..3)
+                    .map(|_| {
+                        let t = Instant::now();
+                        filter.apply(&scene, &mut result);
+                        t.elapsed().as_secs_f64() * 1e6
+                    })
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .collect();
+        out.filter_step_us.insert(n, percentiles(times));
+    }
+    out
+}

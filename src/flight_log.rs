@@ -11,6 +11,7 @@ use serde::Deserialize;
 use crate::law::{Command, DroneState};
 use crate::mission::Mission;
 use crate::replay::{ReplayError, read_map, recorded_mission};
+use crate::separation::FilterStatus;
 
 /// One recorded law tick.
 #[derive(Debug, Clone, PartialEq)]
@@ -25,8 +26,29 @@ pub struct LoggedTick {
     pub active: Vec<bool>,
     /// The obstacles' positions.
     pub obstacles: Vec<Vector3<f64>>,
+    /// The obstacles' velocities (zero for fixed ones).
+    pub obstacle_velocities: Vec<Vector3<f64>>,
     /// The law's outputs (u is the acceleration the setpoint carried).
     pub commands: Vec<Command>,
+    /// The law's command u_c + u_f of every agent, as recorded.
+    pub u_law: Vec<Vector3<f64>>,
+    /// The separation filter's command of every agent.
+    pub u_filter: Vec<Vector3<f64>>,
+    /// What the filter did.
+    pub separation: LoggedSeparation,
+}
+
+/// The separation filter at one recorded tick.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct LoggedSeparation {
+    /// What happened.
+    pub status: FilterStatus,
+    /// Largest |u_filter - u_law|, m/s^2.
+    pub largest_change: f64,
+    /// Largest violation of a constraint, m/s^2.
+    pub slack: f64,
+    /// The binding pairs, by name.
+    pub active: Vec<[String; 2]>,
 }
 
 /// A decoded recording.
@@ -52,6 +74,8 @@ struct TickDrone {
     p: [f64; 3],
     v: [f64; 3],
     u: [f64; 3],
+    u_law: [f64; 3],
+    u_filter: [f64; 3],
     u_c: [f64; 3],
     u_f: [f64; 3],
     gamma: f64,
@@ -60,6 +84,7 @@ struct TickDrone {
 #[derive(Deserialize)]
 struct TickObstacle {
     p: [f64; 3],
+    v: [f64; 3],
 }
 
 #[derive(Deserialize)]
@@ -67,6 +92,7 @@ struct Tick {
     t: f64,
     drones: Vec<TickDrone>,
     obstacles: Vec<TickObstacle>,
+    separation: LoggedSeparation,
 }
 
 /// A kept message, decoded where it was decompressed.
@@ -115,6 +141,13 @@ fn check(
             .collect(),
         active: tick.drones.iter().map(|d| d.status == "flying").collect(),
         obstacles: tick.obstacles.iter().map(|o| Vector3::from(o.p)).collect(),
+        obstacle_velocities: tick.obstacles.iter().map(|o| Vector3::from(o.v)).collect(),
+        u_law: tick.drones.iter().map(|d| Vector3::from(d.u_law)).collect(),
+        u_filter: tick
+            .drones
+            .iter()
+            .map(|d| Vector3::from(d.u_filter))
+            .collect(),
         commands: tick
             .drones
             .iter()
@@ -125,6 +158,7 @@ fn check(
                 gamma: d.gamma,
             })
             .collect(),
+        separation: tick.separation,
     })
 }
 

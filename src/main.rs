@@ -316,6 +316,7 @@ fn print_summary(s: &FlightSummary, json: bool) -> Result<()> {
         s.mission, s.output, s.connected, s.ticks
     );
     print_metrics(&s.metrics);
+    print_separation(&s.separation);
     println!("  lowest battery           {:.2} V", s.lowest_battery_v);
     if s.safety_events.is_empty() {
         println!("  safety events            none");
@@ -324,6 +325,23 @@ fn print_summary(s: &FlightSummary, json: bool) -> Result<()> {
         println!("  safety: {e}");
     }
     Ok(())
+}
+
+fn print_separation(s: &cfbridge::separation::SeparationSummary) {
+    if s.mode == "off" {
+        println!("  separation filter        off (the paper's law alone)");
+        return;
+    }
+    println!(
+        "  separation filter        {}, min_distance {} m: changed {} ticks, largest change {:.2} m/s^2, largest slack {:.3} m/s^2",
+        s.mode, s.min_distance, s.ticks_changed, s.largest_change, s.largest_slack
+    );
+    if s.infeasible_ticks + s.sweep_limit_ticks + s.braking_ticks > 0 {
+        println!(
+            "  separation trouble       {} ticks infeasible, {} at the solver's sweep limit, {} braking",
+            s.infeasible_ticks, s.sweep_limit_ticks, s.braking_ticks
+        );
+    }
 }
 
 fn print_metrics(m: &cfbridge::metrics::FlightMetrics) {
@@ -493,6 +511,14 @@ enum BenchTarget {
         /// deleted otherwise).
         #[arg(long)]
         keep: Option<PathBuf>,
+    },
+    /// The centralised separation filter on crossing scenes (agents on a circle swapping to
+    /// the antipodal spots) of 4, 10, 50 and 100 agents (targets: 50 agents p99 <= 1 ms,
+    /// 4 agents p50 <= 20 us).
+    Filter {
+        /// Print JSON: {"filter_step_us": {N: {"p50", "p99"}}, "scenes": ..}.
+        #[arg(long)]
+        json: bool,
     },
     /// One law step (grid and direct double sum) for 4 to 10 000 drones.
     Law {
@@ -691,6 +717,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             } else {
                 println!("{} s of law phase, {} agents", r.duration_s, r.drones.len());
                 print_metrics(&r.metrics);
+                print_separation(&r.separation);
                 for f in &figures {
                     println!("figure: {}", f.display());
                 }
@@ -847,6 +874,21 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     "10 drones through crazyflie-lib, virtual time: {:.1}x real time",
                     r.realtime_factor_10_drones_full_stack
                 );
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Bench {
+            target: BenchTarget::Filter { json },
+        } => {
+            let r = bench::filter_bench(&bench::FILTER_SIZES);
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                println!("{:>7}  {:>10}  {:>10}", "agents", "p50 us", "p99 us");
+                for (n, p) in &r.filter_step_us {
+                    println!("{n:>7}  {:>10.1}  {:>10.1}", p.p50, p.p99);
+                }
+                println!("({} crossing scenes each)", r.scenes);
             }
             Ok(ExitCode::SUCCESS)
         }

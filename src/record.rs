@@ -22,7 +22,7 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 
 /// Version of the recording's message layout (in the MCAP profile's metadata).
-pub const SCHEMA_VERSION: &str = "1";
+pub const SCHEMA_VERSION: &str = "2";
 
 /// Why a recording failed.
 #[derive(Debug, thiserror::Error)]
@@ -142,12 +142,30 @@ fn topic_schema(topic: &str) -> Option<serde_json::Value> {
                     "type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3,
                     "description": "the acceleration of the last setpoint sent (kept while landing or lost), m/s^2",
                 },
+                "u_law": {
+                    "type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3,
+                    "description": "the law's command u = u_c + u_f, m/s^2",
+                },
+                "u_filter": {
+                    "type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3,
+                    "description": "the separation filter's command, before the output stage's limits, m/s^2",
+                },
                 "u_c": v3(),
                 "u_f": v3(),
                 "gamma": number("the potential's weight Gamma"),
                 "setpoint": setpoint,
             }))},
-            "obstacles": {"type": "array", "items": object(json!({"name": name(), "p": v3()}))},
+            "obstacles": {"type": "array", "items": object(json!({"name": name(), "p": v3(), "v": v3()}))},
+            "separation": object(json!({
+                "status": {"enum": ["off", "clear", "kept", "solved", "sweep_limit", "braking"]},
+                "largest_change": number("largest |u_filter - u_law| of any agent, m/s^2"),
+                "slack": number("largest violation of a constraint by the filter's commands, m/s^2"),
+                "active": {
+                    "type": "array",
+                    "items": {"type": "array", "items": {"type": "string"}, "minItems": 2, "maxItems": 2},
+                    "description": "the pairs whose separation constraint binds",
+                },
+            })),
         }),
         "/position" => json!({
             "name": name(),

@@ -10,6 +10,7 @@ use crate::flight_log::FlightLog;
 use crate::law::{Command, Snapshot, Workspace};
 use crate::mission::Mission;
 use crate::record::SCHEMA_VERSION;
+use crate::separation::Stage;
 
 /// Why a recording cannot be replayed.
 #[derive(Debug, thiserror::Error)]
@@ -556,6 +557,7 @@ pub fn replay(path: &Path) -> Result<ReplayOutcome, ReplayError> {
     let log = FlightLog::load(path)?;
     let law = &log.mission.law;
     let (mut ws, mut out) = (Workspace::new(), Vec::<Command>::new());
+    let mut stage = Stage::new(log.mission.separation);
     for (ticks, tick) in log.ticks.iter().enumerate() {
         law.inputs_active(
             &Snapshot {
@@ -573,8 +575,18 @@ pub fn replay(path: &Path) -> Result<ReplayOutcome, ReplayError> {
             topic: "/law/tick".into(),
             detail: e.to_string(),
         })?;
-        for ((name, recorded), replayed) in log.names.iter().zip(&tick.commands).zip(&out) {
-            let fields: [(&'static str, Vec<f64>, Vec<f64>); 3] = [
+        let filtered = stage.run(
+            law,
+            tick.t,
+            &tick.states,
+            &tick.active,
+            &out,
+            &tick.obstacles,
+            &tick.obstacle_velocities,
+        );
+        let agents = log.names.iter().zip(&tick.commands).zip(&out);
+        for (i, ((name, recorded), replayed)) in agents.enumerate() {
+            let fields: [(&'static str, Vec<f64>, Vec<f64>); 4] = [
                 (
                     "u_c",
                     recorded.u_c.iter().copied().collect(),
@@ -586,6 +598,11 @@ pub fn replay(path: &Path) -> Result<ReplayOutcome, ReplayError> {
                     replayed.u_f.iter().copied().collect(),
                 ),
                 ("gamma", vec![recorded.gamma], vec![replayed.gamma]),
+                (
+                    "u_filter",
+                    tick.u_filter[i].iter().copied().collect(),
+                    filtered.u[i].iter().copied().collect(),
+                ),
             ];
             for (field, recorded, replayed) in fields {
                 let same = recorded
@@ -724,7 +741,9 @@ mod tests {
         assert!(matches!(e, ReplayError::SchemaVersion { .. }), "{e}");
         let text = e.to_string();
         assert!(
-            text.contains("/phase") && text.contains("version 99") && text.contains("version 1"),
+            text.contains("/phase")
+                && text.contains("version 99")
+                && text.contains(&format!("version {SCHEMA_VERSION}")),
             "{text}"
         );
     }

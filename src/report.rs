@@ -10,6 +10,7 @@ use serde::Serialize;
 use crate::flight_log::FlightLog;
 use crate::metrics::FlightMetrics;
 use crate::replay::ReplayError;
+use crate::separation::SeparationSummary;
 
 /// The report's numbers.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -21,6 +22,8 @@ pub struct Report {
     /// Distances, formation errors, speeds.
     #[serde(flatten)]
     pub metrics: FlightMetrics,
+    /// What the separation filter did (the live summary's numbers).
+    pub separation: SeparationSummary,
     /// Set when the recording ends early.
     pub truncated: Option<String>,
 }
@@ -35,13 +38,17 @@ pub fn report(path: &Path) -> Result<Report, ReplayError> {
 pub fn report_of(log: &FlightLog) -> Report {
     let law = &log.mission.law;
     let mut metrics = FlightMetrics::new(law, &log.names);
+    let mut separation = SeparationSummary::new(&log.mission.separation);
     for tick in &log.ticks {
         metrics.observe(law, tick.t, &tick.states, &tick.obstacles, &tick.active);
+        let s = &tick.separation;
+        separation.observe_parts(s.status, s.largest_change, s.slack);
     }
     Report {
         duration_s: log.ticks.last().map_or(0.0, |t| t.t),
         drones: log.names.clone(),
         metrics,
+        separation,
         truncated: log.truncated.clone(),
     }
 }
@@ -78,18 +85,22 @@ mod tests {
                 }
                 serde_json::json!({"name": m.drones[i].name, "status": status,
                     "p": [p.x, p.y, p.z], "v": [0.0, 0.0, 0.0], "u": [0.0, 0.0, 0.0],
+                    "u_law": [0.0, 0.0, 0.0], "u_filter": [0.0, 0.0, 0.0],
                     "u_c": [0.0, 0.0, 0.0], "u_f": [0.0, 0.0, 0.0], "gamma": 1.0})
             })
             .collect();
         let obstacles: Vec<_> = m
             .obstacles
             .iter()
-            .map(|o| serde_json::json!({"name": o.name, "p": [5.0, 5.0, 1.0]}))
+            .map(
+                |o| serde_json::json!({"name": o.name, "p": [5.0, 5.0, 1.0], "v": [0.0, 0.0, 0.0]}),
+            )
             .collect();
         r.write(
             "/law/tick",
             1,
-            &serde_json::json!({"t": 0.0, "drones": drones, "obstacles": obstacles}),
+            &serde_json::json!({"t": 0.0, "drones": drones, "obstacles": obstacles,
+                "separation": {"status": "clear", "largest_change": 0.0, "slack": 0.0, "active": []}}),
         )
         .unwrap();
         r.finish().unwrap();

@@ -19,6 +19,7 @@ use crate::flight_log::FlightLog;
 use crate::law::{Command, DroneState, Snapshot, Workspace};
 use crate::metrics::FlightMetrics;
 use crate::mission::Mission;
+use crate::separation::Stage;
 use crate::station::output::AccelLimits;
 
 /// Why a `--set` could not be applied.
@@ -324,6 +325,7 @@ pub struct Retune {
 fn compare_commands(log: &FlightLog, mission: &Mission) -> CommandChange {
     let law = &mission.law;
     let (mut ws, mut out) = (Workspace::new(), Vec::<Command>::new());
+    let mut stage = Stage::new(mission.separation);
     let mut c = CommandChange {
         ticks: 0,
         ticks_changed: 0,
@@ -347,11 +349,20 @@ fn compare_commands(log: &FlightLog, mission: &Mission) -> CommandChange {
         }
         c.ticks += 1;
         let mut changed = false;
-        for (i, (new, old)) in out.iter().zip(&tick.commands).enumerate() {
+        let filtered = stage.run(
+            law,
+            tick.t,
+            &tick.states,
+            &tick.active,
+            &out,
+            &tick.obstacles,
+            &tick.obstacle_velocities,
+        );
+        for (i, (new, old)) in filtered.u.iter().zip(&tick.commands).enumerate() {
             if !tick.active.get(i).copied().unwrap_or(true) {
                 continue;
             }
-            let (sent, _) = AccelLimits::default().apply(&new.u);
+            let (sent, _) = AccelLimits::default().apply(new);
             let d = (sent - old.u).norm();
             sum += d;
             count += 1;
@@ -397,6 +408,7 @@ pub fn reflow(log: &FlightLog, mission: &Mission) -> (FlightMetrics, f64) {
     let (mut ws, mut out) = (Workspace::new(), Vec::<Command>::new());
     let mut states: Vec<DroneState> = Vec::with_capacity(bodies.len());
     let limits = AccelLimits::default();
+    let mut stage = Stage::new(mission.separation);
     // Bounded: the recorded law times lie inside the law phase, and retune() refuses a rate
     // that would take more than MAX_STEPS.
     let steps = ((t_end - t0) / dt + 1e-9).floor() as usize;
@@ -423,8 +435,17 @@ pub fn reflow(log: &FlightLog, mission: &Mission) -> (FlightMetrics, f64) {
         {
             break;
         }
-        for (b, c) in bodies.iter_mut().zip(&out) {
-            let (u, _) = limits.apply(&c.u);
+        let filtered = stage.run(
+            law,
+            t,
+            &states,
+            &rec.active,
+            &out,
+            &rec.obstacles,
+            &rec.obstacle_velocities,
+        );
+        for (b, u) in bodies.iter_mut().zip(&filtered.u) {
+            let (u, _) = limits.apply(u);
             b.step(&u, dt);
         }
     }
@@ -456,7 +477,9 @@ pub fn retune(log: &FlightLog, sets: &[Override]) -> Result<Retune, RetuneError>
     let (reflown_with_set, _) = reflow(log, &changed);
     Ok(Retune {
         set: sets.iter().map(|s| s.given.clone()).collect(),
-        law_changed: changed.law != log.mission.law || changed.rate_hz != log.mission.rate_hz,
+        law_changed: changed.law != log.mission.law
+            || changed.rate_hz != log.mission.rate_hz
+            || changed.separation != log.mission.separation,
         commands: compare_commands(log, &changed),
         reflown_s,
         recorded,

@@ -4,6 +4,7 @@
 
 use cfbridge::law::{Command, DroneState, Snapshot, Workspace};
 use cfbridge::mission::Mission;
+use cfbridge::separation::{Filter, FilterMode, Outcome, Scene, Separation};
 use cfbridge_sim::physics::point_mass::PointMass;
 use nalgebra::Vector3;
 
@@ -15,6 +16,16 @@ struct Run {
 }
 
 fn fly(mission: &Mission) -> Run {
+    fly_with(
+        mission,
+        Separation {
+            mode: FilterMode::Off,
+            ..mission.separation
+        },
+    )
+}
+
+fn fly_with(mission: &Mission, separation: Separation) -> Run {
     let law = &mission.law;
     let h = mission.takeoff.height;
     let mut bodies: Vec<PointMass> = mission
@@ -30,6 +41,16 @@ fn fly(mission: &Mission) -> Run {
     let dt = 1.0 / mission.rate_hz;
     let ticks = (law.reference().duration() * mission.rate_hz).round() as usize;
     let (mut ws, mut out) = (Workspace::new(), Vec::<Command>::new());
+    let mut filter = Filter::new(separation);
+    let mut filtered = Outcome::default();
+    let still: Vec<DroneState> = obstacles
+        .iter()
+        .map(|p| DroneState {
+            p: *p,
+            v: Vector3::zeros(),
+        })
+        .collect();
+    let flying = vec![true; bodies.len()];
     let mut states = Vec::new();
     let mut run = Run {
         min_pair: f64::INFINITY,
@@ -61,8 +82,35 @@ fn fly(mission: &Mission) -> Run {
             obstacles: &obstacles,
         };
         law.inputs(&snap, &mut ws, &mut out).unwrap();
-        for (b, c) in bodies.iter_mut().zip(&out) {
-            b.step(&c.u, dt);
+        let u_law: Vec<Vector3<f64>> = out.iter().map(|c| c.u).collect();
+        let goals: Vec<Vector3<f64>> = (0..states.len()).map(|i| law.spot(i, t)).collect();
+        filter.apply(
+            &Scene {
+                agents: &states,
+                controlled: &flying,
+                obstacles: &still,
+                u_law: &u_law,
+                goals: &goals,
+            },
+            &mut filtered,
+        );
+        if std::env::var("TRACE").is_ok() && k % 50 == 0 {
+            eprintln!(
+                "t {t:.1} worst {worst:.3} {:?} slack {:.3} active {:?}",
+                filtered.status, filtered.slack, filtered.active
+            );
+            for i in 0..states.len() {
+                eprintln!(
+                    "   {i} p {:.2?} v {:.2?} law {:.2?} u {:.2?}",
+                    states[i].p.as_slice(),
+                    states[i].v.as_slice(),
+                    u_law[i].as_slice(),
+                    filtered.u[i].as_slice()
+                );
+            }
+        }
+        for (b, u) in bodies.iter_mut().zip(&filtered.u) {
+            b.step(u, dt);
         }
     }
     run
@@ -95,4 +143,43 @@ fn paper_mission_crosses_forms_and_passes_the_obstacle() {
         "not in formation at the end: {:.3} m",
         r.final_error
     );
+}
+
+#[test]
+fn paper_mission_with_the_filter_keeps_min_distance() {
+    let m = Mission::load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/paper.toml")).unwrap();
+    for mode in [FilterMode::Centralised, FilterMode::Decentralised] {
+        let r = fly_with(
+            &m,
+            Separation {
+                mode,
+                ..m.separation
+            },
+        );
+        eprintln!(
+            "{mode:?}: min pair {:.3} m, min obstacle {:.3} m, worst error at 14 s {:.4} m, final {:.4} m",
+            r.min_pair, r.min_obstacle, r.worst_error_at_14s, r.final_error
+        );
+        let d = m.separation.min_distance;
+        assert!(
+            r.min_pair >= d - 0.02,
+            "{mode:?}: agents came within {:.3} m",
+            r.min_pair
+        );
+        assert!(
+            r.min_obstacle >= d - 0.02,
+            "{mode:?}: obstacle within {:.3} m",
+            r.min_obstacle
+        );
+        assert!(
+            r.worst_error_at_14s < 0.1,
+            "{mode:?}: not in formation at 14 s: {:.3} m",
+            r.worst_error_at_14s
+        );
+        assert!(
+            r.final_error < 0.1,
+            "{mode:?}: not in formation at the end: {:.3} m",
+            r.final_error
+        );
+    }
 }

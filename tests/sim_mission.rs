@@ -502,9 +502,15 @@ fn report_reads_back_the_numbers_the_flight_printed() {
         (rep["duration_s"].as_f64().unwrap() - 28.0).abs() < 1e-6,
         "{rep}"
     );
-    // The paper's gains let two agents pass closer than two airframes (0.041 m).
-    let touching = rep["pairs_below_collision_distance"].as_u64().unwrap();
-    assert!((1..=6).contains(&touching), "{rep}");
+    // The separation filter keeps every pair apart (the paper's law alone lets two agents pass
+    // 4 cm apart).
+    assert_eq!(rep["pairs_below_collision_distance"], 0, "{rep}");
+    assert_eq!(rep["separation"]["mode"], "centralised", "{rep}");
+    assert!(
+        rep["separation"]["ticks_changed"].as_u64().unwrap() > 0,
+        "{rep}"
+    );
+    assert_eq!(live["separation"], rep["separation"]);
     assert!(rep["truncated"].is_null());
 
     // The figures, beside the recording, in PNG and SVG.
@@ -639,22 +645,39 @@ fn replay_set_changes_the_law_and_reports_how_the_metrics_change() {
     assert_eq!(same["law_changed"], false, "{same}");
     assert_eq!(same["reflown"], same["reflown_with_set"]);
 
-    // A stronger potential: the commands change near the crossing, and the closest pair of
-    // the re-flight moves apart.
+    // The paper's law alone: the commands change where the filter acted, and the re-flight's
+    // closest pair comes far closer than the filtered one.
+    let off = json(&set(&["separation.mode=off"]));
+    assert_eq!(off["law_changed"], true, "{off}");
+    assert!(
+        off["commands"]["ticks_changed"].as_u64().unwrap() > 0,
+        "{off}"
+    );
+    let d = |r: &serde_json::Value, k: &str| r[k]["min_pair_distance_m"].as_f64().unwrap();
+    assert!(d(&off, "reflown") > 0.23, "{off}");
+    assert!(d(&off, "reflown_with_set") < 0.15, "{off}");
+    // A larger separation: the re-flight keeps it.
+    let wide = json(&set(&["separation.min_distance=0.35"]));
+    assert!(d(&wide, "reflown_with_set") > 0.33, "{wide}");
+
+    // A stronger potential with the law alone: the closest pair of the re-flight moves apart.
+    let r = json(&set(&["separation.mode=off"]));
+    let r_mu = json(&set(&["separation.mode=off", "law.mu=1.0"]));
+    let mu_gain = d(&r_mu, "reflown_with_set") - d(&r, "reflown_with_set");
+    assert!(
+        mu_gain > 0.005,
+        "mu = 1.0 without the filter gains only {mu_gain} m"
+    );
     let r = json(&set(&["law.mu=1.0"]));
     assert_eq!(r["law_changed"], true, "{r}");
     assert!(r["commands"]["ticks_changed"].as_u64().unwrap() > 0, "{r}");
+    // (Small: the filter decides the command near the crossing, where mu acts.)
     assert!(
-        r["commands"]["max_change_mps2"].as_f64().unwrap() > 0.1,
+        r["commands"]["max_change_mps2"].as_f64().unwrap() > 0.0,
         "{r}"
     );
-    let d = |k: &str| r[k]["min_pair_distance_m"].as_f64().unwrap();
-    assert!(
-        d("reflown_with_set") > d("reflown") + 0.005,
-        "mu = 1.0 re-flown {} m, mu = 0.5 re-flown {} m",
-        d("reflown_with_set"),
-        d("reflown")
-    );
+    // With the filter on, the closest pair of both re-flights is the filter's.
+    assert!(d(&r, "reflown_with_set") > 0.23, "{r}");
     // The recorded metrics are the report's.
     let rep = cfbridge()
         .arg("report")

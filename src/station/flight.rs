@@ -25,6 +25,7 @@ use crate::metrics::FlightMetrics;
 use crate::mission::{
     BreachAction, Crazyflie as MissionCrazyflie, LinkLostAction, Mission, OnMissing,
 };
+use crate::separation::{FilterStatus, SeparationSummary, Stage};
 
 /// How to fly.
 #[derive(Debug, Clone)]
@@ -172,6 +173,8 @@ pub struct FlightSummary {
     pub saturated_commands: u64,
     /// Safety events, in order.
     pub safety_events: Vec<String>,
+    /// What the separation filter did.
+    pub separation: SeparationSummary,
 }
 
 struct Flyer {
@@ -549,6 +552,7 @@ struct TickRecord<'a> {
     t: f64,
     drones: &'a [TickDrone<'a>],
     obstacles: &'a [TickObstacle<'a>],
+    separation: TickSeparation<'a>,
 }
 
 /// One drone in a `/law/tick` record.
@@ -559,6 +563,10 @@ struct TickDrone<'a> {
     p: [f64; 3],
     v: [f64; 3],
     u: [f64; 3],
+    /// The law's command.
+    u_law: [f64; 3],
+    /// The separation filter's command (before the output stage's limits).
+    u_filter: [f64; 3],
     u_c: [f64; 3],
     u_f: [f64; 3],
     gamma: f64,
@@ -566,11 +574,22 @@ struct TickDrone<'a> {
     setpoint: Option<output::Setpoint>,
 }
 
+/// The separation filter at one tick, in a `/law/tick` record.
+#[derive(Debug, Serialize)]
+struct TickSeparation<'a> {
+    status: FilterStatus,
+    largest_change: f64,
+    slack: f64,
+    /// The pairs whose constraint binds, by name.
+    active: Vec<[&'a str; 2]>,
+}
+
 /// One obstacle in a `/law/tick` record.
 #[derive(Debug, Serialize)]
 struct TickObstacle<'a> {
     name: &'a str,
     p: [f64; 3],
+    v: [f64; 3],
 }
 
 /// What the operator asks for (Ctrl-C once: land; twice: emergency stop).
@@ -835,6 +854,7 @@ async fn fly_connected(
         lowest_battery_v: f64::INFINITY,
         saturated_commands: 0,
         safety_events: Vec::new(),
+        separation: SeparationSummary::new(&mission.separation),
     };
 
     let t0 = Instant::now();
@@ -970,7 +990,9 @@ async fn fly_connected(
         .iter()
         .map(|o| o.initial_position())
         .collect();
+    let mut obstacle_v = vec![Vector3::zeros(); obstacles.len()];
     let (mut ws, mut cmds) = (Workspace::new(), Vec::<Command>::with_capacity(n));
+    let mut stage = Stage::new(mission.separation);
     let mut clock = tokio::time::interval(Duration::from_secs_f64(dt));
     clock.set_missed_tick_behavior(MissedTickBehavior::Burst);
     let latest = |k: usize| -> Option<Sample> { source.latest(k) };
@@ -1023,6 +1045,7 @@ async fn fly_connected(
                 *o = p;
             } else if let Some(sample) = latest(n + j) {
                 *o = sample.p;
+                obstacle_v[j] = sample.v;
             }
         }
         let active: Vec<bool> = status.iter().map(|s| *s == Status::Flying).collect();
@@ -1039,6 +1062,9 @@ async fn fly_connected(
             &mut ws,
             &mut cmds,
         )?;
+        // The separation filter between the law and the output stage.
+        let filtered = stage.run(law, t, &states, &active, &cmds, &obstacles, &obstacle_v);
+        summary.separation.observe(filtered);
         summary
             .metrics
             .observe(law, t, &states, &obstacles, &active);
@@ -1065,7 +1091,7 @@ async fn fly_connected(
                     land(f, mission).await
                 }
                 Status::Flying => {
-                    let (u, clipped) = opts.limits.apply(&cmds[i].u);
+                    let (u, clipped) = opts.limits.apply(&filtered.u[i]);
                     if clipped {
                         summary.saturated_commands += 1;
                     }
@@ -1135,6 +1161,8 @@ async fn fly_connected(
                     p: v3(&states[i].p),
                     v: v3(&states[i].v),
                     u: v3(&last_u[i]),
+                    u_law: v3(&cmds[i].u),
+                    u_filter: v3(&filtered.u[i]),
                     u_c: v3(&cmds[i].u_c),
                     u_f: v3(&cmds[i].u_f),
                     gamma: cmds[i].gamma,
@@ -1147,8 +1175,19 @@ async fn fly_connected(
                 .map(|(j, p)| TickObstacle {
                     name: &names[n + j],
                     p: v3(p),
+                    v: v3(&obstacle_v[j]),
                 })
                 .collect();
+            let separation = TickSeparation {
+                status: filtered.status,
+                largest_change: filtered.largest_change,
+                slack: filtered.slack,
+                active: filtered
+                    .active
+                    .iter()
+                    .map(|[a, b]| [names[*a].as_str(), names[*b].as_str()])
+                    .collect(),
+            };
             record(
                 opts,
                 t0,
@@ -1157,6 +1196,7 @@ async fn fly_connected(
                     t,
                     drones: &drones,
                     obstacles: &obs,
+                    separation,
                 },
             );
             if (tick - 1) % SCENE_EVERY == 0 {

@@ -610,10 +610,7 @@ pub type CrossingScene = (Vec<DroneState>, Vec<Vector3<f64>>, Vec<Vector3<f64>>)
 /// The crossing scenes of `n` agents: on a circle (0.5 m apart, at least 1 m across), each
 /// driven to the antipodal spot by a PD law through the centralised filter; every tick of
 /// the first `seconds` is one scene (states and the law's commands).
-pub fn crossing_scenes(
-    n: usize,
-    seconds: f64,
-) -> Vec<CrossingScene> {
+pub fn crossing_scenes(n: usize, seconds: f64) -> Vec<CrossingScene> {
     use crate::separation::{Filter, Outcome, Scene, Separation};
     let radius = (n as f64 * 0.5 / std::f64::consts::TAU).max(1.0);
     let at = |k: f64| {

@@ -1,7 +1,8 @@
 //! The paper's figures of a recorded flight, drawn with plotters into PNG and SVG files:
 //! distances between every pair of agents (with the d_r and d_c lines), distances from each
 //! agent to each obstacle, x-y snapshots at chosen times with the zones drawn, the formation
-//! error and the commanded acceleration over the law phase.
+//! error, the commanded acceleration and the separation filter's change to the law's command
+//! over the law phase.
 //!
 //! Text is set in DejaVu Sans, embedded in the binary (the `dejavu` crate), so that a fresh
 //! machine without system fonts draws the same labels.
@@ -14,6 +15,7 @@ use plotters::prelude::*;
 
 use crate::flight_log::{FlightLog, LoggedTick};
 use crate::metrics::{COLLISION_DISTANCE, FORMATION_TOLERANCE};
+use crate::separation::FilterMode;
 
 /// Why a figure could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -516,6 +518,51 @@ fn zone_marks(log: &FlightLog, pairs: impl Iterator<Item = (usize, usize)>) -> V
     marks
 }
 
+/// The separation filter's `min_distance` as a mark, None when the filter is off.
+fn min_distance_mark(log: &FlightLog) -> Option<Mark> {
+    let s = &log.mission.separation;
+    if s.mode == FilterMode::Off {
+        return None;
+    }
+    // The filter measures vertical distances divided by z_scale; the figure's are plain.
+    let scaled = if s.z_scale != 1.0 {
+        format!(", z counted / {}", s.z_scale)
+    } else {
+        String::new()
+    };
+    Some(Mark {
+        label: format!(
+            "min_distance {:.2} m ({} filter{scaled})",
+            s.min_distance,
+            s.mode.name()
+        ),
+        color: RGBAColor(20, 30, 120, 1.0),
+        at: s.min_distance,
+        vertical: false,
+    })
+}
+
+/// The separation filter's change to the law's command, |u_filter - u_law| of each flying
+/// agent (zero throughout when the filter is off: it sends the law's commands).
+fn filter_intervention(log: &FlightLog) -> Chart {
+    let mode = log.mission.separation.mode;
+    let title = if mode == FilterMode::Off {
+        "Separation filter off: |u_filter - u_law| = 0, the law's commands were sent".into()
+    } else {
+        format!(
+            "Separation filter's change to the law's command: |u_filter - u_law| ({})",
+            mode.name()
+        )
+    };
+    Chart {
+        title,
+        y_desc: "|u_filter - u_law| (m/s^2)".into(),
+        curves: flying_curves(log, |t, i| (t.u_filter[i] - t.u_law[i]).norm()),
+        marks: Vec::new(),
+        extreme: Some((format!("largest of {} agents", log.names.len()), false)),
+    }
+}
+
 /// Draws every figure of `log` into `dir` (made if missing), with x-y snapshots at the law
 /// times `at` (the nearest recorded tick each). Returns the files written.
 pub fn write_figures(log: &FlightLog, dir: &Path, at: &[f64]) -> Result<Vec<PathBuf>, FigureError> {
@@ -559,6 +606,7 @@ pub fn write_figures(log: &FlightLog, dir: &Path, at: &[f64]) -> Result<Vec<Path
             at: COLLISION_DISTANCE,
             vertical: false,
         });
+        marks.extend(min_distance_mark(log));
         let chart = Chart {
             title: "Distance between every pair of agents".into(),
             y_desc: "distance (m)".into(),
@@ -664,6 +712,14 @@ pub fn write_figures(log: &FlightLog, dir: &Path, at: &[f64]) -> Result<Vec<Path
         &Figure::Chart(chart),
         t_end,
     )?);
+
+    // The separation filter's change to the law's command.
+    files.extend(write(
+        dir,
+        "filter_intervention",
+        &Figure::Chart(filter_intervention(log)),
+        t_end,
+    )?);
     Ok(files)
 }
 
@@ -710,5 +766,147 @@ mod tests {
         let runs = segments(&pts);
         assert_eq!(runs, vec![&pts[0..1], &pts[2..4]]);
         assert!(segments(&[(0.0, f64::NAN)]).is_empty());
+    }
+
+    /// The paper mission with `ticks` law ticks, every agent on its spot; from tick 2 on the
+    /// filter moves cf2's command by 0.5 m/s^2, and cf3 stops flying at tick 3.
+    fn paper_log(mode: FilterMode, ticks: usize) -> FlightLog {
+        use crate::flight_log::LoggedSeparation;
+        use crate::law::{Command, DroneState};
+        use crate::mission::Mission;
+        use crate::separation::FilterStatus;
+        let text = include_str!("../config/paper.toml");
+        let mut mission = Mission::parse(text, Path::new("paper.toml")).unwrap();
+        mission.separation.mode = mode;
+        let law = &mission.law;
+        let (n, m) = (law.drones(), law.obstacles());
+        let ticks = (0..ticks)
+            .map(|k| {
+                let t = k as f64 * 0.5;
+                let u_law: Vec<Vector3<f64>> =
+                    (0..n).map(|_| Vector3::new(0.1, 0.0, 0.0)).collect();
+                let mut u_filter = u_law.clone();
+                if k >= 2 && mode != FilterMode::Off {
+                    u_filter[1] += Vector3::new(0.0, 0.3, 0.4);
+                }
+                LoggedTick {
+                    index: k,
+                    t,
+                    states: (0..n)
+                        .map(|i| DroneState {
+                            p: law.spot(i, t),
+                            v: Vector3::zeros(),
+                        })
+                        .collect(),
+                    active: (0..n).map(|i| !(i == 2 && k >= 3)).collect(),
+                    obstacles: mission
+                        .obstacles
+                        .iter()
+                        .map(|o| o.initial_position())
+                        .collect(),
+                    obstacle_velocities: vec![Vector3::zeros(); m],
+                    commands: u_law
+                        .iter()
+                        .map(|&u| Command {
+                            u,
+                            ..Command::default()
+                        })
+                        .collect(),
+                    u_filter,
+                    u_law,
+                    separation: LoggedSeparation {
+                        status: if mode == FilterMode::Off {
+                            FilterStatus::Off
+                        } else {
+                            FilterStatus::Clear
+                        },
+                        largest_change: 0.0,
+                        slack: 0.0,
+                        active: Vec::new(),
+                    },
+                }
+            })
+            .collect();
+        let names = mission.drones.iter().map(|d| d.name.clone()).collect();
+        FlightLog {
+            path: PathBuf::from("paper.mcap"),
+            mission,
+            names,
+            ticks,
+            messages: 0,
+            truncated: None,
+        }
+    }
+
+    #[test]
+    fn filter_intervention_is_the_change_of_each_flying_agent() {
+        let log = paper_log(FilterMode::Centralised, 5);
+        let chart = filter_intervention(&log);
+        assert!(chart.title.contains("centralised"), "{}", chart.title);
+        assert_eq!(chart.curves.len(), 4);
+        let y = |i: usize| -> Vec<f64> { chart.curves[i].points.iter().map(|p| p.1).collect() };
+        assert_eq!(y(0), vec![0.0; 5]);
+        assert!(y(1)[..2].iter().all(|&v| v == 0.0));
+        assert!(
+            y(1)[2..].iter().all(|&v| (v - 0.5).abs() < 1e-12),
+            "{:?}",
+            y(1)
+        );
+        // cf3 stops flying at tick 3: a gap from there.
+        assert!(y(2)[..3].iter().all(|v| v.is_finite()));
+        assert!(y(2)[3..].iter().all(|v| v.is_nan()));
+        assert_eq!(chart.curves[1].color, color(1));
+        assert_eq!(chart.curves[1].label, "cf2");
+        let mark = min_distance_mark(&log).unwrap();
+        assert_eq!(mark.at, 0.25);
+        assert!(
+            mark.label.starts_with("min_distance 0.25 m"),
+            "{}",
+            mark.label
+        );
+
+        let off = paper_log(FilterMode::Off, 5);
+        let chart = filter_intervention(&off);
+        assert!(chart.title.contains("filter off"), "{}", chart.title);
+        assert!(
+            chart
+                .curves
+                .iter()
+                .flat_map(|c| &c.points)
+                .all(|p| p.1 == 0.0 || p.1.is_nan())
+        );
+        assert!(min_distance_mark(&off).is_none());
+    }
+
+    #[test]
+    fn write_figures_lists_the_filter_intervention() {
+        for mode in [FilterMode::Centralised, FilterMode::Off] {
+            let log = paper_log(mode, 5);
+            let dir = std::env::temp_dir().join(format!(
+                "cfbridge-figures-{}-{}",
+                mode.name(),
+                std::process::id()
+            ));
+            let files = write_figures(&log, &dir, &[0.0, 2.0]).unwrap();
+            assert_eq!(files.len(), 12, "{files:?}");
+            for ext in ["png", "svg"] {
+                let f = dir.join(format!("filter_intervention.{ext}"));
+                assert!(files.contains(&f), "{files:?}");
+                assert!(f.is_file(), "{}", f.display());
+            }
+            let svg = std::fs::read_to_string(dir.join("filter_intervention.svg")).unwrap();
+            assert!(svg.contains("|u_filter - u_law| (m/s^2)"));
+            assert_eq!(
+                svg.contains("Separation filter off"),
+                mode == FilterMode::Off
+            );
+            let pairs = std::fs::read_to_string(dir.join("pair_distances.svg")).unwrap();
+            assert!(pairs.contains("d_r = 0.40 m") && pairs.contains("Crazyflies touch"));
+            assert_eq!(
+                pairs.contains("min_distance 0.25 m"),
+                mode != FilterMode::Off
+            );
+            let _ = std::fs::remove_dir_all(&dir);
+        }
     }
 }

@@ -452,7 +452,7 @@ fn a_recording_killed_mid_flight_still_replays() {
         (duration - (ticks - 1) as f64 * 0.01).abs() < 1e-6,
         "{duration} s for {ticks} ticks"
     );
-    assert_eq!(rep["figures"].as_array().map(Vec::len), Some(10), "{rep}");
+    assert_eq!(rep["figures"].as_array().map(Vec::len), Some(12), "{rep}");
     let _ = std::fs::remove_dir_all(dir);
 }
 
@@ -521,6 +521,7 @@ fn report_reads_back_the_numbers_the_flight_printed() {
         "snapshots",
         "formation_error",
         "commanded_acceleration",
+        "filter_intervention",
     ] {
         let png = figures.join(format!("{stem}.png"));
         let img = image::open(&png)
@@ -549,6 +550,7 @@ fn report_reads_back_the_numbers_the_flight_printed() {
             "obstacle_distances" => &["law time (s)", "d_r = 0.40 m", "cf1 - ob"],
             "snapshots" => &["x (m)", "y (m)", "t = 0.00 s", "t = 28.00 s", "cf3", "ob"],
             "formation_error" => &["error (m)", "tolerance 0.05 m", "in formation at"],
+            "filter_intervention" => &["|u_filter - u_law| (m/s^2)", "cf1", "cf4"],
             _ => &["acceleration (m/s^2)", "cf1", "cf4"],
         };
         for w in wants {
@@ -561,7 +563,7 @@ fn report_reads_back_the_numbers_the_flight_printed() {
         .iter()
         .filter_map(|f| f.as_str())
         .collect();
-    assert_eq!(listed.len(), 10, "{listed:?}");
+    assert_eq!(listed.len(), 12, "{listed:?}");
 
     // Snapshot times outside the flight are refused, naming the time.
     let r = cfbridge()

@@ -73,7 +73,7 @@ impl Default for Settings {
     fn default() -> Self {
         Settings {
             rho: 1e4,
-            tolerance: 1e-10,
+            tolerance: 1e-7,
             max_sweeps: 2000,
         }
     }
@@ -125,10 +125,16 @@ impl Solver {
         for (v, xv) in x.iter_mut().enumerate() {
             *xv = bounds.clip(v, &self.z[v]);
         }
+        // Sweeps over every row alternate with sweeps over the rows that bind (positive
+        // multiplier), which are the few that move; a full sweep decides convergence.
+        let mut full = true;
         for sweep in 1..=settings.max_sweeps {
             let mut change: f64 = 0.0;
             for (k, row) in rows.iter().enumerate() {
                 let lambda = self.lambda[k];
+                if !full && lambda == 0.0 {
+                    continue;
+                }
                 let t = self.step(row, lambda, inv_rho, bounds);
                 if t != 0.0 {
                     self.lambda[k] = lambda + t;
@@ -141,7 +147,12 @@ impl Solver {
                 }
             }
             if change <= settings.tolerance {
-                return (Convergence::Converged, sweep);
+                if full {
+                    return (Convergence::Converged, sweep);
+                }
+                full = true;
+            } else {
+                full = sweep % 8 == 0;
             }
         }
         (Convergence::SweepLimit, settings.max_sweeps)

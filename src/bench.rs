@@ -604,6 +604,18 @@ pub struct FilterBench {
 /// Agent counts of `cfbridge bench filter`.
 pub const FILTER_SIZES: [usize; 4] = [4, 10, 50, 100];
 
+/// `n` points evenly on a circle of `radius` about (0, 0, 1), and for each the point
+/// opposite: the starts and spots of an antipodal swap.
+pub fn antipodal_circle(n: usize, radius: f64) -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
+    let at = |k: f64| {
+        let a = std::f64::consts::TAU * k / n as f64;
+        Vector3::new(radius * a.cos(), radius * a.sin(), 1.0)
+    };
+    let starts = (0..n).map(|k| at(k as f64)).collect();
+    let goals = (0..n).map(|k| at(k as f64 + n as f64 / 2.0)).collect();
+    (starts, goals)
+}
+
 /// One crossing scene: the agents' states, the law's commands, the agents' spots.
 pub type CrossingScene = (Vec<DroneState>, Vec<Vector3<f64>>, Vec<Vector3<f64>>);
 
@@ -613,14 +625,11 @@ pub type CrossingScene = (Vec<DroneState>, Vec<Vector3<f64>>, Vec<Vector3<f64>>)
 pub fn crossing_scenes(n: usize, seconds: f64) -> Vec<CrossingScene> {
     use crate::separation::{Filter, Outcome, Scene, Separation};
     let radius = (n as f64 * 0.5 / std::f64::consts::TAU).max(1.0);
-    let at = |k: f64| {
-        let a = std::f64::consts::TAU * k / n as f64;
-        Vector3::new(radius * a.cos(), radius * a.sin(), 1.0)
-    };
-    let goals: Vec<Vector3<f64>> = (0..n).map(|k| at(k as f64 + n as f64 / 2.0)).collect();
-    let mut states: Vec<DroneState> = (0..n)
-        .map(|k| DroneState {
-            p: at(k as f64),
+    let (starts, goals) = antipodal_circle(n, radius);
+    let mut states: Vec<DroneState> = starts
+        .iter()
+        .map(|p| DroneState {
+            p: *p,
             v: Vector3::zeros(),
         })
         .collect();

@@ -8,10 +8,10 @@ use std::path::{Path, PathBuf};
 use nalgebra::Vector3;
 use serde::Deserialize;
 
-use crate::law::{Command, DroneState};
+use crate::law::{Command, DroneState, FormationLaw};
 use crate::mission::Mission;
 use crate::replay::{ReplayError, read_map, recorded_mission};
-use crate::separation::FilterStatus;
+use crate::separation::{FilterStatus, Outcome, Stage};
 
 /// One recorded law tick.
 #[derive(Debug, Clone, PartialEq)]
@@ -36,6 +36,27 @@ pub struct LoggedTick {
     pub u_filter: Vec<Vector3<f64>>,
     /// What the filter did.
     pub separation: LoggedSeparation,
+}
+
+impl LoggedTick {
+    /// The separation filter (`stage`) on this tick's recorded inputs, after `law` gave
+    /// `commands`: what replay compares and `replay --set` changes.
+    pub fn filter<'s>(
+        &self,
+        stage: &'s mut Stage,
+        law: &FormationLaw,
+        commands: &[Command],
+    ) -> &'s Outcome {
+        stage.run(
+            law,
+            self.t,
+            &self.states,
+            &self.active,
+            commands,
+            &self.obstacles,
+            &self.obstacle_velocities,
+        )
+    }
 }
 
 /// The separation filter at one recorded tick.

@@ -328,13 +328,17 @@ fn print_summary(s: &FlightSummary, json: bool) -> Result<()> {
 }
 
 fn print_separation(s: &cfbridge::separation::SeparationSummary) {
-    if s.mode == "off" {
+    if s.mode == cfbridge::separation::FilterMode::Off {
         println!("  separation filter        off (the paper's law alone)");
         return;
     }
     println!(
         "  separation filter        {}, min_distance {} m: changed {} ticks, largest change {:.2} m/s^2, largest slack {:.3} m/s^2",
-        s.mode, s.min_distance, s.ticks_changed, s.largest_change, s.largest_slack
+        s.mode.name(),
+        s.min_distance,
+        s.ticks_changed,
+        s.largest_change,
+        s.largest_slack
     );
     if s.infeasible_ticks + s.sweep_limit_ticks + s.braking_ticks > 0 {
         println!(

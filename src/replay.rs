@@ -575,15 +575,7 @@ pub fn replay(path: &Path) -> Result<ReplayOutcome, ReplayError> {
             topic: "/law/tick".into(),
             detail: e.to_string(),
         })?;
-        let filtered = stage.run(
-            law,
-            tick.t,
-            &tick.states,
-            &tick.active,
-            &out,
-            &tick.obstacles,
-            &tick.obstacle_velocities,
-        );
+        let filtered = tick.filter(&mut stage, law, &out);
         let agents = log.names.iter().zip(&tick.commands).zip(&out);
         for (i, ((name, recorded), replayed)) in agents.enumerate() {
             let fields: [(&'static str, Vec<f64>, Vec<f64>); 4] = [

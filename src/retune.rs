@@ -349,15 +349,7 @@ fn compare_commands(log: &FlightLog, mission: &Mission) -> CommandChange {
         }
         c.ticks += 1;
         let mut changed = false;
-        let filtered = stage.run(
-            law,
-            tick.t,
-            &tick.states,
-            &tick.active,
-            &out,
-            &tick.obstacles,
-            &tick.obstacle_velocities,
-        );
+        let filtered = tick.filter(&mut stage, law, &out);
         for (i, (new, old)) in filtered.u.iter().zip(&tick.commands).enumerate() {
             if !tick.active.get(i).copied().unwrap_or(true) {
                 continue;

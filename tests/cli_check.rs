@@ -48,6 +48,17 @@ fn json(path: &Path) -> (i32, serde_json::Value) {
     (out.status.code().unwrap(), v)
 }
 
+/// The names of the conditions a `check --json` document says fail.
+fn failed_conditions(v: &serde_json::Value) -> Vec<&str> {
+    v["conditions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|c| c["holds"] == false)
+        .map(|c| c["name"].as_str().unwrap())
+        .collect()
+}
+
 #[test]
 fn paper_mission_passes_with_margins() {
     let out = cfbridge(&["check", PAPER]);
@@ -106,13 +117,7 @@ fn spots_closer_than_min_distance_exit_1_naming_both_drones() {
     let (code, v) = json(&path);
     assert_eq!(code, 1);
     assert_eq!(v["ok"], false);
-    let failed: Vec<&str> = v["conditions"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|c| c["holds"] == false)
-        .map(|c| c["name"].as_str().unwrap())
-        .collect();
+    let failed = failed_conditions(&v);
     assert_eq!(failed, [SEPARATION]);
     let closest = &v["separation"]["closest"];
     assert_eq!(
@@ -168,13 +173,7 @@ fn gamma_p_below_theta_p_exits_1_naming_the_condition() {
     let (code, v) = json(&path);
     assert_eq!(code, 1);
     assert_eq!(v["ok"], false);
-    let failed: Vec<&str> = v["conditions"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|c| c["holds"] == false)
-        .map(|c| c["name"].as_str().unwrap())
-        .collect();
+    let failed = failed_conditions(&v);
     assert_eq!(failed, ["gamma_p - theta_p > 0"]);
 }
 

@@ -4,7 +4,7 @@
 
 use cfbridge::law::{Command, DroneState, Snapshot, Workspace};
 use cfbridge::mission::Mission;
-use cfbridge::separation::{Filter, FilterMode, Outcome, Scene, Separation};
+use cfbridge::separation::{FilterMode, Separation, Stage};
 use cfbridge_sim::physics::point_mass::PointMass;
 use nalgebra::Vector3;
 
@@ -41,15 +41,8 @@ fn fly_with(mission: &Mission, separation: Separation) -> Run {
     let dt = 1.0 / mission.rate_hz;
     let ticks = (law.reference().duration() * mission.rate_hz).round() as usize;
     let (mut ws, mut out) = (Workspace::new(), Vec::<Command>::new());
-    let mut filter = Filter::new(separation);
-    let mut filtered = Outcome::default();
-    let still: Vec<DroneState> = obstacles
-        .iter()
-        .map(|p| DroneState {
-            p: *p,
-            v: Vector3::zeros(),
-        })
-        .collect();
+    let mut stage = Stage::new(separation);
+    let still = vec![Vector3::zeros(); obstacles.len()];
     let flying = vec![true; bodies.len()];
     let mut states = Vec::new();
     let mut run = Run {
@@ -82,33 +75,7 @@ fn fly_with(mission: &Mission, separation: Separation) -> Run {
             obstacles: &obstacles,
         };
         law.inputs(&snap, &mut ws, &mut out).unwrap();
-        let u_law: Vec<Vector3<f64>> = out.iter().map(|c| c.u).collect();
-        let goals: Vec<Vector3<f64>> = (0..states.len()).map(|i| law.spot(i, t)).collect();
-        filter.apply(
-            &Scene {
-                agents: &states,
-                controlled: &flying,
-                obstacles: &still,
-                u_law: &u_law,
-                goals: &goals,
-            },
-            &mut filtered,
-        );
-        if std::env::var("TRACE").is_ok() && k % 50 == 0 {
-            eprintln!(
-                "t {t:.1} worst {worst:.3} {:?} slack {:.3} active {:?}",
-                filtered.status, filtered.slack, filtered.active
-            );
-            for i in 0..states.len() {
-                eprintln!(
-                    "   {i} p {:.2?} v {:.2?} law {:.2?} u {:.2?}",
-                    states[i].p.as_slice(),
-                    states[i].v.as_slice(),
-                    u_law[i].as_slice(),
-                    filtered.u[i].as_slice()
-                );
-            }
-        }
+        let filtered = stage.run(law, t, &states, &flying, &out, &obstacles, &still);
         for (b, u) in bodies.iter_mut().zip(&filtered.u) {
             b.step(u, dt);
         }

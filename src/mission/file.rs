@@ -211,7 +211,7 @@ pub struct SeparationTable {
     pub mode: Option<Spanned<String>>,
     /// Smallest allowed distance between two objects, centre to centre, m.
     pub min_distance: Option<Spanned<f64>>,
-    /// Braking acceleration, and the largest given on each axis while the filter acts, m/s^2.
+    /// The acceleration each agent is counted on to brake with, m/s^2.
     pub max_acceleration: Option<Spanned<f64>>,
     /// Largest speed of an agent, m/s.
     pub max_speed: Option<Spanned<f64>>,

@@ -17,8 +17,8 @@ use std::path::{Path, PathBuf};
 use nalgebra::Vector3;
 
 pub use error::{MissionError, Problem, line_col};
-pub use spots::{SPOT_STEP, closest_spots, scaled_norm};
-pub use validate::{MAX_SEPARATION_ACCELERATION, MAX_SEPARATION_LATENCY, MAX_Z_SCALE};
+pub use spots::{SPOT_STEP, closest_spots};
+pub use validate::{MAX_SEPARATION_LATENCY, MAX_Z_SCALE};
 
 use crate::law::{FormationLaw, Zones};
 use crate::separation::{FilterMode, Separation};

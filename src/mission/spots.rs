@@ -6,6 +6,7 @@ use nalgebra::Vector3;
 
 use super::Mission;
 use crate::law::Shape;
+use crate::separation::scaled;
 
 /// Spacing of the time samples, s (finer for fast rotating or scaling shapes).
 pub const SPOT_STEP: f64 = 0.05;
@@ -16,9 +17,9 @@ const SAMPLES_PER_PERIOD: f64 = 720.0;
 /// Most time samples taken (a longer horizon is sampled more coarsely).
 const MAX_SAMPLES: usize = 20_000;
 
-/// Length of `d` with its vertical component divided by `z_scale` (the filter's distance).
-pub fn scaled_norm(d: &Vector3<f64>, z_scale: f64) -> f64 {
-    (d.x * d.x + d.y * d.y + (d.z / z_scale).powi(2)).sqrt()
+/// Length of `d` as the separation filter measures it.
+fn scaled_norm(d: &Vector3<f64>, z_scale: f64) -> f64 {
+    scaled(d, z_scale).norm()
 }
 
 /// The two agents whose formation spots come closest during the law phase: `(i, j, t,

@@ -21,7 +21,7 @@ use crate::law::{
     FormationLaw, Gains, Graph, LawSpec, LegSpec, Reference, ReferenceError, Shape, ZoneTable,
     Zones,
 };
-use crate::separation::{FilterMode, Separation};
+use crate::separation::{FilterMode, Separation, max_braking};
 use crate::uri::LinkUri;
 
 /// Default law rate, Hz.
@@ -35,9 +35,6 @@ pub const MAX_GAIN: f64 = 1e4;
 pub const MAX_RADIUS: f64 = 100.0;
 /// Fastest reference leg, m/s.
 pub const MAX_REFERENCE_SPEED: f64 = 50.0;
-/// Largest `separation.max_acceleration`, m/s^2: the filter's per-axis box must fit inside the
-/// airframe's 6 m/s^2 horizontal limit (6 / sqrt(2) = 4.24).
-pub const MAX_SEPARATION_ACCELERATION: f64 = 4.2;
 /// Largest `separation.latency`, s.
 pub const MAX_SEPARATION_LATENCY: f64 = 0.5;
 /// Largest `separation.z_scale`.
@@ -127,6 +124,21 @@ fn positive(p: &mut Problems, v: &Spanned<f64>, key: &str) -> f64 {
             key,
             format!("{x} is out of range (at most {MAX_GAIN})"),
         );
+    }
+    x
+}
+
+/// The value of `v`, after a problem at `key` saying `expect` unless it is finite and `ok`.
+fn within(
+    p: &mut Problems,
+    v: &Spanned<f64>,
+    key: &str,
+    ok: impl Fn(f64) -> bool,
+    expect: String,
+) -> f64 {
+    let x = *v.get_ref();
+    if !(x.is_finite() && ok(x)) {
+        p.at(span(v), key, format!("{expect}, got {x}"));
     }
     x
 }
@@ -609,43 +621,40 @@ fn separation(p: &mut Problems, t: Option<&Spanned<SeparationTable>>) -> Separat
         out.min_distance = positive(p, v, "separation.min_distance");
     }
     if let Some(v) = &s.max_acceleration {
-        let x = *v.get_ref();
-        if !(x.is_finite() && x > 0.0 && x <= MAX_SEPARATION_ACCELERATION) {
-            p.at(
-                span(v),
-                "separation.max_acceleration",
-                format!(
-                    "must be above 0 and at most {MAX_SEPARATION_ACCELERATION} m/s^2 (the per-axis \
-                     box must fit inside the airframe's 6 m/s^2 horizontal limit: 6/sqrt(2)), got {x}"
-                ),
-            );
-        }
-        out.max_acceleration = x;
+        // The filter's per-axis box, which must hold the braking in every direction, fits
+        // inside the airframe's 6 m/s^2 horizontal disc.
+        let most = max_braking();
+        out.max_acceleration = within(
+            p,
+            v,
+            "separation.max_acceleration",
+            |x| x > 0.0 && x <= most,
+            format!(
+                "must be above 0 and at most {most} m/s^2 (the per-axis box must fit inside the \
+                 airframe's 6 m/s^2 horizontal limit: 6/sqrt(2))"
+            ),
+        );
     }
     if let Some(v) = &s.max_speed {
         out.max_speed = Some(positive(p, v, "separation.max_speed"));
     }
     if let Some(v) = &s.latency {
-        let x = *v.get_ref();
-        if !(x.is_finite() && (0.0..=MAX_SEPARATION_LATENCY).contains(&x)) {
-            p.at(
-                span(v),
-                "separation.latency",
-                format!("must be at least 0 and at most {MAX_SEPARATION_LATENCY} s, got {x}"),
-            );
-        }
-        out.latency = x;
+        out.latency = within(
+            p,
+            v,
+            "separation.latency",
+            |x| (0.0..=MAX_SEPARATION_LATENCY).contains(&x),
+            format!("must be at least 0 and at most {MAX_SEPARATION_LATENCY} s"),
+        );
     }
     if let Some(v) = &s.z_scale {
-        let x = *v.get_ref();
-        if !(x.is_finite() && x > 0.0 && x <= MAX_Z_SCALE) {
-            p.at(
-                span(v),
-                "separation.z_scale",
-                format!("must be above 0 and at most {MAX_Z_SCALE}, got {x}"),
-            );
-        }
-        out.z_scale = x;
+        out.z_scale = within(
+            p,
+            v,
+            "separation.z_scale",
+            |x| x > 0.0 && x <= MAX_Z_SCALE,
+            format!("must be above 0 and at most {MAX_Z_SCALE}"),
+        );
     }
     if let Some(v) = &s.margin {
         let x = *v.get_ref();

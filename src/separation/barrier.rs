@@ -75,7 +75,7 @@ pub struct PairBarrier {
 
 impl Geometry {
     fn scale(&self, v: &Vector3<f64>) -> Vector3<f64> {
-        Vector3::new(v.x, v.y, v.z / self.z_scale)
+        super::scaled(v, self.z_scale)
     }
 
     /// The barrier of the pair (a, b), or None when no command inside the box could violate

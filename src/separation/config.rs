@@ -1,9 +1,9 @@
 //! The `[separation]` table, validated: which form of the filter runs and with which limits.
 
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
 /// Which form of the separation filter runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum FilterMode {
     /// One problem for the whole swarm (the default).
@@ -37,7 +37,7 @@ impl FilterMode {
 }
 
 /// The separation filter's settings (`[separation]`; every key optional).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Separation {
     /// Which form runs.
     pub mode: FilterMode,

@@ -38,6 +38,18 @@ use solver::{Bounds, Convergence, Row, Settings, Solver};
 /// filtered command.
 pub const COMMAND_BOX: Vector3<f64> = Vector3::new(4.2, 4.2, 5.0);
 
+/// The largest `max_acceleration` the filter can count on: the box holds at least this much
+/// in every direction.
+pub fn max_braking() -> f64 {
+    COMMAND_BOX.min()
+}
+
+/// `v` in the filter's scaled space: its vertical part divided by `z_scale`, so that the
+/// filter's distance between two points is `scaled(p_i - p_j, z_scale).norm()`.
+pub fn scaled(v: &Vector3<f64>, z_scale: f64) -> Vector3<f64> {
+    Vector3::new(v.x, v.y, v.z / z_scale)
+}
+
 /// What the filter did at one tick.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -85,10 +97,6 @@ pub struct Outcome {
     pub slack: f64,
     /// Pairs of objects (agents first, then obstacles, law order) whose row binds.
     pub active: Vec<[usize; 2]>,
-    /// Rows in the problem.
-    pub rows: usize,
-    /// Solver sweeps (0 when it did not run).
-    pub sweeps: usize,
 }
 
 impl Outcome {
@@ -98,17 +106,18 @@ impl Outcome {
     }
 }
 
-/// A row and the pair it came from (None for a speed row).
-type Tagged = (Row, Option<[usize; 2]>);
-
 /// The filter, with its reusable buffers.
 #[derive(Debug, Clone)]
 pub struct Filter {
     config: Separation,
     objects: Vec<Object>,
     barriers: Vec<([usize; 2], PairBarrier)>,
-    rows: Vec<Tagged>,
-    plain: Vec<Row>,
+    /// The rows of the problem: the pairs' first, then from `speed_rows` on the agents'
+    /// speed rows.
+    rows: Vec<Row>,
+    speed_rows: usize,
+    /// One agent's rows, for the decentralised form.
+    own: Vec<Row>,
     x: Vec<Vector3<f64>>,
     boxed: Vec<bool>,
     solver: Solver,
@@ -123,7 +132,8 @@ impl Filter {
             objects: Vec::new(),
             barriers: Vec::new(),
             rows: Vec::new(),
-            plain: Vec::new(),
+            speed_rows: 0,
+            own: Vec::new(),
             x: Vec::new(),
             boxed: Vec::new(),
             solver: Solver::default(),
@@ -152,7 +162,7 @@ impl Filter {
         out.u.clear();
         out.u.extend_from_slice(scene.u_law);
         out.active.clear();
-        (out.largest_change, out.slack, out.rows, out.sweeps) = (0.0, 0.0, 0, 0);
+        (out.largest_change, out.slack) = (0.0, 0.0);
         out.status = FilterStatus::Off;
         if self.config.mode == FilterMode::Off {
             return;
@@ -161,7 +171,6 @@ impl Filter {
         self.find_barriers();
         let shared = self.config.mode == FilterMode::Decentralised;
         self.build_rows(scene, shared);
-        out.rows = self.rows.len();
         // The nominal command: the law's, tie-broken where agents are in conflict.
         self.x.clear();
         self.x.extend_from_slice(scene.u_law);
@@ -170,14 +179,14 @@ impl Filter {
             out.status = FilterStatus::Clear;
             return;
         }
-        let violated = self.rows.iter().any(|(r, _)| r.lhs(&self.x) < r.b);
+        let violated = self.rows.iter().any(|r| r.lhs(&self.x) < r.b);
         if !violated {
             out.status = FilterStatus::Kept;
         } else {
             out.status = if shared {
-                self.solve_each(n, &mut out.sweeps)
+                self.solve_each(n)
             } else {
-                self.solve_all(&mut out.sweeps)
+                self.solve_all()
             };
             if self.x.iter().any(|u| !u.iter().all(|c| c.is_finite())) {
                 self.brake(scene);
@@ -226,31 +235,24 @@ impl Filter {
         let geo = self.geometry();
         self.rows.clear();
         for (pair, bar) in &self.barriers {
-            let before = self.plain.len();
-            barrier::rows(
-                &self.objects[pair[0]],
-                &self.objects[pair[1]],
-                bar,
-                shared,
-                &mut self.plain,
-            );
-            self.rows
-                .extend(self.plain.drain(before..).map(|r| (r, Some(*pair))));
+            let (a, b) = (&self.objects[pair[0]], &self.objects[pair[1]]);
+            barrier::rows(a, b, bar, shared, &mut self.rows);
         }
+        self.speed_rows = self.rows.len();
         if let Some(max_speed) = self.config.max_speed {
             for (i, s) in scene.agents.iter().enumerate() {
                 if self.objects[i].var.is_some()
                     && let Some(row) = geo.speed(i, &s.v, max_speed)
                 {
-                    self.rows.push((row, None));
+                    self.rows.push(row);
                 }
             }
         }
         // The agents some row touches: only they are held to the box.
         self.boxed.clear();
         self.boxed.resize(scene.agents.len(), false);
-        for (row, _) in &self.rows {
-            for b in &row.blocks[..1 + row.pair as usize] {
+        for row in &self.rows {
+            for b in row.used() {
                 self.boxed[b.var] = true;
             }
         }
@@ -274,18 +276,15 @@ impl Filter {
     }
 
     /// One problem for the whole swarm.
-    fn solve_all(&mut self, sweeps: &mut usize) -> FilterStatus {
-        self.plain.clear();
-        self.plain.extend(self.rows.iter().map(|(r, _)| *r));
+    fn solve_all(&mut self) -> FilterStatus {
         let bounds = Bounds {
             boxed: &self.boxed,
             lo: -COMMAND_BOX,
             hi: COMMAND_BOX,
         };
-        let (conv, k) = self
+        let (conv, _) = self
             .solver
-            .solve(&self.plain, &mut self.x, &bounds, &self.settings);
-        *sweeps = k;
+            .solve(&self.rows, &mut self.x, &bounds, &self.settings);
         match conv {
             Convergence::Converged => FilterStatus::Solved,
             Convergence::SweepLimit => FilterStatus::SweepLimit,
@@ -293,28 +292,17 @@ impl Filter {
     }
 
     /// One problem per agent, each with its own rows (its share of every pair).
-    fn solve_each(&mut self, n: usize, sweeps: &mut usize) -> FilterStatus {
+    fn solve_each(&mut self, n: usize) -> FilterStatus {
         let mut status = FilterStatus::Solved;
-        let mut own = Vec::new();
+        let own = &mut self.own;
         for i in 0..n {
+            // Every row of this form is on one agent; solved alone, its variable is 0.
             own.clear();
             own.extend(
                 self.rows
                     .iter()
-                    .filter(|(r, _)| r.blocks[0].var == i)
-                    .map(|(r, _)| Row {
-                        blocks: [
-                            solver::Block {
-                                var: 0,
-                                coeff: r.blocks[0].coeff,
-                            },
-                            solver::Block {
-                                var: 0,
-                                coeff: r.blocks[0].coeff,
-                            },
-                        ],
-                        ..*r
-                    }),
+                    .filter(|r| r.blocks[0].var == i)
+                    .map(|r| barrier::single(0, r.blocks[0].coeff, r.b)),
             );
             if own.is_empty() || own.iter().all(|r| r.lhs(&self.x[i..=i]) >= r.b) {
                 continue;
@@ -324,10 +312,9 @@ impl Filter {
                 lo: -COMMAND_BOX,
                 hi: COMMAND_BOX,
             };
-            let (conv, k) = self
+            let (conv, _) = self
                 .solver
-                .solve(&own, &mut self.x[i..=i], &bounds, &self.settings);
-            *sweeps = (*sweeps).max(k);
+                .solve(own, &mut self.x[i..=i], &bounds, &self.settings);
             if conv == Convergence::SweepLimit {
                 status = FilterStatus::SweepLimit;
             }
@@ -381,10 +368,8 @@ impl Filter {
                 out.active.push(*pair);
             }
         }
-        for (row, pair) in &self.rows {
-            if pair.is_none() {
-                out.slack = out.slack.max(row.b - row.lhs(&self.x));
-            }
+        for row in &self.rows[self.speed_rows..] {
+            out.slack = out.slack.max(row.b - row.lhs(&self.x));
         }
     }
 }

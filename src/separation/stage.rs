@@ -30,7 +30,8 @@ impl Stage {
     }
 
     /// The commands to send at law time `t`, given the law's `commands` for `agents`
-    /// (`controlled`: flying the law) among obstacles at `obstacles` moving at `obstacle_v`.
+    /// (`controlled`: flying the law) among obstacles at `obstacles` moving at `obstacle_v`
+    /// (one velocity per obstacle).
     #[allow(clippy::too_many_arguments)]
     pub fn run(
         &mut self,
@@ -50,11 +51,7 @@ impl Stage {
         self.obstacles.extend(
             obstacles
                 .iter()
-                .zip(
-                    obstacle_v
-                        .iter()
-                        .chain(std::iter::repeat(&Vector3::zeros())),
-                )
+                .zip(obstacle_v)
                 .map(|(p, v)| DroneState { p: *p, v: *v }),
         );
         self.filter.apply(
@@ -67,11 +64,6 @@ impl Stage {
             },
             &mut self.out,
         );
-        &self.out
-    }
-
-    /// The last tick's outcome.
-    pub fn outcome(&self) -> &Outcome {
         &self.out
     }
 }

@@ -3,13 +3,13 @@
 
 use serde::Serialize;
 
-use super::{FilterStatus, Outcome, Separation};
+use super::{FilterMode, FilterStatus, Outcome, Separation};
 
 /// What the separation filter did over a flight.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SeparationSummary {
-    /// "centralised", "decentralised" or "off".
-    pub mode: &'static str,
+    /// Which form ran ("centralised", "decentralised" or "off" in JSON).
+    pub mode: FilterMode,
     /// The separation it keeps, centre to centre, m.
     pub min_distance: f64,
     /// Ticks where it changed some agent's command.
@@ -31,7 +31,7 @@ impl SeparationSummary {
     /// Nothing observed yet, for a filter with `config`.
     pub fn new(config: &Separation) -> SeparationSummary {
         SeparationSummary {
-            mode: config.mode.name(),
+            mode: config.mode,
             min_distance: config.min_distance,
             ticks_changed: 0,
             largest_change: 0.0,

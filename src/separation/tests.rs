@@ -19,6 +19,24 @@ fn ahead(agents: &[DroneState], u: &[Vector3<f64>]) -> Vec<Vector3<f64>> {
         .collect()
 }
 
+/// Runs `f` on the scene of `agents` (`controlled` among them, no obstacle) with the law's
+/// commands `u_law`, each agent's spot a metre ahead along its command.
+fn with_scene<R>(
+    agents: &[DroneState],
+    controlled: &[bool],
+    u_law: &[Vector3<f64>],
+    f: impl FnOnce(&Scene<'_>) -> R,
+) -> R {
+    let goals = ahead(agents, u_law);
+    f(&Scene {
+        agents,
+        controlled,
+        obstacles: &[],
+        u_law,
+        goals: &goals,
+    })
+}
+
 fn config(mode: FilterMode) -> Separation {
     Separation {
         mode,
@@ -46,29 +64,24 @@ fn off_and_clear_are_the_law_to_the_bit() {
         state([3.0, 0.0, 1.0], [0.0; 3]),
     ];
     let u_law = [Vector3::new(0.3, -0.2, 0.1), Vector3::new(1e-17, 2.5, -0.7)];
-    let scene = Scene {
-        agents: &agents,
-        controlled: &[true, true],
-        obstacles: &[],
-        u_law: &u_law,
-        goals: &ahead(&agents, &u_law),
-    };
-    for mode in [
-        FilterMode::Off,
-        FilterMode::Centralised,
-        FilterMode::Decentralised,
-    ] {
-        let mut out = Outcome::default();
-        Filter::new(config(mode)).apply(&scene, &mut out);
-        assert_eq!(out.u, u_law);
-        assert!(!out.changed());
-        let expect = if mode == FilterMode::Off {
-            FilterStatus::Off
-        } else {
-            FilterStatus::Clear
-        };
-        assert_eq!(out.status, expect);
-    }
+    with_scene(&agents, &[true, true], &u_law, |scene| {
+        for mode in [
+            FilterMode::Off,
+            FilterMode::Centralised,
+            FilterMode::Decentralised,
+        ] {
+            let mut out = Outcome::default();
+            Filter::new(config(mode)).apply(scene, &mut out);
+            assert_eq!(out.u, u_law);
+            assert!(!out.changed());
+            let expect = if mode == FilterMode::Off {
+                FilterStatus::Off
+            } else {
+                FilterStatus::Clear
+            };
+            assert_eq!(out.status, expect);
+        }
+    });
 }
 
 #[test]
@@ -78,31 +91,26 @@ fn a_head_on_pair_is_slowed_and_nudged_to_its_right() {
         state([0.6, 0.0, 1.0], [-1.0, 0.0, 0.0]),
     ];
     let u_law = [Vector3::new(1.0, 0.0, 0.0), Vector3::new(-1.0, 0.0, 0.0)];
-    let scene = Scene {
-        agents: &agents,
-        controlled: &[true, true],
-        obstacles: &[],
-        u_law: &u_law,
-        goals: &ahead(&agents, &u_law),
-    };
-    for mode in [FilterMode::Centralised, FilterMode::Decentralised] {
-        let mut f = Filter::new(config(mode));
-        let mut out = Outcome::default();
-        f.apply(&scene, &mut out);
-        assert_eq!(out.status, FilterStatus::Solved, "{mode:?}");
-        assert!(
-            out.u[0].x < 0.0 && out.u[1].x > 0.0,
-            "{mode:?}: {:?}",
-            out.u
-        );
-        assert!(
-            out.u[0].y < 0.0 && out.u[1].y > 0.0,
-            "{mode:?}: {:?}",
-            out.u
-        );
-        assert_eq!(out.active, vec![[0, 1]]);
-        assert!(worst_violation(&mut f, &scene, &out.u) <= out.slack + 1e-6);
-    }
+    with_scene(&agents, &[true, true], &u_law, |scene| {
+        for mode in [FilterMode::Centralised, FilterMode::Decentralised] {
+            let mut f = Filter::new(config(mode));
+            let mut out = Outcome::default();
+            f.apply(scene, &mut out);
+            assert_eq!(out.status, FilterStatus::Solved, "{mode:?}");
+            assert!(
+                out.u[0].x < 0.0 && out.u[1].x > 0.0,
+                "{mode:?}: {:?}",
+                out.u
+            );
+            assert!(
+                out.u[0].y < 0.0 && out.u[1].y > 0.0,
+                "{mode:?}: {:?}",
+                out.u
+            );
+            assert_eq!(out.active, vec![[0, 1]]);
+            assert!(worst_violation(&mut f, scene, &out.u) <= out.slack + 1e-6);
+        }
+    });
 }
 
 #[test]
@@ -112,22 +120,17 @@ fn an_obstacle_takes_no_share_and_a_landing_drone_is_an_obstacle() {
         state([0.6, 0.0, 1.0], [0.0; 3]),
     ];
     let u_law = [Vector3::new(1.0, 0.0, 0.0), Vector3::new(0.5, 0.0, 0.0)];
-    let scene = Scene {
-        agents: &agents,
-        controlled: &[true, false],
-        obstacles: &[],
-        u_law: &u_law,
-        goals: &ahead(&agents, &u_law),
-    };
-    let mut f = Filter::new(config(FilterMode::Decentralised));
-    let mut out = Outcome::default();
-    f.apply(&scene, &mut out);
-    assert_eq!(
-        out.u[1], u_law[1],
-        "a drone out of the formation is not steered"
-    );
-    assert!(out.u[0].x < 0.0);
-    assert!(worst_violation(&mut f, &scene, &out.u) <= out.slack + 1e-6);
+    with_scene(&agents, &[true, false], &u_law, |scene| {
+        let mut f = Filter::new(config(FilterMode::Decentralised));
+        let mut out = Outcome::default();
+        f.apply(scene, &mut out);
+        assert_eq!(
+            out.u[1], u_law[1],
+            "a drone out of the formation is not steered"
+        );
+        assert!(out.u[0].x < 0.0);
+        assert!(worst_violation(&mut f, scene, &out.u) <= out.slack + 1e-6);
+    });
 }
 
 #[test]
@@ -138,40 +141,32 @@ fn an_unreachable_constraint_reports_its_slack_and_holds_the_box() {
         state([0.2, 0.0, 1.0], [-2.0, 0.0, 0.0]),
     ];
     let u_law = [Vector3::zeros(); 2];
-    let scene = Scene {
-        agents: &agents,
-        controlled: &[true, true],
-        obstacles: &[],
-        u_law: &u_law,
-        goals: &ahead(&agents, &u_law),
-    };
-    let mut out = Outcome::default();
-    // No prediction: the two are 0.2 m apart now, closing at 4 m/s.
-    let cfg = Separation {
-        latency: 0.0,
-        ..config(FilterMode::Centralised)
-    };
-    Filter::new(cfg).apply(&scene, &mut out);
-    assert!(out.slack > 1.0, "{out:?}");
-    assert_eq!(out.active, vec![[0, 1]]);
-    assert!((out.u[0].x + COMMAND_BOX.x).abs() < 1e-9 && (out.u[1].x - COMMAND_BOX.x).abs() < 1e-9);
+    with_scene(&agents, &[true, true], &u_law, |scene| {
+        let mut out = Outcome::default();
+        // No prediction: the two are 0.2 m apart now, closing at 4 m/s.
+        let cfg = Separation {
+            latency: 0.0,
+            ..config(FilterMode::Centralised)
+        };
+        Filter::new(cfg).apply(scene, &mut out);
+        assert!(out.slack > 1.0, "{out:?}");
+        assert_eq!(out.active, vec![[0, 1]]);
+        assert!(
+            (out.u[0].x + COMMAND_BOX.x).abs() < 1e-9 && (out.u[1].x - COMMAND_BOX.x).abs() < 1e-9
+        );
+    });
 }
 
 #[test]
 fn the_speed_limit_holds_back_a_fast_agent() {
     let agents = [state([0.0, 0.0, 1.0], [1.6, 0.0, 0.0])];
     let u_law = [Vector3::new(2.0, 0.0, 0.0)];
-    let scene = Scene {
-        agents: &agents,
-        controlled: &[true],
-        obstacles: &[],
-        u_law: &u_law,
-        goals: &ahead(&agents, &u_law),
-    };
-    let mut out = Outcome::default();
-    Filter::new(config(FilterMode::Centralised)).apply(&scene, &mut out);
-    assert_eq!(out.status, FilterStatus::Solved);
-    assert!(out.u[0].x < 0.0, "{:?}", out.u[0]);
+    with_scene(&agents, &[true], &u_law, |scene| {
+        let mut out = Outcome::default();
+        Filter::new(config(FilterMode::Centralised)).apply(scene, &mut out);
+        assert_eq!(out.status, FilterStatus::Solved);
+        assert!(out.u[0].x < 0.0, "{:?}", out.u[0]);
+    });
 }
 
 /// Double integrators driven by a PD law to their goals, through the filter.
@@ -227,22 +222,12 @@ fn fly(
     (closest, worst_goal)
 }
 
-fn circle(n: usize, radius: f64) -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
-    let at = |k: f64| {
-        let a = std::f64::consts::TAU * k / n as f64;
-        Vector3::new(radius * a.cos(), radius * a.sin(), 1.0)
-    };
-    let starts = (0..n).map(|k| at(k as f64)).collect();
-    let goals = (0..n).map(|k| at(k as f64 + n as f64 / 2.0)).collect();
-    (starts, goals)
-}
-
 #[test]
 fn symmetric_swaps_do_not_deadlock() {
     let d = Separation::default().min_distance;
     for mode in [FilterMode::Centralised, FilterMode::Decentralised] {
         for (n, radius) in [(2, 1.0), (4, 1.0), (8, 1.5)] {
-            let (starts, goals) = circle(n, radius);
+            let (starts, goals) = crate::bench::antipodal_circle(n, radius);
             let (closest, worst) = fly(&starts, &goals, mode, 30.0);
             assert!(closest >= d - 0.02, "{mode:?} {n}: closest {closest}");
             assert!(

@@ -31,6 +31,7 @@ fn filter_step(c: &mut Criterion) {
                 obstacles: &[],
                 u_law: &u,
                 goals: &goals,
+                fence: None,
             };
             filter.apply(&scene, &mut out)
         })
@@ -48,6 +49,7 @@ fn filter_step(c: &mut Criterion) {
                     obstacles: &[],
                     u_law,
                     goals,
+                    fence: None,
                 };
                 filter.apply(&scene, &mut out);
                 out.active.len()
@@ -62,6 +64,7 @@ fn filter_step(c: &mut Criterion) {
                     obstacles: &[],
                     u_law,
                     goals,
+                    fence: None,
                 };
                 filter.apply(&scene, &mut out)
             })

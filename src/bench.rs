@@ -652,6 +652,7 @@ pub fn crossing_scenes(n: usize, seconds: f64) -> Vec<CrossingScene> {
                 obstacles: &[],
                 u_law: &u_law,
                 goals: &goals,
+                fence: None,
             },
             &mut out,
         );
@@ -685,6 +686,7 @@ pub fn filter_bench(sizes: &[usize]) -> FilterBench {
                     obstacles: &[],
                     u_law,
                     goals,
+                    fence: None,
                 };
                 // The best of three runs of the same scene: the scene's cost, not the
                 // machine's other work.

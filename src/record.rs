@@ -22,7 +22,7 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 
 /// Version of the recording's message layout (in the MCAP profile's metadata).
-pub const SCHEMA_VERSION: &str = "2";
+pub const SCHEMA_VERSION: &str = "3";
 
 /// Why a recording failed.
 #[derive(Debug, thiserror::Error)]

@@ -557,7 +557,7 @@ pub fn replay(path: &Path) -> Result<ReplayOutcome, ReplayError> {
     let log = FlightLog::load(path)?;
     let law = &log.mission.law;
     let (mut ws, mut out) = (Workspace::new(), Vec::<Command>::new());
-    let mut stage = Stage::new(log.mission.separation);
+    let mut stage = Stage::new(log.mission.separation, log.mission.safety.geofence);
     for (ticks, tick) in log.ticks.iter().enumerate() {
         law.inputs_active(
             &Snapshot {

@@ -325,7 +325,7 @@ pub struct Retune {
 fn compare_commands(log: &FlightLog, mission: &Mission) -> CommandChange {
     let law = &mission.law;
     let (mut ws, mut out) = (Workspace::new(), Vec::<Command>::new());
-    let mut stage = Stage::new(mission.separation);
+    let mut stage = Stage::new(mission.separation, mission.safety.geofence);
     let mut c = CommandChange {
         ticks: 0,
         ticks_changed: 0,
@@ -400,7 +400,7 @@ pub fn reflow(log: &FlightLog, mission: &Mission) -> (FlightMetrics, f64) {
     let (mut ws, mut out) = (Workspace::new(), Vec::<Command>::new());
     let mut states: Vec<DroneState> = Vec::with_capacity(bodies.len());
     let limits = AccelLimits::default();
-    let mut stage = Stage::new(mission.separation);
+    let mut stage = Stage::new(mission.separation, mission.safety.geofence);
     // Bounded: the recorded law times lie inside the law phase, and retune() refuses a rate
     // that would take more than MAX_STEPS.
     let steps = ((t_end - t0) / dt + 1e-9).floor() as usize;

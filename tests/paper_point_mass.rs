@@ -41,7 +41,7 @@ fn fly_with(mission: &Mission, separation: Separation) -> Run {
     let dt = 1.0 / mission.rate_hz;
     let ticks = (law.reference().duration() * mission.rate_hz).round() as usize;
     let (mut ws, mut out) = (Workspace::new(), Vec::<Command>::new());
-    let mut stage = Stage::new(separation);
+    let mut stage = Stage::new(separation, mission.safety.geofence);
     let still = vec![Vector3::zeros(); obstacles.len()];
     let flying = vec![true; bodies.len()];
     let mut states = Vec::new();

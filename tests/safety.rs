@@ -112,11 +112,14 @@ fn events(s: &FlightSummary, needle: &str) -> usize {
 
 #[tokio::test(start_paused = true)]
 async fn geofence_breach_lands_that_drone_and_the_others_go_on() {
-    // The room ends at x = 0.5: the line leg takes the leading agents (cf1, cf3) out.
-    let text = PAPER.replace(
-        "geofence_max = [3.5, 2.5, 2.5]",
-        "geofence_max = [0.5, 2.5, 2.5]",
-    );
+    // The room ends at x = 0.5: the line leg takes the leading agents (cf1, cf3) out. (The
+    // law alone: the separation filter holds agents inside the geofence.)
+    let text = PAPER
+        .replace(
+            "geofence_max = [3.5, 2.5, 2.5]",
+            "geofence_max = [0.5, 2.5, 2.5]",
+        )
+        .replace("mode = \"centralised\"", "mode = \"off\"");
     let (s, w) = flight(mission(&text), |_, _, _| async {}).await;
     assert!(
         events(&s, "left the geofence") >= 1,
@@ -135,13 +138,29 @@ async fn geofence_breach_lands_that_drone_and_the_others_go_on() {
 }
 
 #[tokio::test(start_paused = true)]
+async fn the_separation_filter_holds_the_agents_inside_the_geofence() {
+    // The same room with the filter on: the agents stop at the wall instead of leaving.
+    let text = PAPER.replace(
+        "geofence_max = [3.5, 2.5, 2.5]",
+        "geofence_max = [0.5, 2.5, 2.5]",
+    );
+    let (s, w) = flight(mission(&text), |_, _, _| async {}).await;
+    assert_eq!(events(&s, "left the geofence"), 0, "{:?}", s.safety_events);
+    assert_eq!(s.ticks, 2801, "the mission went on");
+    for k in 1..=4 {
+        assert!(z(&w, k) < 0.05, "cf{k} is down at the end");
+    }
+}
+
+#[tokio::test(start_paused = true)]
 async fn geofence_breach_can_land_everyone() {
     let text = PAPER
         .replace(
             "geofence_max = [3.5, 2.5, 2.5]",
             "geofence_max = [0.5, 2.5, 2.5]",
         )
-        .replace("on_breach = \"land-drone\"", "on_breach = \"land-all\"");
+        .replace("on_breach = \"land-drone\"", "on_breach = \"land-all\"")
+        .replace("mode = \"centralised\"", "mode = \"off\"");
     let (s, w) = flight(mission(&text), |_, _, _| async {}).await;
     assert_eq!(events(&s, "every drone lands"), 1, "{:?}", s.safety_events);
     assert!(s.ticks < 2801);

@@ -2,7 +2,7 @@
 //! time: the paper's mission keeps every pair and the obstacle min_distance apart (less 2 cm)
 //! in every output mode and with both physics, and reaches the formation no later than 15 %
 //! after the paper's law alone; the antipodal swap of 10 agents reaches every spot in both
-//! forms of the filter.
+//! forms of the filter, with both physics.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -88,13 +88,17 @@ fn the_paper_mission_keeps_min_distance_in_every_mode_and_physics() {
 #[test]
 fn ten_agents_swap_through_the_centre_in_both_forms() {
     let dir = scratch("separation-swap10");
-    for mode in ["centralised", "decentralised"] {
-        let mission = with_mode("swap10.toml", mode, &dir);
-        let s = sim(&mission, &["--physics", "point-mass"]);
-        let d = num(&s["separation"], "min_distance");
-        assert!(num(&s, "min_pair_distance_m") >= d - 0.02, "{mode}: {s}");
-        assert!(num(&s, "final_formation_error_m") < 0.05, "{mode}: {s}");
-        assert!(s["formation_time_s"].is_number(), "{mode}: {s}");
+    for physics in ["quadrotor", "point-mass"] {
+        for mode in ["centralised", "decentralised"] {
+            let mission = with_mode("swap10.toml", mode, &dir);
+            let s = sim(&mission, &["--physics", physics]);
+            let what = format!("{physics}, {mode}: {s}");
+            let d = num(&s["separation"], "min_distance");
+            assert!(num(&s, "min_pair_distance_m") >= d - 0.02, "{what}");
+            assert!(num(&s, "final_formation_error_m") < 0.05, "{what}");
+            assert!(s["formation_time_s"].is_number(), "{what}");
+            assert_eq!(s["safety_events"], serde_json::json!([]), "{what}");
+        }
     }
     let _ = std::fs::remove_dir_all(dir);
 }

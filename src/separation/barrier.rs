@@ -1,5 +1,6 @@
-//! The constraints of the filter: the braking-distance barrier of every pair of objects, the
-//! speed barrier of every agent, and the right-hand tie-breaker. Pure geometry.
+//! The constraints of the filter: the braking-distance barrier of every pair of objects and
+//! of every agent against the geofence's faces, the speed barrier of every agent, and the
+//! right-hand tie-breaker. Pure geometry.
 //!
 //! For a pair at scaled offset q = S (p_i - p_j) (S = diag(1, 1, 1/z_scale)), relative
 //! velocity w, distance d = |q|, closing rate d' = q.w/d, and a relative braking acceleration
@@ -109,6 +110,38 @@ impl Geometry {
         let c = self.scale(&n);
         let reach: f64 = c.abs().dot(&self.box_abs) * controlled as f64;
         (rhs > -reach).then_some(PairBarrier { c, b: rhs, h, n })
+    }
+
+    /// The row that keeps agent `var` (at `p`, moving at `v`, both predicted) at least
+    /// `inset` inside the fence face `axis` = `bound` (`upper`: p <= bound, else p >= bound):
+    /// the braking barrier of a fixed plane, `h = sqrt(2 a (g - inset)) + g'` with g the
+    /// distance to the face and `a` the agent's braking acceleration, and inside the inset
+    /// the same critically damped way back as a pair. None when no command inside the box
+    /// could violate it.
+    #[allow(clippy::too_many_arguments)]
+    pub fn fence(
+        &self,
+        var: usize,
+        p: &Vector3<f64>,
+        v: &Vector3<f64>,
+        axis: usize,
+        bound: f64,
+        upper: bool,
+        inset: f64,
+        braking: f64,
+    ) -> Option<Row> {
+        let sign = if upper { -1.0 } else { 1.0 };
+        let gap = sign * (p[axis] - bound) - inset;
+        let rate = sign * v[axis];
+        let b = if gap > 1e-4 {
+            let s = (2.0 * braking * gap).sqrt();
+            -KAPPA * (s + rate) - braking * rate / s
+        } else {
+            RECOVER_K * -gap - RECOVER_D * rate
+        };
+        let mut c = Vector3::zeros();
+        c[axis] = sign;
+        (b.is_finite() && b > -self.box_abs[axis]).then_some(single(var, c, b))
     }
 
     /// The speed row of an agent at velocity `v` under the limit `max_speed`, or None when no
@@ -291,6 +324,29 @@ mod tests {
             Vector3::zeros()
         );
         assert_eq!(tie_break(&a, &b, 2.0, &Vector3::x(), 2.0), Vector3::zeros());
+    }
+
+    #[test]
+    fn fence_rows_brake_before_the_face() {
+        let g = geo();
+        let at = |z: f64, vz: f64| (Vector3::new(0.0, 0.0, z), Vector3::new(0.0, 0.0, vz));
+        // Far above the floor at rest: no row.
+        let (p, v) = at(1.0, 0.0);
+        assert!(g.fence(0, &p, &v, 2, 0.0, false, 0.1, 2.0).is_none());
+        // 0.3 m above the floor, falling at 2 m/s: braking at 2 m/s^2 needs 1 m: push up.
+        let (p, v) = at(0.3, -2.0);
+        let row = g.fence(0, &p, &v, 2, 0.0, false, 0.1, 2.0).expect("a row");
+        assert_eq!(row.blocks[0].coeff, Vector3::z());
+        assert!(row.b > 2.0, "{}", row.b);
+        // The ceiling: the same, mirrored.
+        let (p, v) = at(2.2, 2.0);
+        let up = g.fence(0, &p, &v, 2, 2.5, true, 0.1, 2.0).expect("a row");
+        assert_eq!(up.blocks[0].coeff, -Vector3::z());
+        assert!(up.b > 2.0);
+        // Outside the inset, at rest: back in, critically damped.
+        let (p, v) = at(0.05, 0.0);
+        let back = g.fence(0, &p, &v, 2, 0.0, false, 0.1, 2.0).expect("a row");
+        assert!((back.b - RECOVER_K * 0.05).abs() < 1e-12);
     }
 
     #[test]

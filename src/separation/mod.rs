@@ -4,8 +4,10 @@
 //! Every law tick, [`Filter::apply`] takes the snapshot (agents' and obstacles' states, who is
 //! flying, the law's commands) and returns the commands to send:
 //! 1. every state is predicted `latency` ahead (constant velocity);
-//! 2. every pair within braking range gives a control-barrier row ([`barrier`]), every fast
-//!    agent a speed row; rows that no command inside the box could violate are pruned;
+//! 2. every pair within braking range gives a control-barrier row ([`barrier`]), so does
+//!    every agent near a face of the geofence or the floor (its centre is kept
+//!    `min_distance / 2` inside, as from another airframe), every fast agent a speed row; rows that no command inside
+//!    the box could violate are pruned;
 //! 3. agents in conflict get the right-hand tie-breaker added to the law's command;
 //! 4. if the (tie-broken) command satisfies every row it is sent as is: with nothing near, the
 //!    law's command to the bit. Otherwise the least-squares problem is solved
@@ -82,6 +84,9 @@ pub struct Scene<'a> {
     pub u_law: &'a [Vector3<f64>],
     /// Every agent's formation spot at this tick (where the tie-breaker steers around).
     pub goals: &'a [Vector3<f64>],
+    /// The geofence's lowest and highest corners, when the mission has one. (The floor,
+    /// z = 0, is kept whether or not.)
+    pub fence: Option<(Vector3<f64>, Vector3<f64>)>,
 }
 
 /// The filter's output for one tick.
@@ -112,10 +117,10 @@ pub struct Filter {
     config: Separation,
     objects: Vec<Object>,
     barriers: Vec<([usize; 2], PairBarrier)>,
-    /// The rows of the problem: the pairs' first, then from `speed_rows` on the agents'
-    /// speed rows.
+    /// The rows of the problem: the pairs' first, then from `agent_rows` on the agents' own
+    /// (geofence and speed) rows.
     rows: Vec<Row>,
-    speed_rows: usize,
+    agent_rows: usize,
     /// One agent's rows, for the decentralised form.
     own: Vec<Row>,
     x: Vec<Vector3<f64>>,
@@ -132,7 +137,7 @@ impl Filter {
             objects: Vec::new(),
             barriers: Vec::new(),
             rows: Vec::new(),
-            speed_rows: 0,
+            agent_rows: 0,
             own: Vec::new(),
             x: Vec::new(),
             boxed: Vec::new(),
@@ -238,7 +243,31 @@ impl Filter {
             let (a, b) = (&self.objects[pair[0]], &self.objects[pair[1]]);
             barrier::rows(a, b, bar, shared, &mut self.rows);
         }
-        self.speed_rows = self.rows.len();
+        self.agent_rows = self.rows.len();
+        // The geofence's faces, and the floor (z = 0) where the fence goes below it or
+        // there is none.
+        let (mut lo, hi) = scene.fence.unwrap_or((
+            Vector3::repeat(f64::NEG_INFINITY),
+            Vector3::repeat(f64::INFINITY),
+        ));
+        lo.z = lo.z.max(0.0);
+        let inset = 0.5 * self.config.min_distance;
+        let braking = self.config.max_acceleration;
+        for (i, o) in self.objects[..scene.agents.len()].iter().enumerate() {
+            if o.var.is_none() {
+                continue;
+            }
+            for axis in 0..3 {
+                for (bound, upper) in [(lo[axis], false), (hi[axis], true)] {
+                    if bound.is_finite()
+                        && let Some(row) =
+                            geo.fence(i, &o.p, &o.v, axis, bound, upper, inset, braking)
+                    {
+                        self.rows.push(row);
+                    }
+                }
+            }
+        }
         if let Some(max_speed) = self.config.max_speed {
             for (i, s) in scene.agents.iter().enumerate() {
                 if self.objects[i].var.is_some()
@@ -368,7 +397,7 @@ impl Filter {
                 out.active.push(*pair);
             }
         }
-        for row in &self.rows[self.speed_rows..] {
+        for row in &self.rows[self.agent_rows..] {
             out.slack = out.slack.max(row.b - row.lhs(&self.x));
         }
     }

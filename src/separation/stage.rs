@@ -14,17 +14,20 @@ pub struct Stage {
     u_law: Vec<Vector3<f64>>,
     goals: Vec<Vector3<f64>>,
     obstacles: Vec<DroneState>,
+    fence: Option<(Vector3<f64>, Vector3<f64>)>,
     out: Outcome,
 }
 
 impl Stage {
-    /// A stage with `config`.
-    pub fn new(config: Separation) -> Stage {
+    /// A stage with `config` that keeps the agents inside `fence` (lowest and highest
+    /// corners), the mission's geofence.
+    pub fn new(config: Separation, fence: Option<(Vector3<f64>, Vector3<f64>)>) -> Stage {
         Stage {
             filter: Filter::new(config),
             u_law: Vec::new(),
             goals: Vec::new(),
             obstacles: Vec::new(),
+            fence,
             out: Outcome::default(),
         }
     }
@@ -61,6 +64,7 @@ impl Stage {
                 obstacles: &self.obstacles,
                 u_law: &self.u_law,
                 goals: &self.goals,
+                fence: self.fence,
             },
             &mut self.out,
         );

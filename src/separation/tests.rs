@@ -34,6 +34,7 @@ fn with_scene<R>(
         obstacles: &[],
         u_law,
         goals: &goals,
+        fence: None,
     })
 }
 
@@ -44,7 +45,8 @@ fn config(mode: FilterMode) -> Separation {
     }
 }
 
-/// The violation of every pair barrier by `u` (the full, unshared rows).
+/// The violation of every pair barrier by `u` (the full, unshared rows), and of the agents'
+/// own rows of the last apply.
 fn worst_violation(f: &mut Filter, scene: &Scene<'_>, u: &[Vector3<f64>]) -> f64 {
     f.predict(scene);
     f.find_barriers();
@@ -53,6 +55,10 @@ fn worst_violation(f: &mut Filter, scene: &Scene<'_>, u: &[Vector3<f64>]) -> f64
         let ua = f.objects[*a].var.map_or(Vector3::zeros(), |i| u[i]);
         let ub = f.objects[*b].var.map_or(Vector3::zeros(), |j| u[j]);
         worst = worst.max(bar.b - bar.c.dot(&(ua - ub)));
+    }
+    // The agents' own rows (fence, floor, speed) of the last apply.
+    for row in &f.rows[f.agent_rows..] {
+        worst = worst.max(row.b - row.lhs(u));
     }
     worst
 }
@@ -201,6 +207,7 @@ fn fly(
                 obstacles: &[],
                 u_law: &u_law,
                 goals,
+                fence: None,
             },
             &mut out,
         );
@@ -266,11 +273,13 @@ proptest! {
         (agents, controlled, obstacles, u_law) in scene_strategy(),
         decentralised in any::<bool>(),
         z_scale in 0.5f64..3.0,
+        fenced in any::<bool>(),
     ) {
         let mode = if decentralised { FilterMode::Decentralised } else { FilterMode::Centralised };
         let mut f = Filter::new(Separation { z_scale, ..config(mode) });
         let goals = ahead(&agents, &u_law);
-        let scene = Scene { agents: &agents, controlled: &controlled, obstacles: &obstacles, u_law: &u_law, goals: &goals };
+        let fence = fenced.then_some((Vector3::new(-2.0, -2.0, 0.2), Vector3::new(2.0, 2.0, 2.0)));
+        let scene = Scene { agents: &agents, controlled: &controlled, obstacles: &obstacles, u_law: &u_law, goals: &goals, fence };
         let mut out = Outcome::default();
         f.apply(&scene, &mut out);
         prop_assert!(out.u.iter().all(|u| u.iter().all(|c| c.is_finite())));
@@ -295,15 +304,16 @@ proptest! {
         (agents, controlled, _obstacles, u_law) in scene_strategy(),
         decentralised in any::<bool>(),
     ) {
-        // The same agents spread 4 m apart and slow: no pair can come near within a tick.
+        // The same agents spread 4 m apart, 2 m up and slow: no pair can come near within a
+        // tick, nor the floor.
         let spread: Vec<DroneState> = agents
             .iter()
             .enumerate()
-            .map(|(i, s)| DroneState { p: s.p * 0.1 + Vector3::new(4.0 * i as f64, 0.0, 0.0), v: s.v * 0.1 })
+            .map(|(i, s)| DroneState { p: s.p * 0.1 + Vector3::new(4.0 * i as f64, 0.0, 2.0), v: s.v * 0.1 })
             .collect();
         let mode = if decentralised { FilterMode::Decentralised } else { FilterMode::Centralised };
         let goals = ahead(&spread, &u_law);
-        let scene = Scene { agents: &spread, controlled: &controlled, obstacles: &[], u_law: &u_law, goals: &goals };
+        let scene = Scene { agents: &spread, controlled: &controlled, obstacles: &[], u_law: &u_law, goals: &goals, fence: None };
         let mut out = Outcome::default();
         Filter::new(config(mode)).apply(&scene, &mut out);
         prop_assert_eq!(out.status, FilterStatus::Clear);
@@ -311,4 +321,45 @@ proptest! {
             prop_assert!(a.iter().zip(b.iter()).all(|(x, y)| x.to_bits() == y.to_bits()));
         }
     }
+}
+
+#[test]
+fn the_floor_and_the_fence_hold_an_agent_in() {
+    // Falling towards the floor at 2 m/s from 0.4 m, the law pushing down: the filter brakes.
+    let agents = [state([0.0, 0.0, 0.4], [0.0, 0.0, -2.0])];
+    let u_law = [Vector3::new(0.0, 0.0, -1.0)];
+    for fence in [None, Some((Vector3::repeat(-3.0), Vector3::repeat(3.0)))] {
+        let goals = [Vector3::new(0.0, 0.0, 1.0)];
+        let scene = Scene {
+            agents: &agents,
+            controlled: &[true],
+            obstacles: &[],
+            u_law: &u_law,
+            goals: &goals,
+            fence,
+        };
+        let mut out = Outcome::default();
+        Filter::new(config(FilterMode::Centralised)).apply(&scene, &mut out);
+        assert_eq!(out.status, FilterStatus::Solved);
+        assert!(out.u[0].z > 1.0, "{:?}", out.u[0]);
+    }
+    // Flying at the east wall of a 2 m fence at 1.2 m/s: held back; without a fence, free.
+    let agents = [state([1.6, 0.0, 1.0], [1.2, 0.0, 0.0])];
+    let u_law = [Vector3::new(0.5, 0.0, 0.0)];
+    let goals = [Vector3::new(3.0, 0.0, 1.0)];
+    let run = |fence| {
+        let scene = Scene {
+            agents: &agents,
+            controlled: &[true],
+            obstacles: &[],
+            u_law: &u_law,
+            goals: &goals,
+            fence,
+        };
+        let mut out = Outcome::default();
+        Filter::new(config(FilterMode::Decentralised)).apply(&scene, &mut out);
+        out.u[0]
+    };
+    assert!(run(Some((Vector3::repeat(-2.0), Vector3::repeat(2.0)))).x < -1.0);
+    assert_eq!(run(None), u_law[0]);
 }

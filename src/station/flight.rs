@@ -992,7 +992,7 @@ async fn fly_connected(
         .collect();
     let mut obstacle_v = vec![Vector3::zeros(); obstacles.len()];
     let (mut ws, mut cmds) = (Workspace::new(), Vec::<Command>::with_capacity(n));
-    let mut stage = Stage::new(mission.separation);
+    let mut stage = Stage::new(mission.separation, mission.safety.geofence);
     let mut clock = tokio::time::interval(Duration::from_secs_f64(dt));
     clock.set_missed_tick_behavior(MissedTickBehavior::Burst);
     let latest = |k: usize| -> Option<Sample> { source.latest(k) };

@@ -290,20 +290,88 @@ fn status_line() -> tokio::sync::watch::Sender<Progress> {
     tx
 }
 
-/// Ctrl-C once: land everyone; twice: emergency stop.
-fn operator_from_ctrl_c() -> tokio::sync::watch::Receiver<Operator> {
+/// The operator's signals: SIGINT (Ctrl-C), SIGTERM (`kill`, `timeout`, `docker stop`) or
+/// SIGHUP (a dropped ssh session) once: land everyone; any of them again: emergency stop.
+fn operator_from_signals() -> tokio::sync::watch::Receiver<Operator> {
     let (tx, rx) = tokio::sync::watch::channel(Operator::Fly);
     tokio::spawn(async move {
-        if tokio::signal::ctrl_c().await.is_ok() {
-            eprintln!("Ctrl-C: landing every drone (Ctrl-C again: emergency stop)");
-            let _ = tx.send(Operator::Land);
-            if tokio::signal::ctrl_c().await.is_ok() {
-                eprintln!("Ctrl-C: EMERGENCY STOP");
-                let _ = tx.send(Operator::EmergencyStop);
-            }
-        }
+        let mut signals = Signals::new();
+        let first = signals.next().await;
+        eprintln!("{first}: landing every drone (again: emergency stop)");
+        let _ = tx.send(Operator::Land);
+        let second = signals.next().await;
+        eprintln!("{second}: EMERGENCY STOP");
+        let _ = tx.send(Operator::EmergencyStop);
     });
     rx
+}
+
+/// The signals that end a flight.
+struct Signals {
+    #[cfg(unix)]
+    streams: Vec<(tokio::signal::unix::Signal, &'static str)>,
+}
+
+impl Signals {
+    #[cfg(unix)]
+    fn new() -> Signals {
+        use tokio::signal::unix::{SignalKind, signal};
+        let mut streams = Vec::new();
+        for (kind, name) in [
+            (SignalKind::interrupt(), "SIGINT (Ctrl-C)"),
+            (SignalKind::terminate(), "SIGTERM"),
+            (SignalKind::hangup(), "SIGHUP"),
+        ] {
+            match signal(kind) {
+                Ok(s) => streams.push((s, name)),
+                Err(e) => eprintln!("warning: cannot watch {name}: {e}"),
+            }
+        }
+        Signals { streams }
+    }
+
+    #[cfg(not(unix))]
+    fn new() -> Signals {
+        Signals {}
+    }
+
+    /// Waits for the next signal and names it.
+    #[cfg(unix)]
+    async fn next(&mut self) -> &'static str {
+        let waits = self.streams.iter_mut().map(|(s, name)| {
+            Box::pin(async move {
+                s.recv().await;
+                *name
+            })
+        });
+        futures_select_all(waits).await
+    }
+
+    #[cfg(not(unix))]
+    async fn next(&mut self) -> &'static str {
+        let _ = tokio::signal::ctrl_c().await;
+        "Ctrl-C"
+    }
+}
+
+/// The first of `futures` to finish (a small `select_all`).
+#[cfg(unix)]
+async fn futures_select_all<F: std::future::Future<Output = &'static str> + Unpin>(
+    futures: impl Iterator<Item = F>,
+) -> &'static str {
+    let mut futures: Vec<F> = futures.collect();
+    if futures.is_empty() {
+        return std::future::pending().await;
+    }
+    std::future::poll_fn(|cx| {
+        for f in futures.iter_mut() {
+            if let std::task::Poll::Ready(name) = std::pin::Pin::new(f).poll(cx) {
+                return std::task::Poll::Ready(name);
+            }
+        }
+        std::task::Poll::Pending
+    })
+    .await
 }
 
 fn print_summary(s: &FlightSummary, json: bool) -> Result<()> {
@@ -324,6 +392,17 @@ fn print_summary(s: &FlightSummary, json: bool) -> Result<()> {
     for e in &s.safety_events {
         println!("  safety: {e}");
     }
+    let states: Vec<String> = s
+        .final_state
+        .iter()
+        .map(|(name, state)| format!("{name} {}", state.name()))
+        .collect();
+    println!("  final state              {}", states.join(", "));
+    println!(
+        "  outcome                  {} (exit {})",
+        s.outcome.name(),
+        s.outcome.exit_code()
+    );
     Ok(())
 }
 
@@ -577,14 +656,14 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 .context("cannot start the async runtime")?;
             let summary = runtime.block_on(async {
                 let mut opts = opts.clone();
-                opts.operator = Some(operator_from_ctrl_c());
+                opts.operator = Some(operator_from_signals());
                 opts.progress = Some(status_line());
                 fly(&mission, Arc::new(Transport::new(None)), &opts).await
             });
             close_recording(&opts);
             let summary = summary?;
             print_summary(&summary, flight.json)?;
-            Ok(ExitCode::SUCCESS)
+            Ok(ExitCode::from(summary.outcome.exit_code()))
         }
         Command::Sim {
             mission,
@@ -622,7 +701,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 // Every Crazyflie now answers at its simulator address.
                 let world = sim_server::simulate(&mut mission, physics.into(), seed)?;
                 let mut opts = opts.clone();
-                opts.operator = Some(operator_from_ctrl_c());
+                opts.operator = Some(operator_from_signals());
                 opts.progress = Some(status_line());
                 anyhow::Ok(fly(&mission, Arc::new(Transport::new(Some(world))), &opts).await?)
             });
@@ -634,7 +713,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 mission.duration(),
                 wall.elapsed().as_secs_f64()
             );
-            Ok(ExitCode::SUCCESS)
+            Ok(ExitCode::from(summary.outcome.exit_code()))
         }
         Command::Replay { flight, set, json } if !set.is_empty() => {
             let log = cfbridge::flight_log::FlightLog::load(&flight)?;

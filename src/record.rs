@@ -22,7 +22,7 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 
 /// Version of the recording's message layout (in the MCAP profile's metadata).
-pub const SCHEMA_VERSION: &str = "3";
+pub const SCHEMA_VERSION: &str = "4";
 
 /// Why a recording failed.
 #[derive(Debug, thiserror::Error)]
@@ -175,7 +175,12 @@ fn topic_schema(topic: &str) -> Option<serde_json::Value> {
             "firmware_ms": {"type": "integer", "minimum": 0, "description": "the Crazyflie's log timestamp, ms"},
             "received_s": number("when the ground station received it, s since the flight started"),
         }),
-        "/safety" => json!({"t": number("law time, s"), "event": {"type": "string"}}),
+        "/safety" => json!({
+            "t": {"type": ["number", "null"], "description": "law time, s (null before the law phase)"},
+            "drone": {"type": ["string", "null"], "description": "the drone it concerns (null: the swarm)"},
+            "kind": {"type": "string", "enum": crate::station::events::EventKind::ALL.map(|k| k.name()), "description": "what happened"},
+            "detail": {"type": "string", "description": "in words"},
+        }),
         "/health" => json!({
             "t": number("law time, s"),
             "crazyflies": {"type": "array", "items": object(json!({

@@ -11,6 +11,7 @@ use std::time::Duration;
 
 use cfbridge::mission::Mission;
 use cfbridge::sim_server;
+use cfbridge::station::events::{EventKind, FinalState, FlightOutcome, SafetyEvent};
 use cfbridge::station::flight::{FlightOptions, FlightSummary, Operator, Phase, Progress, fly};
 use cfbridge::station::transport::Transport;
 use cfbridge_sim::firmware::supervisor::State;
@@ -68,14 +69,11 @@ where
     let bytes = std::fs::read(&path).unwrap();
     recording::assert_messages_match_their_schemas(&bytes);
     // Every safety event of the flight is in the recording, those after the law phase too.
-    let recorded: Vec<String> = cfbridge::replay::read_topics(&path, |t| t == "/safety")
+    let recorded: Vec<SafetyEvent> = cfbridge::replay::read_topics(&path, |t| t == "/safety")
         .unwrap()
         .messages
         .iter()
-        .map(|(_, data)| {
-            let v: serde_json::Value = serde_json::from_slice(data).unwrap();
-            v["event"].as_str().unwrap().to_string()
-        })
+        .map(|(_, data)| serde_json::from_slice(data).unwrap())
         .collect();
     assert_eq!(recorded, summary.safety_events);
     let replayed = cfbridge::replay::replay(&path).unwrap();
@@ -103,11 +101,17 @@ fn z(w: &World, k: u8) -> f64 {
     w.body(&addr(k)).unwrap().p.z
 }
 
-fn events(s: &FlightSummary, needle: &str) -> usize {
+/// How many events of `kind` the flight had (about `drone`, if given).
+fn events(s: &FlightSummary, kind: EventKind, drone: Option<&str>) -> usize {
     s.safety_events
         .iter()
-        .filter(|e| e.contains(needle))
+        .filter(|e| e.kind == kind && (drone.is_none() || e.drone.as_deref() == drone))
         .count()
+}
+
+/// Every final state, in name order.
+fn finals(s: &FlightSummary) -> Vec<FinalState> {
+    s.final_state.values().copied().collect()
 }
 
 #[tokio::test(start_paused = true)]
@@ -122,16 +126,13 @@ async fn geofence_breach_lands_that_drone_and_the_others_go_on() {
         .replace("mode = \"centralised\"", "mode = \"off\"");
     let (s, w) = flight(mission(&text), |_, _, _| async {}).await;
     assert!(
-        events(&s, "left the geofence") >= 1,
+        events(&s, EventKind::Geofence, Some("cf1")) >= 1,
         "{:?}",
         s.safety_events
     );
-    assert!(
-        s.safety_events
-            .iter()
-            .any(|e| e.contains("cf1: left the geofence"))
-    );
     assert_eq!(s.ticks, 2801, "the mission went on");
+    assert_eq!(s.outcome, FlightOutcome::SafetyLanding);
+    assert_eq!(finals(&s), [FinalState::Landed; 5]);
     for k in 1..=4 {
         assert!(z(&w, k) < 0.05, "cf{k} is down at the end");
     }
@@ -145,8 +146,14 @@ async fn the_separation_filter_holds_the_agents_inside_the_geofence() {
         "geofence_max = [0.5, 2.5, 2.5]",
     );
     let (s, w) = flight(mission(&text), |_, _, _| async {}).await;
-    assert_eq!(events(&s, "left the geofence"), 0, "{:?}", s.safety_events);
+    assert_eq!(
+        events(&s, EventKind::Geofence, None),
+        0,
+        "{:?}",
+        s.safety_events
+    );
     assert_eq!(s.ticks, 2801, "the mission went on");
+    assert_eq!(s.outcome, FlightOutcome::Completed);
     for k in 1..=4 {
         assert!(z(&w, k) < 0.05, "cf{k} is down at the end");
     }
@@ -162,8 +169,14 @@ async fn geofence_breach_can_land_everyone() {
         .replace("on_breach = \"land-drone\"", "on_breach = \"land-all\"")
         .replace("mode = \"centralised\"", "mode = \"off\"");
     let (s, w) = flight(mission(&text), |_, _, _| async {}).await;
-    assert_eq!(events(&s, "every drone lands"), 1, "{:?}", s.safety_events);
+    assert_eq!(
+        events(&s, EventKind::LandAll, None),
+        1,
+        "{:?}",
+        s.safety_events
+    );
     assert!(s.ticks < 2801);
+    assert_eq!(s.outcome, FlightOutcome::SafetyLanding);
     for k in 1..=5 {
         assert!(z(&w, k) < 0.05, "drone {k} landed");
     }
@@ -179,14 +192,18 @@ async fn stale_positions_make_that_drone_hold_and_land() {
         w.cut(&addr(3), false).unwrap();
     })
     .await;
-    assert!(
-        s.safety_events
-            .iter()
-            .any(|e| e.contains("cf3: position sample") && e.contains("holding and landing")),
+    assert_eq!(
+        events(&s, EventKind::StalePosition, Some("cf3")),
+        1,
         "{:?}",
         s.safety_events
     );
-    assert_eq!(events(&s, "link lost"), 0, "0.6 s is not a lost link");
+    assert_eq!(
+        events(&s, EventKind::LinkLost, None),
+        0,
+        "0.6 s is not a lost link"
+    );
+    assert_eq!(s.final_state["cf3"], FinalState::Landed);
     assert_eq!(s.ticks, 2801);
     assert!(z(&w, 3) < 0.05, "cf3 landed");
 }
@@ -198,8 +215,16 @@ async fn a_lost_link_leaves_an_obstacle_and_the_others_go_on() {
         w.cut(&addr(2), true).unwrap();
     })
     .await;
-    assert_eq!(events(&s, "cf2: link lost"), 1, "{:?}", s.safety_events);
+    assert_eq!(
+        events(&s, EventKind::LinkLost, Some("cf2")),
+        1,
+        "{:?}",
+        s.safety_events
+    );
     assert_eq!(s.ticks, 2801, "the others flew the mission");
+    assert_eq!(s.final_state["cf2"], FinalState::Lost);
+    assert_eq!(s.final_state["cf1"], FinalState::Landed);
+    assert_eq!(s.outcome, FlightOutcome::SafetyLanding);
     assert!(z(&w, 1) < 0.05 && z(&w, 3) < 0.05 && z(&w, 4) < 0.05);
     // cf2's own firmware: setpoints stopped, so its watchdog cut it after 2 s.
     let st = w
@@ -216,8 +241,14 @@ async fn a_lost_link_can_land_everyone() {
         w.cut(&addr(2), true).unwrap();
     })
     .await;
-    assert_eq!(events(&s, "every drone lands"), 1, "{:?}", s.safety_events);
+    assert_eq!(
+        events(&s, EventKind::LandAll, None),
+        1,
+        "{:?}",
+        s.safety_events
+    );
     assert!(s.ticks < 2801);
+    assert_eq!(s.final_state["cf2"], FinalState::Lost);
     for k in [1, 3, 4, 5] {
         assert!(z(&w, k) < 0.05, "drone {k} landed");
     }
@@ -231,7 +262,10 @@ async fn ctrl_c_lands_everyone() {
     })
     .await;
     assert!(s.ticks < 400, "stopped at about 3 s: {} ticks", s.ticks);
-    assert_eq!(events(&s, "landing before the end"), 1);
+    assert_eq!(events(&s, EventKind::EarlyLanding, None), 1);
+    assert_eq!(events(&s, EventKind::OperatorLand, None), 1);
+    assert_eq!(s.outcome, FlightOutcome::OperatorAbort);
+    assert_eq!(finals(&s), [FinalState::Landed; 5]);
     for k in 1..=5 {
         assert!(z(&w, k) < 0.05, "drone {k} landed");
         let st = w
@@ -250,7 +284,13 @@ async fn second_ctrl_c_stops_every_motor() {
         let _ = op.send(Operator::EmergencyStop);
     })
     .await;
-    assert!(events(&s, "emergency stop") >= 1, "{:?}", s.safety_events);
+    assert!(
+        events(&s, EventKind::EmergencyStop, None) >= 1,
+        "{:?}",
+        s.safety_events
+    );
+    assert_eq!(s.outcome, FlightOutcome::EmergencyStop);
+    assert_eq!(finals(&s), [FinalState::Locked; 5]);
     tokio::time::sleep(Duration::from_millis(300)).await;
     for k in 1..=5 {
         let st = w
@@ -266,6 +306,7 @@ async fn emergency_stop_keepalive() {
     let (s, w) = flight(mission(&text), |_, _, _| async {}).await;
     assert_eq!(s.ticks, 2801, "the keepalive kept every drone flying");
     assert!(s.safety_events.is_empty(), "{:?}", s.safety_events);
+    assert_eq!(s.outcome, FlightOutcome::Completed);
     // The station falls silent: the watchdog's emergency stop takes effect once the landed
     // drones leave Landed (3 s), and locks them until reboot.
     tokio::time::sleep(Duration::from_secs(5)).await;
@@ -320,11 +361,10 @@ async fn fly_without_leaves_a_missing_agent_as_an_obstacle() {
     .await
     .unwrap();
     assert_eq!(s.connected, 4);
-    assert!(
-        s.safety_events[0].starts_with("cf4: not connected"),
-        "{:?}",
-        s.safety_events
-    );
+    assert_eq!(s.safety_events[0].kind, EventKind::NotConnected);
+    assert_eq!(s.safety_events[0].drone.as_deref(), Some("cf4"));
+    assert_eq!(s.final_state["cf4"], FinalState::NotFlown);
+    assert_eq!(s.outcome, FlightOutcome::SafetyLanding);
     assert_eq!(s.ticks, 2801);
     // cf4 stood at (-1.0, 0.4, 0): the others kept clear of it.
     assert!(s.metrics.min_pair_distance_m > 0.0);

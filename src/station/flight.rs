@@ -4,6 +4,7 @@
 //! output mode), then hand back to the high-level commander and land. The clock is tokio's:
 //! real for flights, paused (virtual) for fast dry runs.
 
+use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -15,6 +16,7 @@ use tokio::task::JoinSet;
 use tokio::time::{Instant, MissedTickBehavior, sleep, timeout};
 use tracing::{info, warn};
 
+use super::events::{EventKind, FinalState, FlightOutcome, SafetyEvent};
 use super::output::{self, AccelLimits, OutputMode, ReferenceState, ThrustMap};
 use super::position::{OnboardEstimate, PositionError, PositionSource, Sample};
 use super::toc_cache::DiskTocCache;
@@ -172,7 +174,11 @@ pub struct FlightSummary {
     /// Commands clipped to the airframe's limits (drone-ticks).
     pub saturated_commands: u64,
     /// Safety events, in order.
-    pub safety_events: Vec<String>,
+    pub safety_events: Vec<SafetyEvent>,
+    /// Where each drone of the mission is at the end, by name.
+    pub final_state: BTreeMap<String, FinalState>,
+    /// How the run ended (its exit status: [`FlightOutcome::exit_code`]).
+    pub outcome: FlightOutcome,
     /// What the separation filter did.
     pub separation: SeparationSummary,
 }
@@ -486,22 +492,16 @@ fn record_at<T: Serialize>(opts: &FlightOptions, log_time: u64, topic: &'static 
     }
 }
 
-/// Records on `/safety` the summary's events from `*recorded` on, at law time `t` (s), and
-/// moves `*recorded` past them.
+/// Records on `/safety` the summary's events from `*recorded` on, and moves `*recorded`
+/// past them.
 fn record_safety(
     opts: &FlightOptions,
     start: Instant,
-    t: f64,
     summary: &FlightSummary,
     recorded: &mut usize,
 ) {
     for e in summary.safety_events.get(*recorded..).unwrap_or_default() {
-        record(
-            opts,
-            start,
-            "/safety",
-            &serde_json::json!({"t": t, "event": e}),
-        );
+        record(opts, start, "/safety", e);
     }
     *recorded = summary.safety_events.len();
 }
@@ -854,6 +854,8 @@ async fn fly_connected(
         lowest_battery_v: f64::INFINITY,
         saturated_commands: 0,
         safety_events: Vec::new(),
+        final_state: BTreeMap::new(),
+        outcome: FlightOutcome::Completed,
         separation: SeparationSummary::new(&mission.separation),
     };
 
@@ -865,9 +867,11 @@ async fn fly_connected(
         &serde_json::json!({"name": mission.name, "file": mission.path.display().to_string(), "text": mission.text}),
     );
     for (spec, e) in missing {
-        summary.safety_events.push(format!(
-            "{}: not connected ({e}): flying without it, an obstacle where it stands",
-            spec.name
+        summary.safety_events.push(SafetyEvent::new(
+            None,
+            Some(&spec.name),
+            EventKind::NotConnected,
+            format!("not connected ({e}): flying without it, an obstacle where it stands"),
         ));
     }
     let missing_agent = |i: usize| missing.iter().any(|(s, _)| s.object == i);
@@ -917,6 +921,20 @@ async fn fly_connected(
         .map_err(|_| setup_timeout("the health log"))??;
     preflight(flyers, &health, &source, mission.safety.geofence, opts).await?;
     info!("pre-flight checks passed");
+
+    // Nothing takes off once the operator has asked to stop.
+    if operator(opts) != Operator::Fly {
+        summary.safety_events.push(SafetyEvent::new(
+            None,
+            None,
+            EventKind::OperatorLand,
+            "the operator stopped the run before take-off: nothing took off",
+        ));
+        finish(&mut summary, mission, flyers, missing, |_| {
+            FinalState::NotFlown
+        });
+        return Ok(summary);
+    }
 
     // Take-off.
     let keepalive = mission.safety.estop_keepalive.then(|| {
@@ -1022,17 +1040,24 @@ async fn fly_connected(
                 continue;
             }
             if age > safety.max_sample_age {
-                summary.safety_events.push(format!(
-                    "{:.2} s: {}: position sample {age:.2} s old: holding and landing",
-                    t, names[i]
+                summary.safety_events.push(SafetyEvent::new(
+                    Some(t),
+                    Some(&names[i]),
+                    EventKind::StalePosition,
+                    format!("position sample {age:.2} s old: holding and landing"),
                 ));
                 status[i] = Status::Landing(None);
             } else if let Some((lo, hi)) = safety.geofence
                 && (0..3).any(|k| s.p[k] < lo[k] || s.p[k] > hi[k])
             {
-                summary.safety_events.push(format!(
-                    "{:.2} s: {}: left the geofence at ({:.2}, {:.2}, {:.2})",
-                    t, names[i], s.p.x, s.p.y, s.p.z
+                summary.safety_events.push(SafetyEvent::new(
+                    Some(t),
+                    Some(&names[i]),
+                    EventKind::Geofence,
+                    format!(
+                        "left the geofence at ({:.2}, {:.2}, {:.2})",
+                        s.p.x, s.p.y, s.p.z
+                    ),
                 ));
                 match safety.on_breach {
                     BreachAction::LandDrone => status[i] = Status::Landing(None),
@@ -1131,9 +1156,12 @@ async fn fly_connected(
             };
             if let Err(e) = sent {
                 sent_setpoints[i] = None;
-                summary
-                    .safety_events
-                    .push(format!("{t:.2} s: {}: link lost ({e})", names[i]));
+                summary.safety_events.push(SafetyEvent::new(
+                    Some(t),
+                    Some(&names[i]),
+                    EventKind::LinkLost,
+                    format!("link lost ({e})"),
+                ));
                 status[i] = Status::Lost;
                 if safety.on_link_lost == LinkLostAction::LandAll {
                     land_all = Some("link lost");
@@ -1141,9 +1169,12 @@ async fn fly_connected(
             }
         }
         if let Some(why) = land_all {
-            summary
-                .safety_events
-                .push(format!("{t:.2} s: {why}: every drone lands"));
+            summary.safety_events.push(SafetyEvent::new(
+                Some(t),
+                None,
+                EventKind::LandAll,
+                format!("{why}: every drone lands"),
+            ));
             order = Operator::Land;
         }
         summary.ticks += 1;
@@ -1227,7 +1258,7 @@ async fn fly_connected(
                 let ns = Instant::now().saturating_duration_since(t0).as_nanos() as u64;
                 record_at(opts, ns, SCENE_TOPIC, &foxglove::scene(ns, &agents, &obs));
             }
-            record_safety(opts, t0, t, &summary, &mut recorded_events);
+            record_safety(opts, t0, &summary, &mut recorded_events);
             if (tick - 1) % 10 == 0 {
                 let h: Vec<_> = flyers
                     .iter()
@@ -1275,17 +1306,31 @@ async fn fly_connected(
             v.push(busy.elapsed().as_secs_f64() * 1e6);
         }
     }
+    let t_end = Some(tick as f64 * dt);
+    if operator(opts) == Operator::Land {
+        summary.safety_events.push(SafetyEvent::new(
+            t_end,
+            None,
+            EventKind::OperatorLand,
+            "the operator asked every drone to land",
+        ));
+    }
     if order == Operator::Land && tick <= ticks {
-        summary.safety_events.push(format!(
-            "{:.2} s: landing before the end of the law phase",
-            tick as f64 * dt
+        summary.safety_events.push(SafetyEvent::new(
+            t_end,
+            None,
+            EventKind::EarlyLanding,
+            "landing before the end of the law phase",
         ));
     }
 
     if order == Operator::EmergencyStop {
-        summary
-            .safety_events
-            .push("emergency stop sent to every drone".to_string());
+        summary.safety_events.push(SafetyEvent::new(
+            t_end,
+            None,
+            EventKind::EmergencyStop,
+            "emergency stop sent to every drone",
+        ));
         for _ in 0..3 {
             for f in flyers {
                 let _ = f.cf.supervisor.send_emergency_stop().await;
@@ -1294,27 +1339,37 @@ async fn fly_connected(
         }
         drop(keepalive);
         record_positions(opts, t0, &source, &names, &mut samples);
-        record_safety(opts, t0, tick as f64 * dt, &summary, &mut recorded_events);
+        record_safety(opts, t0, &summary, &mut recorded_events);
         record(
             opts,
             t0,
             "/phase",
             &serde_json::json!({"phase": "EmergencyStop"}),
         );
+        finish(&mut summary, mission, flyers, missing, |_| {
+            FinalState::Locked
+        });
         return Ok(summary);
     }
 
     // Landing: the high-level commander takes over again at once.
     info!("landing");
-    record_safety(opts, t0, tick as f64 * dt, &summary, &mut recorded_events);
+    let mut lost_link = vec![false; flyers.len()];
+    record_safety(opts, t0, &summary, &mut recorded_events);
     record(opts, t0, "/phase", &serde_json::json!({"phase": "Landing"}));
     report(opts, Phase::Landing, duration, &summary, &health);
     for (k, f) in flyers.iter().enumerate().filter(|(_, f)| f.spec.flown) {
         let lost = f.spec.agent && status[f.spec.object] == Status::Lost;
-        if !lost && land(f, mission).await.is_err() {
-            summary
-                .safety_events
-                .push(format!("{}: link lost while landing", flyers[k].spec.name));
+        if lost {
+            lost_link[k] = true;
+        } else if land(f, mission).await.is_err() {
+            lost_link[k] = true;
+            summary.safety_events.push(SafetyEvent::new(
+                t_end,
+                Some(&flyers[k].spec.name),
+                EventKind::LinkLost,
+                "link lost while landing",
+            ));
         }
     }
     if wait_or_operator(
@@ -1328,13 +1383,16 @@ async fn fly_connected(
         for f in flyers {
             let _ = f.cf.supervisor.send_emergency_stop().await;
         }
-        summary
-            .safety_events
-            .push("emergency stop sent to every drone while landing".to_string());
+        summary.safety_events.push(SafetyEvent::new(
+            t_end,
+            None,
+            EventKind::EmergencyStop,
+            "emergency stop sent to every drone while landing",
+        ));
     }
     drop(keepalive);
     record_positions(opts, t0, &source, &names, &mut samples);
-    record_safety(opts, t0, tick as f64 * dt, &summary, &mut recorded_events);
+    record_safety(opts, t0, &summary, &mut recorded_events);
     record(opts, t0, "/phase", &serde_json::json!({"phase": "Done"}));
     report(opts, Phase::Done, duration, &summary, &health);
     for k in 0..flyers.len() {
@@ -1342,5 +1400,48 @@ async fn fly_connected(
             summary.lowest_battery_v = summary.lowest_battery_v.min(vbat);
         }
     }
+    let stopped = summary
+        .safety_events
+        .iter()
+        .any(|e| e.kind == EventKind::EmergencyStop);
+    finish(&mut summary, mission, flyers, missing, |k| {
+        let f = &flyers[k];
+        if stopped {
+            FinalState::Locked
+        } else if lost_link[k] {
+            FinalState::Lost
+        } else {
+            // Down when its last position is within 10 cm of its start height.
+            match source.latest(f.spec.object) {
+                Some(s) if s.p.z <= f.spec.initial_position.z + 0.1 => FinalState::Landed,
+                _ => FinalState::Airborne,
+            }
+        }
+    });
     Ok(summary)
+}
+
+/// Fills the summary's final states (`flown(k)`: the state of flyer k, for the flown ones)
+/// and its outcome.
+fn finish(
+    summary: &mut FlightSummary,
+    mission: &Mission,
+    flyers: &[Flyer],
+    missing: &[(MissionCrazyflie, FlightError)],
+    flown: impl Fn(usize) -> FinalState,
+) {
+    let names = mission.object_names();
+    for name in &names {
+        let state = match flyers.iter().position(|f| &f.spec.name == name) {
+            Some(k) if flyers[k].spec.flown => flown(k),
+            _ => FinalState::NotFlown,
+        };
+        summary.final_state.insert(name.clone(), state);
+    }
+    debug_assert!(
+        missing
+            .iter()
+            .all(|(s, _)| summary.final_state[&s.name] == FinalState::NotFlown)
+    );
+    summary.outcome = FlightOutcome::of(&summary.safety_events, &summary.final_state);
 }

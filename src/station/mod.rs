@@ -4,6 +4,7 @@
 //! The same code flies `radio://`, `sim://` and `udp://` drones: only [`transport`] looks at
 //! the URI scheme.
 
+pub mod events;
 pub mod flight;
 pub mod output;
 pub mod position;

@@ -14,6 +14,7 @@ use cfbridge::sim_server;
 use cfbridge::station::events::{EventKind, FinalState, FlightOutcome, SafetyEvent};
 use cfbridge::station::flight::{FlightOptions, FlightSummary, Operator, Phase, Progress, fly};
 use cfbridge::station::transport::Transport;
+use cfbridge_sim::firmware::planner::PlannerState;
 use cfbridge_sim::firmware::supervisor::State;
 use cfbridge_sim::link::{SimAddress, World};
 use cfbridge_sim::vehicle::Model;
@@ -185,13 +186,29 @@ async fn geofence_breach_can_land_everyone() {
 #[tokio::test(start_paused = true)]
 async fn stale_positions_make_that_drone_hold_and_land() {
     // cf3's radio goes quiet for 0.6 s at law time 5 s: its samples age past 0.25 s.
+    // Once down, it stays down: its planner never plans another landing from the floor.
+    let relanded = Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let seen = relanded.clone();
     let (s, w) = flight(mission(PAPER), |w, mut p, _| async move {
         law_time(&mut p, 5.0).await;
         w.cut(&addr(3), true).unwrap();
         tokio::time::sleep(Duration::from_millis(600)).await;
         w.cut(&addr(3), false).unwrap();
+        law_time(&mut p, 10.0).await;
+        while p.borrow().law_time < 20.0 {
+            let state = w.with(&addr(3), |v| v.firmware().planner_state()).unwrap();
+            if state == PlannerState::Landing {
+                seen.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
     })
     .await;
+    assert_eq!(
+        relanded.load(std::sync::atomic::Ordering::SeqCst),
+        0,
+        "a land was sent again after touchdown"
+    );
     assert_eq!(
         events(&s, EventKind::StalePosition, Some("cf3")),
         1,
@@ -231,6 +248,25 @@ async fn a_lost_link_leaves_an_obstacle_and_the_others_go_on() {
         .with(&addr(2), |v| v.firmware().supervisor().state())
         .unwrap();
     assert_eq!(st, State::Locked);
+}
+
+#[tokio::test(start_paused = true)]
+async fn the_obstacle_drones_lost_link_is_reported() {
+    // The obstacle drone (ob, address 5) flies no setpoints, yet its link's death is seen.
+    let (s, _) = flight(mission(PAPER), |w, mut p, _| async move {
+        law_time(&mut p, 16.0).await;
+        w.cut(&addr(5), true).unwrap();
+    })
+    .await;
+    assert_eq!(
+        events(&s, EventKind::LinkLost, Some("ob")),
+        1,
+        "{:?}",
+        s.safety_events
+    );
+    assert_eq!(s.final_state["ob"], FinalState::Lost);
+    assert_eq!(s.final_state["cf1"], FinalState::Landed);
+    assert_eq!(s.outcome, FlightOutcome::SafetyLanding);
 }
 
 #[tokio::test(start_paused = true)]

@@ -8,6 +8,7 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::Duration;
 
+use crazyflie_lib::crazyflie_link::ConnectionStatus;
 use crazyflie_lib::subsystems::log::LogPeriod;
 use crazyflie_lib::{Crazyflie, Value};
 use nalgebra::Vector3;
@@ -17,16 +18,16 @@ use tokio::time::{Instant, MissedTickBehavior, sleep, timeout};
 use tracing::{info, warn};
 
 use super::events::{EventKind, FinalState, FlightOutcome, SafetyEvent};
+use super::guard::{Airborne, Failure, guarded};
 use super::output::{self, AccelLimits, OutputMode, ReferenceState, ThrustMap};
 use super::position::{OnboardEstimate, PositionError, PositionSource, Sample};
+use super::rules::{DroneStatus as Status, Rules};
 use super::toc_cache::DiskTocCache;
 use super::transport::{Transport, TransportError};
 use crate::foxglove::{self, SCENE_TOPIC, SceneObject};
 use crate::law::{Command, DroneState, LawError, Snapshot, Workspace};
 use crate::metrics::FlightMetrics;
-use crate::mission::{
-    BreachAction, Crazyflie as MissionCrazyflie, LinkLostAction, Mission, OnMissing,
-};
+use crate::mission::{Crazyflie as MissionCrazyflie, Mission, OnMissing};
 use crate::separation::{FilterStatus, SeparationSummary, Stage};
 
 /// How to fly.
@@ -145,6 +146,12 @@ pub enum FlightError {
     /// The law refused a snapshot.
     #[error(transparent)]
     Law(#[from] LawError),
+    /// The flight panicked (a bug); the drones in the air were sent a land.
+    #[error("the flight stopped on a bug ({detail}); every drone in the air was sent a land")]
+    Panic {
+        /// The panic's message.
+        detail: String,
+    },
     /// A command could not be sent.
     #[error("{name}: link lost: {detail}")]
     Link {
@@ -635,27 +642,6 @@ pub enum Phase {
     Done,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum Status {
-    /// In the formation.
-    Flying,
-    /// Left it and landing; when the land command was last sent.
-    Landing(Option<Instant>),
-    /// Its link is gone: its last position is an obstacle.
-    Lost,
-}
-
-impl Status {
-    /// As recordings spell it.
-    fn name(self) -> &'static str {
-        match self {
-            Status::Flying => "flying",
-            Status::Landing(_) => "landing",
-            Status::Lost => "lost",
-        }
-    }
-}
-
 /// Law ticks between two `/scene` records (10 Hz at the paper's 100 Hz).
 const SCENE_EVERY: u64 = 10;
 
@@ -725,9 +711,9 @@ async fn wait_or_operator(opts: &FlightOptions, d: Duration, current: Operator) 
 
 /// Hands the drone back to the high-level commander and lands it where it is.
 async fn land(f: &Flyer, mission: &Mission) -> Result<(), crazyflie_lib::Error> {
-    if f.spec.agent {
-        f.cf.commander.notify_setpoint_stop(0).await?;
-    }
+    // The land first, then the hand-back: the firmware's planner then has the landing plan
+    // when the low-level setpoints' priority drops, so no tick flies its idle "motors off"
+    // output (notify-stop first would leave one 10 ms tick of zero thrust).
     f.cf.high_level_commander
         .land(
             f.spec.initial_position.z as f32,
@@ -735,7 +721,11 @@ async fn land(f: &Flyer, mission: &Mission) -> Result<(), crazyflie_lib::Error> 
             mission.land.duration as f32,
             None,
         )
-        .await
+        .await?;
+    if f.spec.agent {
+        f.cf.commander.notify_setpoint_stop(0).await?;
+    }
+    Ok(())
 }
 
 /// Sends one setpoint.
@@ -829,11 +819,68 @@ pub async fn fly(
 ) -> Result<FlightSummary, FlightError> {
     radio_budget(mission, opts)?;
     let (flyers, missing) = connect_all(mission, &transport, opts).await?;
-    let result = fly_connected(mission, &flyers, &missing, opts).await;
+    let airborne = Airborne::new(flyers.len());
+    let flight = fly_connected(mission, &flyers, &missing, opts, &airborne);
+    let result = guarded(&airborne, flight, |up| {
+        land_after_failure(&flyers, up, mission)
+    })
+    .await;
+    drain(&flyers).await;
     for f in &flyers {
         f.cf.disconnect().await;
     }
-    result
+    result.map_err(|failure| match failure {
+        Failure::Error(e) => e,
+        Failure::Panic(detail) => FlightError::Panic { detail },
+    })
+}
+
+/// The flyers whose link has died since the last call (marked in `dead`), with the reason.
+async fn dead_links(flyers: &[Flyer], dead: &mut [bool]) -> Vec<(usize, String)> {
+    let mut out = Vec::new();
+    for (k, f) in flyers.iter().enumerate() {
+        if dead[k] {
+            continue;
+        }
+        if let ConnectionStatus::Disconnected(reason) = f.link.status().await {
+            dead[k] = true;
+            out.push((k, reason));
+        }
+    }
+    out
+}
+
+/// After a failure in the air: the drones `up` are landed where they are, and the landing is
+/// waited out (with the emergency-stop watchdog's keepalive, when the mission runs it: its
+/// silence would stop them in the air).
+async fn land_after_failure(flyers: &[Flyer], up: Vec<usize>, mission: &Mission) {
+    warn!("the flight failed with drones in the air: landing them");
+    for f in up.iter().filter_map(|&k| flyers.get(k)) {
+        if let Err(e) = land(f, mission).await {
+            warn!(drone = %f.spec.name, "cannot land: {e}");
+        }
+    }
+    let end = Instant::now() + Duration::from_secs_f64(mission.land.duration + 0.5);
+    while Instant::now() < end {
+        if mission.safety.estop_keepalive {
+            for f in flyers {
+                let _ = f.cf.supervisor.send_emergency_stop_watchdog().await;
+            }
+        }
+        sleep(Duration::from_millis(250).min(end - Instant::now())).await;
+    }
+}
+
+/// Waits until every link has carried what was sent before (a land, an emergency stop): a
+/// ping goes behind them in the same queue, and its echo means they were acknowledged.
+/// crazyflie-lib's `disconnect` drops what is still queued.
+async fn drain(flyers: &[Flyer]) {
+    futures::future::join_all(flyers.iter().map(|f| async move {
+        if let Err(e) = f.cf.link_service.ping().await {
+            warn!(drone = %f.spec.name, "no answer before disconnecting: {e}");
+        }
+    }))
+    .await;
 }
 
 async fn fly_connected(
@@ -841,6 +888,7 @@ async fn fly_connected(
     flyers: &[Flyer],
     missing: &[(MissionCrazyflie, FlightError)],
     opts: &FlightOptions,
+    airborne: &Airborne,
 ) -> Result<FlightSummary, FlightError> {
     let law = &mission.law;
     let n = law.drones();
@@ -950,8 +998,10 @@ async fn fly_connected(
     });
     record(opts, t0, "/phase", &serde_json::json!({"phase": "Takeoff"}));
     report(opts, Phase::Takeoff, 0.0, &summary, &health);
-    for f in flyers.iter().filter(|f| f.spec.flown) {
+    for (k, f) in flyers.iter().enumerate().filter(|(_, f)| f.spec.flown) {
         let z = f.spec.initial_position.z + mission.takeoff.height;
+        // Up from now on for the guard, even if the send fails: it may have gone out.
+        airborne.took_off(k);
         f.cf.high_level_commander
             .take_off(z as f32, None, mission.takeoff.duration as f32, None)
             .await
@@ -1015,6 +1065,8 @@ async fn fly_connected(
     clock.set_missed_tick_behavior(MissedTickBehavior::Burst);
     let latest = |k: usize| -> Option<Sample> { source.latest(k) };
     let mut tick = 0;
+    let mut link_dead = vec![false; flyers.len()];
+    let rules = Rules::new(mission.safety);
     let mut recorded_events = 0;
     let mut samples = Vec::new();
     while order == Operator::Fly && tick <= ticks {
@@ -1025,6 +1077,16 @@ async fn fly_connected(
         report(opts, Phase::Law, t, &summary, &health);
         let now = Instant::now();
         let mut land_all = None;
+        // A link that died (no acknowledgement within crazyflie-link's timeout), whatever
+        // the drone is doing: an agent is out, an obstacle where it was; an obstacle drone's
+        // loss is said too.
+        for (k, reason) in dead_links(flyers, &mut link_dead).await {
+            let f = &flyers[k];
+            let agent = f.spec.agent.then(|| &mut status[f.spec.object]);
+            let verdict = rules.link_lost(t, &f.spec.name, agent, &reason);
+            summary.safety_events.extend(verdict.event);
+            land_all = land_all.or(verdict.land_all);
+        }
         sent_setpoints.iter_mut().for_each(|s| *s = None);
         for (i, s) in states.iter_mut().enumerate() {
             let Some(sample) = latest(i) else { continue };
@@ -1036,34 +1098,9 @@ async fn fly_connected(
             }
             .ahead(&last_u[i], age.min(safety.max_sample_age));
             *s = DroneState { p: r.p, v: r.v };
-            if status[i] != Status::Flying {
-                continue;
-            }
-            if age > safety.max_sample_age {
-                summary.safety_events.push(SafetyEvent::new(
-                    Some(t),
-                    Some(&names[i]),
-                    EventKind::StalePosition,
-                    format!("position sample {age:.2} s old: holding and landing"),
-                ));
-                status[i] = Status::Landing(None);
-            } else if let Some((lo, hi)) = safety.geofence
-                && (0..3).any(|k| s.p[k] < lo[k] || s.p[k] > hi[k])
-            {
-                summary.safety_events.push(SafetyEvent::new(
-                    Some(t),
-                    Some(&names[i]),
-                    EventKind::Geofence,
-                    format!(
-                        "left the geofence at ({:.2}, {:.2}, {:.2})",
-                        s.p.x, s.p.y, s.p.z
-                    ),
-                ));
-                match safety.on_breach {
-                    BreachAction::LandDrone => status[i] = Status::Landing(None),
-                    BreachAction::LandAll => land_all = Some("geofence breach"),
-                }
-            }
+            let verdict = rules.sample(t, &names[i], &mut status[i], age, &s.p);
+            summary.safety_events.extend(verdict.event);
+            land_all = land_all.or(verdict.land_all);
         }
         for (j, o) in obstacles.iter_mut().enumerate() {
             if let Some(p) = fixed[j] {
@@ -1100,20 +1137,23 @@ async fn fly_connected(
                 }
             }
         }
-        // Setpoints to the drones in the formation; landing drones get their land repeated
-        // until it goes through (a lost radio packet is not acknowledged by crazyflie-lib).
+        // Setpoints to the drones in the formation; a drone that leaves it is landed once
+        // (crazyflie-link resends a packet until it is acknowledged; a land sent again after
+        // touchdown would plan a new landing from the floor, motors turning).
         for (i, f) in agents.iter().enumerate() {
             let Some(f) = f else { continue };
             let sent = match status[i] {
                 Status::Lost => continue,
-                Status::Landing(last) => {
-                    if last.is_some_and(|at| {
-                        now.saturating_duration_since(at) < Duration::from_millis(500)
-                    }) {
-                        continue;
+                Status::Landing { sent: true } => continue,
+                Status::Landing { sent: false } => {
+                    status[i] = Status::Landing { sent: true };
+                    let sent = land(f, mission).await;
+                    if sent.is_ok()
+                        && let Some(k) = flyers.iter().position(|g| g.spec.object == i)
+                    {
+                        airborne.landed(k);
                     }
-                    status[i] = Status::Landing(Some(now));
-                    land(f, mission).await
+                    sent
                 }
                 Status::Flying => {
                     let (u, clipped) = opts.limits.apply(&filtered.u[i]);
@@ -1156,25 +1196,16 @@ async fn fly_connected(
             };
             if let Err(e) = sent {
                 sent_setpoints[i] = None;
-                summary.safety_events.push(SafetyEvent::new(
-                    Some(t),
-                    Some(&names[i]),
-                    EventKind::LinkLost,
-                    format!("link lost ({e})"),
-                ));
-                status[i] = Status::Lost;
-                if safety.on_link_lost == LinkLostAction::LandAll {
-                    land_all = Some("link lost");
+                if let Some(k) = flyers.iter().position(|g| g.spec.object == i) {
+                    link_dead[k] = true;
                 }
+                let verdict = rules.link_lost(t, &names[i], Some(&mut status[i]), &e.to_string());
+                summary.safety_events.extend(verdict.event);
+                land_all = land_all.or(verdict.land_all);
             }
         }
         if let Some(why) = land_all {
-            summary.safety_events.push(SafetyEvent::new(
-                Some(t),
-                None,
-                EventKind::LandAll,
-                format!("{why}: every drone lands"),
-            ));
+            summary.safety_events.push(rules.land_all(t, why));
             order = Operator::Land;
         }
         summary.ticks += 1;
@@ -1349,6 +1380,7 @@ async fn fly_connected(
         finish(&mut summary, mission, flyers, missing, |_| {
             FinalState::Locked
         });
+        airborne.clear();
         return Ok(summary);
     }
 
@@ -1359,10 +1391,16 @@ async fn fly_connected(
     record(opts, t0, "/phase", &serde_json::json!({"phase": "Landing"}));
     report(opts, Phase::Landing, duration, &summary, &health);
     for (k, f) in flyers.iter().enumerate().filter(|(_, f)| f.spec.flown) {
-        let lost = f.spec.agent && status[f.spec.object] == Status::Lost;
-        if lost {
+        let state = f.spec.agent.then(|| status[f.spec.object]);
+        if state == Some(Status::Landing { sent: true }) {
+            // Landed already, once.
+            continue;
+        }
+        if state == Some(Status::Lost) || link_dead[k] {
             lost_link[k] = true;
-        } else if land(f, mission).await.is_err() {
+        } else if land(f, mission).await.is_ok() {
+            airborne.landed(k);
+        } else {
             lost_link[k] = true;
             summary.safety_events.push(SafetyEvent::new(
                 t_end,
@@ -1391,6 +1429,7 @@ async fn fly_connected(
         ));
     }
     drop(keepalive);
+    airborne.clear();
     record_positions(opts, t0, &source, &names, &mut samples);
     record_safety(opts, t0, &summary, &mut recorded_events);
     record(opts, t0, "/phase", &serde_json::json!({"phase": "Done"}));
@@ -1411,9 +1450,16 @@ async fn fly_connected(
         } else if lost_link[k] {
             FinalState::Lost
         } else {
-            // Down when its last position is within 10 cm of its start height.
+            // Down when its position, fresh (under a second old), is within 10 cm of its
+            // start height.
+            let now = Instant::now();
             match source.latest(f.spec.object) {
-                Some(s) if s.p.z <= f.spec.initial_position.z + 0.1 => FinalState::Landed,
+                Some(s)
+                    if s.p.z <= f.spec.initial_position.z + 0.1
+                        && now.saturating_duration_since(s.received) < Duration::from_secs(1) =>
+                {
+                    FinalState::Landed
+                }
                 _ => FinalState::Airborne,
             }
         }

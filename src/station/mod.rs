@@ -6,8 +6,10 @@
 
 pub mod events;
 pub mod flight;
+pub mod guard;
 pub mod output;
 pub mod position;
+pub mod rules;
 pub mod supervisor;
 pub mod toc_cache;
 pub mod transport;

@@ -145,18 +145,36 @@ impl SeparationCheck {
     }
 }
 
+/// The conditions `check` holds a valid mission to (Theorem 1's, then the separation
+/// condition), and the separation check behind the last.
+pub fn report_of(mission: &Mission) -> (TheoremReport, SeparationCheck) {
+    let mut report = theorem::check(
+        &mission.law,
+        &mission.law_start_positions(),
+        &mission.object_names(),
+    );
+    let separation = SeparationCheck::of(mission);
+    report.conditions.push(separation.condition());
+    (report, separation)
+}
+
+/// Why `fly` and `sim` refuse `mission` (the conditions it fails, one line each), or None
+/// when `check` accepts it.
+pub fn refusal(mission: &Mission) -> Option<String> {
+    let (report, _) = report_of(mission);
+    let lines: Vec<String> = report
+        .failures()
+        .map(|c| format!("  {}: {}", c.name, c.detail))
+        .collect();
+    (!lines.is_empty()).then(|| lines.join("\n"))
+}
+
 impl CheckOutcome {
     /// Loads and checks the mission at `path`.
     pub fn run(path: &Path) -> CheckOutcome {
         match Mission::load(path) {
             Ok(mission) => {
-                let mut report = theorem::check(
-                    &mission.law,
-                    &mission.law_start_positions(),
-                    &mission.object_names(),
-                );
-                let separation = SeparationCheck::of(&mission);
-                report.conditions.push(separation.condition());
+                let (report, separation) = report_of(&mission);
                 CheckOutcome::Checked {
                     mission: Box::new(mission),
                     report,

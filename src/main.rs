@@ -172,6 +172,28 @@ struct FlightArgs {
     /// Do not record the flight.
     #[arg(long)]
     no_record: bool,
+    /// Fly a mission that `cfbridge check` refuses (a Theorem 1 condition or the separation
+    /// condition fails).
+    #[arg(long)]
+    force: bool,
+}
+
+impl FlightArgs {
+    /// Whether to refuse `mission` before anything connects: `check` refuses it and
+    /// `--force` was not given. Says why on standard error.
+    fn refuses(&self, mission: &Mission) -> bool {
+        let Some(why) = cfbridge::check::refusal(mission) else {
+            return false;
+        };
+        if self.force {
+            eprintln!(
+                "warning: `cfbridge check` refuses this mission; flying it (--force):\n{why}"
+            );
+            return false;
+        }
+        eprintln!("error: `cfbridge check` refuses this mission (--force flies it anyway):\n{why}");
+        true
+    }
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -467,7 +489,7 @@ fn print_retune(r: &cfbridge::retune::Retune) {
     let sets = r.set.join(", ");
     if !r.law_changed {
         println!(
-            "note: with {sets} the law and its rate are the recorded ones (only the law's keys: gains, zones, graph, shape, offsets, reference, rate, change a replay)"
+            "note: with {sets} the law, its rate and the separation filter are the recorded ones (only the law's keys: gains, zones, graph, shape, offsets, reference, rate, and separation.* and the geofence, change a replay)"
         );
     }
     let c = &r.commands;
@@ -614,6 +636,8 @@ enum BenchTarget {
     },
 }
 
+use cfbridge::station::events::EXIT_REFUSED;
+
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -645,6 +669,9 @@ fn run(cli: Cli) -> Result<ExitCode> {
         }
         Command::Fly { mission, flight } => {
             let mission = Mission::load(&mission)?;
+            if flight.refuses(&mission) {
+                return Ok(ExitCode::from(EXIT_REFUSED));
+            }
             let opts = flight.options(
                 &mission,
                 Some("cache/toc"),
@@ -673,6 +700,9 @@ fn run(cli: Cli) -> Result<ExitCode> {
             flight,
         } => {
             let mut mission = Mission::load(&mission)?;
+            if flight.refuses(&mission) {
+                return Ok(ExitCode::from(EXIT_REFUSED));
+            }
             // The clock: real, or virtual (a paused runtime), where the wall clock must not
             // decide the recording's chunk boundaries either: the same seed then records the
             // same file, byte for byte.

@@ -307,7 +307,8 @@ const MAX_STEPS: usize = 10_000_000;
 pub struct Retune {
     /// The overrides, as given.
     pub set: Vec<String>,
-    /// Whether the change reaches the law or its rate (a key such as `safety.*` does not).
+    /// Whether the change reaches the law, its rate or the separation filter (which also
+    /// reads the geofence; the other `safety.*` keys do not).
     pub law_changed: bool,
     /// The changed law on the recorded inputs.
     pub commands: CommandChange,
@@ -471,7 +472,9 @@ pub fn retune(log: &FlightLog, sets: &[Override]) -> Result<Retune, RetuneError>
         set: sets.iter().map(|s| s.given.clone()).collect(),
         law_changed: changed.law != log.mission.law
             || changed.rate_hz != log.mission.rate_hz
-            || changed.separation != log.mission.separation,
+            || changed.separation != log.mission.separation
+            // The filter keeps the agents inside the geofence.
+            || changed.safety.geofence != log.mission.safety.geofence,
         commands: compare_commands(log, &changed),
         reflown_s,
         recorded,

@@ -207,3 +207,27 @@ fn missing_file_exits_2_naming_it() {
     assert_eq!(out.status.code(), Some(2));
     assert!(text(&out.stderr).contains("/nonexistent/cfbridge.toml"));
 }
+
+#[test]
+fn sim_and_fly_refuse_what_check_refuses_unless_forced() {
+    let path = variant("refuse", "gamma_p = 2.0", "gamma_p = 1.0");
+    let p = path.to_str().unwrap();
+    for cmd in ["sim", "fly"] {
+        // Refused before anything connects (`fly` has no radio here: it never gets that far).
+        let out = cfbridge(&[cmd, p, "--no-record"]);
+        let stderr = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{cmd}: {stderr}");
+        assert!(
+            stderr.contains("`cfbridge check` refuses this mission")
+                && stderr.contains("gamma_p - theta_p > 0"),
+            "{cmd}: {stderr}"
+        );
+        assert!(out.stdout.is_empty(), "{cmd}: nothing flown");
+    }
+    // --force flies it (in the simulator), saying what check thinks.
+    let out = cfbridge(&["sim", p, "--no-record", "--force", "--json"]);
+    let stderr = text(&out.stderr);
+    assert!(stderr.contains("flying it (--force)"), "{stderr}");
+    let s: serde_json::Value = serde_json::from_slice(&out.stdout).expect("a summary");
+    assert_eq!(s["ticks"], 2801, "{stderr}");
+}

@@ -128,10 +128,11 @@ fn too_many_drones_on_one_radio_fail_the_budget_check() {
     let dir = scratch("budget");
     let path = dir.join("crowded.toml");
     std::fs::write(&path, text).unwrap();
+    // (The added drones know no reference, so Theorem 1 fails too: --force gets past it.)
     let out = cfbridge()
         .arg("sim")
         .arg(&path)
-        .arg("--no-record")
+        .args(["--no-record", "--force"])
         .output()
         .unwrap();
     assert!(!out.status.success());

@@ -323,43 +323,56 @@ proptest! {
     }
 }
 
+/// The command for one agent alone in the scene, with `fence`.
+fn alone(
+    agent: DroneState,
+    u_law: Vector3<f64>,
+    goal: Vector3<f64>,
+    fence: Option<(Vector3<f64>, Vector3<f64>)>,
+    mode: FilterMode,
+) -> Outcome {
+    let scene = Scene {
+        agents: &[agent],
+        controlled: &[true],
+        obstacles: &[],
+        u_law: &[u_law],
+        goals: &[goal],
+        fence,
+    };
+    let mut out = Outcome::default();
+    Filter::new(config(mode)).apply(&scene, &mut out);
+    out
+}
+
 #[test]
 fn the_floor_and_the_fence_hold_an_agent_in() {
     // Falling towards the floor at 2 m/s from 0.4 m, the law pushing down: the filter brakes.
-    let agents = [state([0.0, 0.0, 0.4], [0.0, 0.0, -2.0])];
-    let u_law = [Vector3::new(0.0, 0.0, -1.0)];
+    let falling = state([0.0, 0.0, 0.4], [0.0, 0.0, -2.0]);
+    let down = Vector3::new(0.0, 0.0, -1.0);
     for fence in [None, Some((Vector3::repeat(-3.0), Vector3::repeat(3.0)))] {
-        let goals = [Vector3::new(0.0, 0.0, 1.0)];
-        let scene = Scene {
-            agents: &agents,
-            controlled: &[true],
-            obstacles: &[],
-            u_law: &u_law,
-            goals: &goals,
+        let out = alone(
+            falling,
+            down,
+            Vector3::new(0.0, 0.0, 1.0),
             fence,
-        };
-        let mut out = Outcome::default();
-        Filter::new(config(FilterMode::Centralised)).apply(&scene, &mut out);
+            FilterMode::Centralised,
+        );
         assert_eq!(out.status, FilterStatus::Solved);
         assert!(out.u[0].z > 1.0, "{:?}", out.u[0]);
     }
     // Flying at the east wall of a 2 m fence at 1.2 m/s: held back; without a fence, free.
-    let agents = [state([1.6, 0.0, 1.0], [1.2, 0.0, 0.0])];
-    let u_law = [Vector3::new(0.5, 0.0, 0.0)];
-    let goals = [Vector3::new(3.0, 0.0, 1.0)];
+    let east = state([1.6, 0.0, 1.0], [1.2, 0.0, 0.0]);
+    let on = Vector3::new(0.5, 0.0, 0.0);
     let run = |fence| {
-        let scene = Scene {
-            agents: &agents,
-            controlled: &[true],
-            obstacles: &[],
-            u_law: &u_law,
-            goals: &goals,
+        alone(
+            east,
+            on,
+            Vector3::new(3.0, 0.0, 1.0),
             fence,
-        };
-        let mut out = Outcome::default();
-        Filter::new(config(FilterMode::Decentralised)).apply(&scene, &mut out);
-        out.u[0]
+            FilterMode::Decentralised,
+        )
+        .u[0]
     };
     assert!(run(Some((Vector3::repeat(-2.0), Vector3::repeat(2.0)))).x < -1.0);
-    assert_eq!(run(None), u_law[0]);
+    assert_eq!(run(None), on);
 }

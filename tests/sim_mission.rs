@@ -448,9 +448,12 @@ fn a_recording_killed_mid_flight_still_replays() {
     );
     let rep: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(!rep["truncated"].is_null());
+    // The law time the recovered ticks cover: 10 ms a tick, more where a loaded machine made
+    // the real-time loop skip ticks (never fewer).
     let duration = rep["duration_s"].as_f64().unwrap();
+    let spanned = (ticks - 1) as f64 * 0.01;
     assert!(
-        (duration - (ticks - 1) as f64 * 0.01).abs() < 1e-6,
+        duration >= spanned - 1e-6 && duration < spanned + 1.0,
         "{duration} s for {ticks} ticks"
     );
     assert_eq!(rep["figures"].as_array().map(Vec::len), Some(12), "{rep}");

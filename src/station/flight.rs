@@ -1061,8 +1061,11 @@ async fn fly_connected(
     let mut obstacle_v = vec![Vector3::zeros(); obstacles.len()];
     let (mut ws, mut cmds) = (Workspace::new(), Vec::<Command>::with_capacity(n));
     let mut stage = Stage::new(mission.separation, mission.safety.geofence);
-    let mut clock = tokio::time::interval(Duration::from_secs_f64(dt));
-    clock.set_missed_tick_behavior(MissedTickBehavior::Burst);
+    // Missed ticks are skipped, never burst: after a stall the loop goes on at the tick the
+    // clock is at, instead of running the missed ones back to back on stale samples.
+    let law_start = Instant::now();
+    let mut clock = tokio::time::interval_at(law_start, Duration::from_secs_f64(dt));
+    clock.set_missed_tick_behavior(MissedTickBehavior::Skip);
     let latest = |k: usize| -> Option<Sample> { source.latest(k) };
     let mut tick = 0;
     let mut link_dead = vec![false; flyers.len()];
@@ -1071,6 +1074,14 @@ async fn fly_connected(
     let mut samples = Vec::new();
     while order == Operator::Fly && tick <= ticks {
         clock.tick().await;
+        let due = (law_start.elapsed().as_secs_f64() / dt).round() as u64;
+        if due > tick {
+            warn!("law ticks {tick} to {} missed: skipped", due - 1);
+            tick = due;
+            if tick > ticks {
+                break;
+            }
+        }
         let busy = std::time::Instant::now();
         order = operator(opts);
         let t = tick as f64 * dt;

@@ -366,7 +366,11 @@ impl Signals {
                 *name
             })
         });
-        futures_select_all(waits).await
+        let waits: Vec<_> = waits.collect();
+        if waits.is_empty() {
+            return std::future::pending().await;
+        }
+        futures::future::select_all(waits).await.0
     }
 
     #[cfg(not(unix))]
@@ -374,26 +378,6 @@ impl Signals {
         let _ = tokio::signal::ctrl_c().await;
         "Ctrl-C"
     }
-}
-
-/// The first of `futures` to finish (a small `select_all`).
-#[cfg(unix)]
-async fn futures_select_all<F: std::future::Future<Output = &'static str> + Unpin>(
-    futures: impl Iterator<Item = F>,
-) -> &'static str {
-    let mut futures: Vec<F> = futures.collect();
-    if futures.is_empty() {
-        return std::future::pending().await;
-    }
-    std::future::poll_fn(|cx| {
-        for f in futures.iter_mut() {
-            if let std::task::Poll::Ready(name) = std::pin::Pin::new(f).poll(cx) {
-                return std::task::Poll::Ready(name);
-            }
-        }
-        std::task::Poll::Pending
-    })
-    .await
 }
 
 fn print_summary(s: &FlightSummary, json: bool) -> Result<()> {

@@ -1094,9 +1094,9 @@ async fn fly_connected(
         for (k, reason) in dead_links(flyers, &mut link_dead).await {
             let f = &flyers[k];
             let agent = f.spec.agent.then(|| &mut status[f.spec.object]);
-            let verdict = rules.link_lost(t, &f.spec.name, agent, &reason);
-            summary.safety_events.extend(verdict.event);
-            land_all = land_all.or(verdict.land_all);
+            rules
+                .link_lost(t, &f.spec.name, agent, &reason)
+                .apply(&mut summary.safety_events, &mut land_all);
         }
         sent_setpoints.iter_mut().for_each(|s| *s = None);
         for (i, s) in states.iter_mut().enumerate() {
@@ -1109,9 +1109,9 @@ async fn fly_connected(
             }
             .ahead(&last_u[i], age.min(safety.max_sample_age));
             *s = DroneState { p: r.p, v: r.v };
-            let verdict = rules.sample(t, &names[i], &mut status[i], age, &s.p);
-            summary.safety_events.extend(verdict.event);
-            land_all = land_all.or(verdict.land_all);
+            rules
+                .sample(t, &names[i], &mut status[i], age, &s.p)
+                .apply(&mut summary.safety_events, &mut land_all);
         }
         for (j, o) in obstacles.iter_mut().enumerate() {
             if let Some(p) = fixed[j] {
@@ -1210,9 +1210,9 @@ async fn fly_connected(
                 if let Some(k) = flyers.iter().position(|g| g.spec.object == i) {
                     link_dead[k] = true;
                 }
-                let verdict = rules.link_lost(t, &names[i], Some(&mut status[i]), &e.to_string());
-                summary.safety_events.extend(verdict.event);
-                land_all = land_all.or(verdict.land_all);
+                rules
+                    .link_lost(t, &names[i], Some(&mut status[i]), &e.to_string())
+                    .apply(&mut summary.safety_events, &mut land_all);
             }
         }
         if let Some(why) = land_all {
@@ -1397,7 +1397,6 @@ async fn fly_connected(
 
     // Landing: the high-level commander takes over again at once.
     info!("landing");
-    let mut lost_link = vec![false; flyers.len()];
     record_safety(opts, t0, &summary, &mut recorded_events);
     record(opts, t0, "/phase", &serde_json::json!({"phase": "Landing"}));
     report(opts, Phase::Landing, duration, &summary, &health);
@@ -1407,12 +1406,14 @@ async fn fly_connected(
             // Landed already, once.
             continue;
         }
-        if state == Some(Status::Lost) || link_dead[k] {
-            lost_link[k] = true;
-        } else if land(f, mission).await.is_ok() {
+        // (An agent is Lost only when its link died.)
+        if link_dead[k] {
+            continue;
+        }
+        if land(f, mission).await.is_ok() {
             airborne.landed(k);
         } else {
-            lost_link[k] = true;
+            link_dead[k] = true;
             summary.safety_events.push(SafetyEvent::new(
                 t_end,
                 Some(&flyers[k].spec.name),
@@ -1458,7 +1459,7 @@ async fn fly_connected(
         let f = &flyers[k];
         if stopped {
             FinalState::Locked
-        } else if lost_link[k] {
+        } else if link_dead[k] {
             FinalState::Lost
         } else {
             // Down when its position, fresh (under a second old), is within 10 cm of its

@@ -42,6 +42,15 @@ pub struct Verdict {
     pub land_all: Option<&'static str>,
 }
 
+impl Verdict {
+    /// Adds the event to `events`, and the reason to land everyone to `land_all` unless it
+    /// has one already.
+    pub fn apply(self, events: &mut Vec<SafetyEvent>, land_all: &mut Option<&'static str>) {
+        events.extend(self.event);
+        *land_all = land_all.or(self.land_all);
+    }
+}
+
 /// The mission's safety rules.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Rules {

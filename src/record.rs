@@ -22,7 +22,7 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 
 /// Version of the recording's message layout (in the MCAP profile's metadata).
-pub const SCHEMA_VERSION: &str = "4";
+pub const SCHEMA_VERSION: &str = "5";
 
 /// Why a recording failed.
 #[derive(Debug, thiserror::Error)]
@@ -182,7 +182,7 @@ fn topic_schema(topic: &str) -> Option<serde_json::Value> {
             "detail": {"type": "string", "description": "in words"},
         }),
         "/health" => json!({
-            "t": number("law time, s"),
+            "t": number("time since the flight started, s (every phase from take-off on)"),
             "crazyflies": {"type": "array", "items": object(json!({
                 "name": name(),
                 "vbat": reading("battery, V"),
@@ -192,7 +192,7 @@ fn topic_schema(topic: &str) -> Option<serde_json::Value> {
             }))},
         }),
         "/link" => json!({
-            "t": number("law time, s"),
+            "t": number("time since the flight started, s (every phase from take-off on)"),
             "crazyflies": {"type": "array", "items": object(json!({
                 "name": name(),
                 "link_quality": reading("acknowledged fraction of packets sent"),

@@ -131,7 +131,18 @@ async fn geofence_breach_lands_that_drone_and_the_others_go_on() {
         "{:?}",
         s.safety_events
     );
-    assert_eq!(s.ticks, 2801, "the mission went on");
+    // The others went on without cf1 until they reached the wall too; with no agent left
+    // in the formation, the law phase ended.
+    let t = |d: &str| {
+        s.safety_events
+            .iter()
+            .find(|e| e.kind == EventKind::Geofence && e.drone.as_deref() == Some(d))
+            .and_then(|e| e.t)
+            .unwrap_or_else(|| panic!("{d} breached: {:?}", s.safety_events))
+    };
+    assert!(t("cf2") > t("cf1") + 1.0, "{:?}", s.safety_events);
+    assert_eq!(events(&s, EventKind::EarlyLanding, None), 1);
+    assert!(s.ticks > 1900 && s.ticks < 2801, "{}", s.ticks);
     assert_eq!(s.outcome, FlightOutcome::SafetyLanding);
     assert_eq!(finals(&s), [FinalState::Landed; 5]);
     for k in 1..=4 {
@@ -220,7 +231,12 @@ async fn stale_positions_make_that_drone_hold_and_land() {
         0,
         "0.6 s is not a lost link"
     );
-    assert_eq!(s.final_state["cf3"], FinalState::Landed);
+    assert_eq!(
+        s.final_state["cf3"],
+        FinalState::Landed,
+        "{:?}",
+        s.safety_events
+    );
     assert_eq!(s.ticks, 2801);
     assert!(z(&w, 3) < 0.05, "cf3 landed");
 }

@@ -286,15 +286,16 @@ fn every_flight_is_recorded_and_the_same_seed_records_the_same_file() {
     assert_eq!(ids, ["cf1", "cf2", "cf3", "cf4", "ob"]);
     assert_eq!(count("/scene"), 281, "10 Hz over 2801 ticks");
 
-    // Radio statistics per Crazyflie at 10 Hz: in the middle of the law phase an agent gets
+    // Radio statistics per Crazyflie at 10 Hz: in the middle of the flight an agent gets
     // its 100 setpoints a second and sends back 100 estimates and 10 health records.
     let links: Vec<serde_json::Value> = a
         .iter()
         .filter(|(t, _)| t == "/link")
         .map(|(_, d)| serde_json::from_slice(d).unwrap())
         .collect();
-    assert_eq!(links.len(), 281);
-    let mid = &links[140]["crazyflies"][0];
+    // Every 10 ticks from take-off to the end: more than the law phase's 281.
+    assert!(links.len() > 281, "{}", links.len());
+    let mid = &links[links.len() / 2]["crazyflies"][0];
     assert_eq!(mid["name"], "cf1");
     let rate = |k: &str| mid[k].as_f64().unwrap();
     assert!((rate("uplink_rate") - 100.0).abs() < 5.0, "{mid}");

@@ -152,7 +152,11 @@ pub struct Safety {
     pub on_breach: BreachAction,
     /// Oldest sample the law uses, s; an older one makes that drone hold and land.
     pub max_sample_age: f64,
-    /// Link loss.
+    /// Battery voltage that lands a drone in flight, V (below it for a second; the
+    /// firmware's own low-battery level on a Crazyflie 2.x is 3.2 V, and it never lands by
+    /// itself).
+    pub land_battery: f64,
+    /// Link loss (and a supervisor that locks a drone).
     pub on_link_lost: LinkLostAction,
     /// Emergency-stop watchdog keepalive.
     pub estop_keepalive: bool,
@@ -164,6 +168,7 @@ impl Default for Safety {
             geofence: None,
             on_breach: BreachAction::LandDrone,
             max_sample_age: 0.25,
+            land_battery: 3.2,
             on_link_lost: LinkLostAction::Obstacle,
             estop_keepalive: false,
         }

@@ -792,6 +792,18 @@ fn safety(p: &mut Problems, t: Option<&Spanned<super::file::SafetyTable>>) -> Sa
     if let Some(v) = &s.max_sample_age {
         out.max_sample_age = positive(p, v, "safety.max_sample_age");
     }
+    if let Some(v) = &s.land_battery {
+        let x = *v.get_ref();
+        if x.is_finite() && (2.5..=4.3).contains(&x) {
+            out.land_battery = x;
+        } else {
+            p.at(
+                span(v),
+                "safety.land_battery",
+                format!("{x} V is not a Crazyflie battery's voltage: expected 2.5 to 4.3 V"),
+            );
+        }
+    }
     out.estop_keepalive = s.estop_keepalive.unwrap_or(false);
     out
 }

@@ -32,6 +32,11 @@ impl Stage {
         }
     }
 
+    /// The outcome of the last [`Stage::run`].
+    pub fn outcome(&self) -> &Outcome {
+        &self.out
+    }
+
     /// The commands to send at law time `t`, given the law's `commands` for `agents`
     /// (`controlled`: flying the law) among obstacles at `obstacles` moving at `obstacle_v`
     /// (one velocity per obstacle).

@@ -18,6 +18,14 @@ pub enum EventKind {
     StalePosition,
     /// A drone's link failed.
     LinkLost,
+    /// A drone's supervisor said locked: out, an obstacle where it was.
+    Locked,
+    /// A drone's supervisor said crashed: out, an obstacle where it was.
+    Crashed,
+    /// A drone's supervisor said tumbled: out, an obstacle where it was.
+    Tumbled,
+    /// A drone's battery stayed below `land_battery` for a second: it lands.
+    Battery,
     /// A rule landed every drone.
     LandAll,
     /// The law phase ended before its time.
@@ -30,11 +38,15 @@ pub enum EventKind {
 
 impl EventKind {
     /// Every kind.
-    pub const ALL: [EventKind; 8] = [
+    pub const ALL: [EventKind; 12] = [
         EventKind::NotConnected,
         EventKind::Geofence,
         EventKind::StalePosition,
         EventKind::LinkLost,
+        EventKind::Locked,
+        EventKind::Crashed,
+        EventKind::Tumbled,
+        EventKind::Battery,
         EventKind::LandAll,
         EventKind::EarlyLanding,
         EventKind::OperatorLand,
@@ -48,6 +60,10 @@ impl EventKind {
             EventKind::Geofence => "geofence",
             EventKind::StalePosition => "stale_position",
             EventKind::LinkLost => "link_lost",
+            EventKind::Locked => "locked",
+            EventKind::Crashed => "crashed",
+            EventKind::Tumbled => "tumbled",
+            EventKind::Battery => "battery",
             EventKind::LandAll => "land_all",
             EventKind::EarlyLanding => "early_landing",
             EventKind::OperatorLand => "operator_land",
@@ -64,6 +80,10 @@ impl EventKind {
                 | EventKind::Geofence
                 | EventKind::StalePosition
                 | EventKind::LinkLost
+                | EventKind::Locked
+                | EventKind::Crashed
+                | EventKind::Tumbled
+                | EventKind::Battery
                 | EventKind::LandAll
         )
     }
@@ -117,7 +137,8 @@ impl std::fmt::Display for SafetyEvent {
 pub enum FinalState {
     /// On the ground: landed, its last position at its start height.
     Landed,
-    /// Its motors were cut by the emergency stop; the firmware needs a reboot.
+    /// Its motors were cut (the emergency stop, or its supervisor locked it after a crash or
+    /// a tumble); the firmware needs a reboot.
     Locked,
     /// Its link failed: where it is is not known.
     Lost,

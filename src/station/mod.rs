@@ -4,12 +4,17 @@
 //! The same code flies `radio://`, `sim://` and `udp://` drones: only [`transport`] looks at
 //! the URI scheme.
 
+pub mod connect;
+pub mod effects;
 pub mod events;
 pub mod flight;
 pub mod guard;
+pub mod health;
+pub mod machine;
 pub mod output;
 pub mod position;
-pub mod rules;
+pub mod records;
+pub mod steer;
 pub mod supervisor;
 pub mod toc_cache;
 pub mod transport;

@@ -21,6 +21,47 @@ pub struct Sample {
     pub source_ms: u32,
     /// When the ground station received it.
     pub received: Instant,
+    /// When it was taken, on the ground station's clock: the source's timestamp mapped by a
+    /// [`ClockMap`] (its age is `now - taken`, so a sample queued behind a backlog is old
+    /// however recently it arrived).
+    pub taken: Instant,
+}
+
+/// Maps a source's millisecond timestamps (24 bits, wrapping every 4.66 h) onto the ground
+/// station's clock, pure: the offset is the smallest (receive time - timestamp) seen, the
+/// sample that came through fastest, allowed to grow by [`ClockMap::DRIFT`] per second so
+/// that a source clock running slow is followed (a fast one lowers the minimum by itself).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ClockMap {
+    offset: Option<f64>,
+    last_ms: u32,
+    wraps: u64,
+    last_received: f64,
+}
+
+impl ClockMap {
+    /// Largest clock drift followed, s per s (crystals are within about 50 ppm).
+    pub const DRIFT: f64 = 1e-4;
+
+    /// A sample stamped `ms` by its source arrived at `received` s (station clock): when it
+    /// was taken, on the station's clock, s. Never after `received`.
+    pub fn map(&mut self, ms: u32, received: f64) -> f64 {
+        const WRAP: u64 = 1 << 24;
+        let ms = ms & (WRAP as u32 - 1);
+        if self.offset.is_some() && ms < self.last_ms && self.last_ms - ms > (WRAP / 2) as u32 {
+            self.wraps += 1;
+        }
+        self.last_ms = ms;
+        let source = (self.wraps * WRAP + ms as u64) as f64 / 1000.0;
+        let seen = received - source;
+        let offset = match self.offset {
+            Some(o) => (o + Self::DRIFT * (received - self.last_received).max(0.0)).min(seen),
+            None => seen,
+        };
+        self.offset = Some(offset);
+        self.last_received = received;
+        source + offset
+    }
 }
 
 /// A positioning system: the latest sample of every tracked object.
@@ -107,7 +148,9 @@ impl OnboardEstimate {
             let period = LogPeriod::from_millis(period_ms).map_err(err)?;
             let stream = block.start(period).await.map_err(err)?;
             let (slots, new, k) = (slots.clone(), new.clone(), *k);
+            let epoch = Instant::now();
             tasks.push(tokio::spawn(async move {
+                let mut clock = ClockMap::default();
                 // Ends when the link does: the samples then go stale, which the safety
                 // rules notice.
                 while let Ok(d) = stream.next().await {
@@ -122,11 +165,15 @@ impl OnboardEstimate {
                         g(ESTIMATE_VARS[4]),
                         g(ESTIMATE_VARS[5]),
                     );
+                    let received = Instant::now();
+                    let at = received.saturating_duration_since(epoch).as_secs_f64();
+                    let taken = clock.map(d.timestamp, at).max(0.0);
                     let sample = Sample {
                         p,
                         v,
                         source_ms: d.timestamp,
-                        received: Instant::now(),
+                        received,
+                        taken: epoch + std::time::Duration::from_secs_f64(taken),
                     };
                     if p.iter().chain(v.iter()).all(|x| x.is_finite())
                         && let Ok(mut s) = slots[k].lock()
@@ -156,6 +203,49 @@ impl PositionSource for OnboardEstimate {
             && let Ok(mut q) = new.lock()
         {
             out.append(&mut q);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_sample_queued_behind_a_backlog_is_as_old_as_it_is() {
+        let mut c = ClockMap::default();
+        // Firmware clock at 5000 ms when the station's is at 0; 3 ms of transport.
+        for k in 0..100u32 {
+            let t = c.map(5000 + 10 * k, 0.003 + 0.01 * k as f64);
+            assert!((t - 0.01 * k as f64).abs() < 0.0031);
+        }
+        // A sample taken at 1.00 s, arriving 0.3 s later: taken at 1.00 s, not 1.3 s.
+        let t = c.map(6000, 1.3);
+        assert!((t - 1.0).abs() < 0.004, "{t}");
+        // A faster one lowers the offset at once.
+        let t = c.map(6010, 1.0101);
+        assert!((t - 1.0101).abs() < 1e-9, "{t}");
+    }
+
+    #[test]
+    fn a_slow_source_clock_is_followed_and_the_24_bit_wrap_is_unwrapped() {
+        let mut c = ClockMap::default();
+        // The source runs 50 ppm slow: over 1000 s, 50 ms behind.
+        let mut worst: f64 = 0.0;
+        for k in 0..10_000u64 {
+            let station = k as f64 * 0.1;
+            let ms = ((station * (1.0 - 50e-6)) * 1000.0) as u64 + 16_777_000;
+            let t = c.map((ms % (1 << 24)) as u32, station + 0.002);
+            worst = worst.max((station + 0.002 - t).abs());
+        }
+        assert!(worst < 0.01, "the age stays within 10 ms: {worst}");
+    }
+
+    #[test]
+    fn taken_is_never_after_received() {
+        let mut c = ClockMap::default();
+        for (ms, at) in [(100, 0.5), (90, 0.7), (5000, 0.8), (200, 9.0)] {
+            assert!(c.map(ms, at) <= at);
         }
     }
 }

@@ -74,6 +74,11 @@ pub(crate) struct Slot {
     vehicle: Vehicle,
     link: Option<LinkEnd>,
     cut: bool,
+    /// Packets sent while the link was cut, in order, for the link they were sent on:
+    /// crazyflie-link resends the packet at the head of its queue until it is acknowledged
+    /// (and everything behind it waits), so a cut delays them; it drops nothing until the
+    /// link times out.
+    held: std::collections::VecDeque<(u64, Vec<u8>)>,
 }
 
 #[derive(PartialEq, Eq, PartialOrd, Ord)]
@@ -176,6 +181,7 @@ impl State {
                     "Connection timeout".to_string(),
                 ));
                 s.link = None;
+                s.held.clear();
             }
         }
     }
@@ -257,7 +263,13 @@ fn send_on(shared: &Shared, slot: usize, id: u64, pkt: &Packet) -> bool {
         return false;
     }
     let now = st.now_us();
-    if let Some(at) = st.radio(radio).transmit(now, !cut) {
+    if cut {
+        // The radio spends its retries on it; the packet waits at the head of the queue.
+        let _ = st.radio(radio).transmit(now, false);
+        st.slots[slot].held.push_back((id, pkt.to_bytes()));
+        return true;
+    }
+    if let Some(at) = st.radio(radio).transmit(now, true) {
         st.seq += 1;
         let seq = st.seq;
         st.uplink.push(Reverse(Pending {
@@ -327,6 +339,7 @@ impl World {
             vehicle: Vehicle::new(config),
             link: None,
             cut: false,
+            held: Default::default(),
         });
         Ok(())
     }
@@ -351,6 +364,7 @@ impl World {
             ));
         }
         st.slots[slot].cut = false;
+        st.slots[slot].held.clear();
         Ok(RawLink {
             shared: self.shared.clone(),
             slot,
@@ -360,12 +374,32 @@ impl World {
         })
     }
 
-    /// Cuts (or restores) the radio link to `addr`: nothing gets through while cut, and an
-    /// open link reports "Connection timeout" after a second.
+    /// Cuts (or restores) the radio link to `addr`: nothing gets through while cut (what
+    /// the station sends waits, as in crazyflie-link's queue, and goes out in order when the
+    /// link is restored), and an open link reports "Connection timeout" after a second.
     pub fn cut(&self, addr: &SimAddress, cut: bool) -> Result<(), WorldError> {
         let mut st = self.shared.lock();
         let slot = st.find(addr).ok_or(WorldError::NoVehicle(*addr))?;
         st.slots[slot].cut = cut;
+        if !cut {
+            let now = st.now_us();
+            let radio = st.slots[slot].addr.radio;
+            let live = st.slots[slot].link.as_ref().map(|l| l.id);
+            let held = std::mem::take(&mut st.slots[slot].held);
+            for (id, bytes) in held.into_iter().filter(|(id, _)| Some(*id) == live) {
+                if let Some(at) = st.radio(radio).transmit(now, true) {
+                    st.seq += 1;
+                    let seq = st.seq;
+                    st.uplink.push(Reverse(Pending {
+                        at_us: at,
+                        seq,
+                        slot,
+                        link: id,
+                        bytes,
+                    }));
+                }
+            }
+        }
         Ok(())
     }
 

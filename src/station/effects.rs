@@ -1,0 +1,202 @@
+//! The flight's effects: a plan's actions carried out on the drones, all drones at once
+//! (crazyflie-lib queues each packet on its drone's link; nothing here waits for one drone
+//! before the next), the law's setpoints sent, the links watched, and the landing after a
+//! failure. Thin: what to do was decided by [`super::machine::Machine`].
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use crazyflie_lib::Crazyflie;
+use crazyflie_lib::crazyflie_link::ConnectionStatus;
+use futures::future::join_all;
+use tokio::time::{Instant, sleep};
+use tracing::warn;
+
+use super::connect::Flyer;
+use super::guard::Airborne;
+use super::machine::Action;
+use super::output::Setpoint;
+use crate::mission::Mission;
+
+/// Carries out `actions` (by flyer index) concurrently; the guard learns who is up. Returns
+/// the sends that failed, with why.
+pub async fn carry_out(
+    flyers: &[Flyer],
+    actions: &[(usize, Action)],
+    mission: &Mission,
+    airborne: &Airborne,
+) -> Vec<(usize, String)> {
+    let sends = actions.iter().map(|&(k, a)| async move {
+        let f = &flyers[k];
+        let r = match a {
+            Action::TakeOff => {
+                // Up from now on for the guard, even if the send fails: it may have gone out.
+                airborne.took_off(k);
+                let z = f.spec.initial_position.z + mission.takeoff.height;
+                let d = mission.takeoff.duration as f32;
+                f.cf.high_level_commander
+                    .take_off(z as f32, None, d, None)
+                    .await
+            }
+            Action::Land => {
+                let r = land(f, mission).await;
+                if r.is_ok() {
+                    airborne.landed(k);
+                }
+                r
+            }
+            Action::Stop => f.cf.high_level_commander.stop(None).await,
+            Action::EmergencyStop => {
+                airborne.landed(k);
+                f.cf.supervisor.send_emergency_stop().await
+            }
+        };
+        r.err().map(|e| (k, e.to_string()))
+    });
+    join_all(sends).await.into_iter().flatten().collect()
+}
+
+/// Hands the drone back to the high-level commander and lands it where it is.
+pub async fn land(f: &Flyer, mission: &Mission) -> Result<(), crazyflie_lib::Error> {
+    // The land first, then the hand-back: the firmware's planner then has the landing plan
+    // when the low-level setpoints' priority drops, so no tick flies its idle "motors off"
+    // output (notify-stop first would leave one 10 ms tick of zero thrust).
+    let z = f.spec.initial_position.z as f32;
+    f.cf.high_level_commander
+        .land(z, None, mission.land.duration as f32, None)
+        .await?;
+    if f.spec.agent {
+        f.cf.commander.notify_setpoint_stop(0).await?;
+    }
+    Ok(())
+}
+
+/// Sends each agent's setpoint (`setpoints[i]` to `agents[i]`, a flyer index) concurrently;
+/// `opened[i]`: its first went out already (the attitude mode's thrust lock opens with a
+/// zero-thrust packet before the first). Returns the agents whose send failed, with why.
+pub async fn send_setpoints(
+    flyers: &[Flyer],
+    agents: &[Option<usize>],
+    setpoints: &[Option<Setpoint>],
+    opened: &mut [bool],
+) -> Vec<(usize, String)> {
+    let sends = (0..setpoints.len()).filter_map(|i| {
+        let (k, sp) = (agents[i]?, setpoints[i]?);
+        let first = !opened[i];
+        Some(async move {
+            let r = send(&flyers[k], &sp, first).await;
+            (i, r.err().map(|e| e.to_string()))
+        })
+    });
+    let mut failed = Vec::new();
+    for (i, r) in join_all(sends).await {
+        match r {
+            None => opened[i] = true,
+            Some(e) => failed.push((i, e)),
+        }
+    }
+    failed
+}
+
+/// Sends one setpoint.
+async fn send(f: &Flyer, setpoint: &Setpoint, first: bool) -> Result<(), crazyflie_lib::Error> {
+    let c = &f.cf.commander;
+    match *setpoint {
+        Setpoint::FullState { p, v, a } => {
+            c.setpoint_full_state(p, v, a, [0.0, 0.0, 0.0, 1.0], [0.0; 3])
+                .await
+        }
+        Setpoint::VelocityWorld { v } => c.setpoint_velocity_world(v[0], v[1], v[2], 0.0).await,
+        Setpoint::Rpyt {
+            roll,
+            pitch,
+            thrust,
+        } => {
+            if first {
+                c.setpoint_rpyt(0.0, 0.0, 0.0, 0).await?;
+            }
+            c.setpoint_rpyt(roll, pitch, 0.0, thrust).await
+        }
+    }
+}
+
+/// The flyers whose link has died since the last call (marked in `dead`), with the reason:
+/// crazyflie-link's own verdict (no acknowledgement for its timeout).
+pub async fn dead_links(flyers: &[Flyer], dead: &mut [bool]) -> Vec<(usize, String)> {
+    let statuses = join_all(flyers.iter().map(|f| f.link.status())).await;
+    let mut out = Vec::new();
+    for (k, s) in statuses.into_iter().enumerate() {
+        if let ConnectionStatus::Disconnected(reason) = s
+            && !dead[k]
+        {
+            dead[k] = true;
+            out.push((k, reason));
+        }
+    }
+    out
+}
+
+/// The supervisor's emergency-stop watchdog keepalive, every 250 ms until dropped.
+pub struct KeepAlive(tokio::task::JoinHandle<()>);
+
+impl KeepAlive {
+    /// Starts it for every flyer.
+    pub fn start(flyers: &[Flyer]) -> KeepAlive {
+        let cfs: Vec<Arc<Crazyflie>> = flyers.iter().map(|f| f.cf.clone()).collect();
+        KeepAlive(tokio::spawn(async move {
+            loop {
+                join_all(
+                    cfs.iter()
+                        .map(|cf| cf.supervisor.send_emergency_stop_watchdog()),
+                )
+                .await;
+                sleep(Duration::from_millis(250)).await;
+            }
+        }))
+    }
+}
+
+impl Drop for KeepAlive {
+    fn drop(&mut self) {
+        self.0.abort();
+    }
+}
+
+/// After a failure in the air: the drones `up` are landed where they are, the landing is
+/// waited out (with the emergency-stop watchdog's keepalive, when the mission runs it: its
+/// silence would stop them in the air), and their motors are stopped.
+pub async fn land_after_failure(flyers: &[Flyer], up: Vec<usize>, mission: &Mission) {
+    warn!("the flight failed with drones in the air: landing them");
+    let up: Vec<&Flyer> = up.iter().filter_map(|&k| flyers.get(k)).collect();
+    for (f, r) in up
+        .iter()
+        .zip(join_all(up.iter().map(|f| land(f, mission))).await)
+    {
+        if let Err(e) = r {
+            warn!(drone = %f.spec.name, "cannot land: {e}");
+        }
+    }
+    let keepalive = mission
+        .safety
+        .estop_keepalive
+        .then(|| KeepAlive::start(flyers));
+    sleep_until(Instant::now() + Duration::from_secs_f64(mission.land.duration + 0.5)).await;
+    drop(keepalive);
+    join_all(up.iter().map(|f| f.cf.high_level_commander.stop(None))).await;
+}
+
+async fn sleep_until(t: Instant) {
+    tokio::time::sleep_until(t).await;
+}
+
+/// Waits until every link has carried what was sent before (a land, an emergency stop): a
+/// ping goes behind them in the same queue, and its echo means they were acknowledged.
+/// crazyflie-lib's `disconnect` drops what is still queued.
+pub async fn drain(flyers: &[Flyer]) {
+    join_all(flyers.iter().map(|f| async move {
+        if let Err(e) = f.cf.link_service.ping().await {
+            warn!(drone = %f.spec.name, "no answer before disconnecting: {e}");
+        }
+    }))
+    .await;
+}

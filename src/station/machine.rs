@@ -1,0 +1,1000 @@
+//! The flight as a pure, synchronous state machine: from take-off to the end, every station
+//! tick, the drones' observations (position sample and its age, link, supervisor, battery)
+//! and the operator's command go in, and a [`Plan`] comes out: what to send to which drone
+//! (take off, land, stop the motors, emergency stop), the safety events, the phase entered,
+//! and whether (and for which agents) the law runs this tick. No clock, no I/O, no await:
+//! time is the tick number, the flight's effect runner carries the plan out.
+//!
+//! The rules, in every phase from take-off on:
+//! - a dead link (no acknowledgement, or a send that failed) puts the drone out: `lost`, its
+//!   last position an obstacle; with `on_link_lost = "land-all"` everyone lands;
+//! - a supervisor that says locked, crashed or tumbled puts the drone out the same way;
+//! - a position sample older than `max_sample_age` lands that drone (the tick after a late
+//!   tick is judged, not the late one: the readers had no turn while the station stalled);
+//! - leaving the geofence lands that drone (or everyone), said once per drone;
+//! - a battery below `land_battery` for a second lands that drone;
+//! - the operator's land lands everyone, the emergency stop stops every motor (three ticks
+//!   in a row);
+//! - a drone is sent one land, and the motors are stopped when its landing time is over.
+
+use nalgebra::Vector3;
+
+use super::events::{EventKind, FinalState, SafetyEvent};
+use crate::mission::{BreachAction, LinkLostAction, Safety};
+
+/// What the operator asks for (Ctrl-C once: land; twice: emergency stop).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Operator {
+    /// Fly the mission.
+    #[default]
+    Fly,
+    /// Land everyone now.
+    Land,
+    /// Emergency stop: motors off everywhere.
+    EmergencyStop,
+}
+
+/// Phases of a flight.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Phase {
+    /// Connecting and checking.
+    #[default]
+    Preflight,
+    /// Taking off.
+    Takeoff,
+    /// The law phase.
+    Law,
+    /// Landing.
+    Landing,
+    /// The emergency stop is going out.
+    EmergencyStop,
+    /// Over.
+    Done,
+}
+
+impl Phase {
+    /// As the recording's `/phase` spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Phase::Preflight => "Preflight",
+            Phase::Takeoff => "Takeoff",
+            Phase::Law => "Law",
+            Phase::Landing => "Landing",
+            Phase::EmergencyStop => "EmergencyStop",
+            Phase::Done => "Done",
+        }
+    }
+}
+
+/// Where an agent stands in the law phase, as the recording keeps it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DroneStatus {
+    /// In the formation.
+    Flying,
+    /// Left it to land (or landed).
+    Landing,
+    /// Out (link lost, supervisor locked, never connected): its last position is an obstacle.
+    Lost,
+}
+
+impl DroneStatus {
+    /// As recordings spell it.
+    pub fn name(self) -> &'static str {
+        match self {
+            DroneStatus::Flying => "flying",
+            DroneStatus::Landing => "landing",
+            DroneStatus::Lost => "lost",
+        }
+    }
+}
+
+/// A drone the station is connected to.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Craft {
+    /// Its name.
+    pub name: String,
+    /// Its index among the law's agents (None: an obstacle drone).
+    pub agent: Option<usize>,
+    /// Whether it takes off.
+    pub flown: bool,
+    /// Where it starts, m.
+    pub start: Vector3<f64>,
+}
+
+/// The phases' lengths, in station ticks.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Timing {
+    /// Tick length, s (the law's).
+    pub dt: f64,
+    /// Ticks from the take-off command to the law phase.
+    pub takeoff: u64,
+    /// The law phase's last tick (it runs law ticks 0..=law).
+    pub law: u64,
+    /// Ticks from a land command to stopping the motors.
+    pub land: u64,
+}
+
+impl Timing {
+    /// The timing of a mission flown at `rate_hz`, its law phase `duration` s long, its
+    /// take-off and landing `takeoff` and `land` s long (each given half a second more to
+    /// settle).
+    pub fn new(rate_hz: f64, duration: f64, takeoff: f64, land: f64) -> Timing {
+        let dt = 1.0 / rate_hz;
+        Timing {
+            dt,
+            takeoff: ((takeoff + 0.5) * rate_hz).ceil() as u64,
+            law: (duration * rate_hz).round() as u64,
+            land: ((land + 0.5) * rate_hz).ceil() as u64,
+        }
+    }
+}
+
+/// A position sample as the machine sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Seen {
+    /// Position, m.
+    pub p: Vector3<f64>,
+    /// How old it is, s (from the source's own timestamp).
+    pub age: f64,
+}
+
+/// What the station knows about one drone at a tick.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Observed {
+    /// Its newest position sample.
+    pub sample: Option<Seen>,
+    /// Why its link is dead, if it is (no acknowledgement, or a send that failed).
+    pub link_dead: Option<String>,
+    /// Its newest `supervisor.info`.
+    pub supervisor: Option<u16>,
+    /// Its newest battery voltage, V.
+    pub vbat: Option<f64>,
+}
+
+/// Something to send to one drone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Action {
+    /// Take off (high-level commander) to the mission's height.
+    TakeOff,
+    /// Land where it is (high-level commander), handing an agent back to it.
+    Land,
+    /// Stop the motors (high-level commander), after touchdown.
+    Stop,
+    /// Emergency stop: motors off, the firmware locked until rebooted.
+    EmergencyStop,
+}
+
+/// A law tick.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LawTick {
+    /// Law tick number.
+    pub tick: u64,
+    /// Each agent's status at this tick (only `Flying` agents get setpoints).
+    pub status: Vec<DroneStatus>,
+}
+
+/// What to do at one tick.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Plan {
+    /// What to send, to which drone (by craft index).
+    pub actions: Vec<(usize, Action)>,
+    /// Safety events raised at this tick.
+    pub events: Vec<SafetyEvent>,
+    /// The phase entered at this tick, if one was.
+    pub entered: Option<Phase>,
+    /// The law tick to run, in the law phase.
+    pub law: Option<LawTick>,
+}
+
+/// Where one drone is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum State {
+    /// On the ground, not taken off.
+    Ground,
+    /// In the air: taking off, flying the law, hovering (an obstacle drone).
+    Up,
+    /// Sent its land; the motors stop at tick `until`.
+    Landing { until: u64 },
+    /// Landed, motors stopped.
+    Down,
+    /// Its link died.
+    Lost,
+    /// Its supervisor put it out (locked, crashed, tumbled).
+    Out,
+    /// Emergency-stopped.
+    Stopped,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Stage {
+    Start,
+    TakeOff { end: u64 },
+    Law { start: u64 },
+    Landing { end: u64 },
+    Stopping { left: u32 },
+    Done,
+}
+
+/// Emergency stops sent to every drone, one per tick.
+const ESTOP_REPEATS: u32 = 3;
+
+/// Supervisor bits that put a drone out, with the event each raises.
+const FAULT_BITS: [(u16, EventKind, &str); 3] = [
+    (1 << 6, EventKind::Locked, "locked"),
+    (1 << 7, EventKind::Crashed, "crashed"),
+    (1 << 5, EventKind::Tumbled, "tumbled"),
+];
+
+/// The flight's state machine.
+#[derive(Debug, Clone)]
+pub struct Machine {
+    crafts: Vec<Craft>,
+    agents: usize,
+    safety: Safety,
+    timing: Timing,
+    stage: Stage,
+    state: Vec<State>,
+    last: Vec<Observed>,
+    breached: Vec<bool>,
+    low_since: Vec<Option<u64>>,
+    battery_said: Vec<bool>,
+    law_start: Option<u64>,
+    last_tick: Option<u64>,
+    operator_landed: bool,
+}
+
+impl Machine {
+    /// A flight of `crafts` (the connected drones) for a law of `agents` agents.
+    pub fn new(crafts: Vec<Craft>, agents: usize, safety: Safety, timing: Timing) -> Machine {
+        let n = crafts.len();
+        Machine {
+            crafts,
+            agents,
+            safety,
+            timing,
+            stage: Stage::Start,
+            state: vec![State::Ground; n],
+            last: vec![Observed::default(); n],
+            breached: vec![false; n],
+            low_since: vec![None; n],
+            battery_said: vec![false; n],
+            law_start: None,
+            last_tick: None,
+            operator_landed: false,
+        }
+    }
+
+    /// The phase the flight is in.
+    pub fn phase(&self) -> Phase {
+        match self.stage {
+            Stage::Start => Phase::Preflight,
+            Stage::TakeOff { .. } => Phase::Takeoff,
+            Stage::Law { .. } => Phase::Law,
+            Stage::Landing { .. } => Phase::Landing,
+            Stage::Stopping { .. } => Phase::EmergencyStop,
+            Stage::Done => Phase::Done,
+        }
+    }
+
+    /// Whether the flight is over.
+    pub fn done(&self) -> bool {
+        self.stage == Stage::Done
+    }
+
+    /// Law time at station tick `tick`, s (None before the law phase).
+    pub fn law_time(&self, tick: u64) -> Option<f64> {
+        self.law_start
+            .map(|s| tick.saturating_sub(s) as f64 * self.timing.dt)
+    }
+
+    /// Whether craft `k` may be in the air (taken off and not known to be down or stopped).
+    pub fn may_be_up(&self, k: usize) -> bool {
+        matches!(self.state[k], State::Up | State::Landing { .. })
+    }
+
+    /// One station tick: `seen[k]` is what is known of craft `k`.
+    pub fn step(&mut self, tick: u64, operator: Operator, seen: &[Observed]) -> Plan {
+        let late = self.last_tick.is_some_and(|l| tick > l + 1);
+        self.last_tick = Some(tick);
+        for (last, now) in self.last.iter_mut().zip(seen) {
+            *last = now.clone();
+        }
+        let mut plan = Plan::default();
+        match self.stage {
+            Stage::Done => return plan,
+            Stage::Start => {
+                self.start(tick, operator, &mut plan);
+                return plan;
+            }
+            Stage::Stopping { left } => {
+                self.stop_all(left, &mut plan);
+                return plan;
+            }
+            _ => {}
+        }
+        if operator == Operator::EmergencyStop {
+            self.emergency_stop(tick, &mut plan);
+            return plan;
+        }
+        let mut land_all = None;
+        let flying = matches!(self.stage, Stage::TakeOff { .. } | Stage::Law { .. });
+        if operator == Operator::Land && !self.operator_landed && flying {
+            self.operator_landed = true;
+            plan.events.push(self.event(
+                tick,
+                None,
+                EventKind::OperatorLand,
+                "the operator asked every drone to land".into(),
+            ));
+            land_all = Some(None);
+        }
+        for k in 0..self.crafts.len() {
+            if let Some(why) = self.judge(tick, k, late, &mut plan) {
+                land_all = land_all.or(Some(Some(why)));
+            }
+        }
+        self.advance(tick, land_all, &mut plan);
+        plan
+    }
+
+    /// The first tick: take off, unless the operator stopped the run already.
+    fn start(&mut self, tick: u64, operator: Operator, plan: &mut Plan) {
+        if operator != Operator::Fly {
+            plan.events.push(SafetyEvent::new(
+                None,
+                None,
+                EventKind::OperatorLand,
+                "the operator stopped the run before take-off: nothing took off",
+            ));
+            self.stage = Stage::Done;
+            plan.entered = Some(Phase::Done);
+            return;
+        }
+        for (k, _) in self.crafts.iter().enumerate().filter(|(_, c)| c.flown) {
+            self.state[k] = State::Up;
+            plan.actions.push((k, Action::TakeOff));
+        }
+        self.stage = Stage::TakeOff {
+            end: tick + self.timing.takeoff,
+        };
+        plan.entered = Some(Phase::Takeoff);
+    }
+
+    fn emergency_stop(&mut self, tick: u64, plan: &mut Plan) {
+        plan.events.push(self.event(
+            tick,
+            None,
+            EventKind::EmergencyStop,
+            "emergency stop sent to every drone".into(),
+        ));
+        for s in &mut self.state {
+            if matches!(s, State::Up | State::Landing { .. } | State::Down) {
+                *s = State::Stopped;
+            }
+        }
+        plan.entered = Some(Phase::EmergencyStop);
+        self.stop_all(ESTOP_REPEATS, plan);
+    }
+
+    /// One round of emergency stops to every drone (a lost one too: its link may be back).
+    fn stop_all(&mut self, left: u32, plan: &mut Plan) {
+        plan.actions
+            .extend((0..self.crafts.len()).map(|k| (k, Action::EmergencyStop)));
+        self.stage = if left > 1 {
+            Stage::Stopping { left: left - 1 }
+        } else {
+            plan.entered = Some(Phase::Done);
+            Stage::Done
+        };
+    }
+
+    fn event(&self, tick: u64, k: Option<usize>, kind: EventKind, detail: String) -> SafetyEvent {
+        SafetyEvent::new(
+            self.law_time(tick),
+            k.map(|k| self.crafts[k].name.as_str()),
+            kind,
+            detail,
+        )
+    }
+
+    /// Judges craft `k`'s observation: events, its own landing; why everyone must land, if
+    /// they must.
+    fn judge(&mut self, tick: u64, k: usize, late: bool, plan: &mut Plan) -> Option<&'static str> {
+        if !self.may_be_up(k) {
+            return None;
+        }
+        let seen = self.last[k].clone();
+        if let Some(land_all) = self.judge_out(tick, k, &seen, plan) {
+            return land_all;
+        }
+        let landing = matches!(self.state[k], State::Landing { .. });
+        if !landing && !late {
+            let stale = seen
+                .sample
+                .is_none_or(|s| s.age.is_nan() || s.age > self.safety.max_sample_age);
+            if stale {
+                let age = seen.sample.map_or(f64::INFINITY, |s| s.age);
+                plan.events.push(self.event(
+                    tick,
+                    Some(k),
+                    EventKind::StalePosition,
+                    format!("position sample {age:.2} s old: holding and landing"),
+                ));
+                self.land(tick, k, plan);
+                return None;
+            }
+        }
+        let land_all = seen
+            .sample
+            .and_then(|s| self.judge_fence(tick, k, &s.p, plan));
+        if !landing && self.battery_low(tick, k, seen.vbat) {
+            let v = seen.vbat.unwrap_or(f64::NAN);
+            plan.events.push(self.event(
+                tick,
+                Some(k),
+                EventKind::Battery,
+                format!(
+                    "battery {v:.2} V, below {:.2} V for a second: landing",
+                    self.safety.land_battery
+                ),
+            ));
+            self.land(tick, k, plan);
+        }
+        land_all
+    }
+
+    /// A dead link or a supervisor fault puts craft `k` out: Some(why everyone lands, if
+    /// `on_link_lost` says so); None if it is not out.
+    fn judge_out(
+        &mut self,
+        tick: u64,
+        k: usize,
+        seen: &Observed,
+        plan: &mut Plan,
+    ) -> Option<Option<&'static str>> {
+        let land_all = |why| (self.safety.on_link_lost == LinkLostAction::LandAll).then_some(why);
+        let (kind, detail, why) = if let Some(reason) = &seen.link_dead {
+            let while_landing = if matches!(self.state[k], State::Landing { .. }) {
+                " while landing"
+            } else {
+                ""
+            };
+            let detail = format!("link lost{while_landing} ({reason})");
+            self.state[k] = State::Lost;
+            (EventKind::LinkLost, detail, land_all("link lost"))
+        } else {
+            let info = seen.supervisor?;
+            let (_, kind, word) = FAULT_BITS.iter().find(|(bit, _, _)| info & bit != 0)?;
+            self.state[k] = State::Out;
+            let detail = format!(
+                "the supervisor says {word} (supervisor.info = {info:#06x}): out, an obstacle where it is"
+            );
+            (*kind, detail, land_all("supervisor fault"))
+        };
+        plan.events.push(self.event(tick, Some(k), kind, detail));
+        Some(why)
+    }
+
+    /// Craft `k` at `p` outside the geofence (said once): it lands, or everyone does
+    /// (returned).
+    fn judge_fence(
+        &mut self,
+        tick: u64,
+        k: usize,
+        p: &Vector3<f64>,
+        plan: &mut Plan,
+    ) -> Option<&'static str> {
+        let (lo, hi) = self.safety.geofence?;
+        if self.breached[k] || (0..3).all(|a| p[a] >= lo[a] && p[a] <= hi[a]) {
+            return None;
+        }
+        self.breached[k] = true;
+        plan.events.push(self.event(
+            tick,
+            Some(k),
+            EventKind::Geofence,
+            format!("left the geofence at ({:.2}, {:.2}, {:.2})", p.x, p.y, p.z),
+        ));
+        match self.safety.on_breach {
+            BreachAction::LandDrone => {
+                self.land(tick, k, plan);
+                None
+            }
+            BreachAction::LandAll => Some("geofence breach"),
+        }
+    }
+
+    /// Whether craft `k`'s battery has just been low for a second (said once).
+    fn battery_low(&mut self, tick: u64, k: usize, vbat: Option<f64>) -> bool {
+        let low = vbat.is_some_and(|v| v < self.safety.land_battery);
+        if !low {
+            self.low_since[k] = None;
+            return false;
+        }
+        let since = *self.low_since[k].get_or_insert(tick);
+        let second = (1.0 / self.timing.dt).round() as u64;
+        if self.battery_said[k] || tick - since < second {
+            return false;
+        }
+        self.battery_said[k] = true;
+        true
+    }
+
+    /// Sends craft `k` its one land, if it is up.
+    fn land(&mut self, tick: u64, k: usize, plan: &mut Plan) {
+        if self.state[k] == State::Up {
+            self.state[k] = State::Landing {
+                until: tick + self.timing.land,
+            };
+            plan.actions.push((k, Action::Land));
+        }
+    }
+
+    /// Phase changes, landings' ends, and the law tick. `land_all`: everyone lands, for a
+    /// rule's reason (`Some(why)`) or the operator's (`None`).
+    fn advance(&mut self, tick: u64, land_all: Option<Option<&'static str>>, plan: &mut Plan) {
+        for k in 0..self.crafts.len() {
+            if let State::Landing { until } = self.state[k]
+                && tick >= until
+            {
+                self.state[k] = State::Down;
+                plan.actions.push((k, Action::Stop));
+            }
+        }
+        if let Stage::TakeOff { end } = self.stage
+            && tick >= end
+            && land_all.is_none()
+        {
+            self.stage = Stage::Law { start: tick };
+            self.law_start = Some(tick);
+            plan.entered = Some(Phase::Law);
+        }
+        let law_tick = match self.stage {
+            Stage::Law { start } => Some(tick - start),
+            _ => None,
+        };
+        let nobody_flies = law_tick.is_some()
+            && !(0..self.crafts.len())
+                .any(|k| self.crafts[k].agent.is_some() && self.state[k] == State::Up);
+        let over = law_tick.is_some_and(|t| t > self.timing.law);
+        let landing = matches!(self.stage, Stage::Landing { .. });
+        if let Some(why) = land_all.filter(|_| !landing) {
+            if let Some(why) = why {
+                plan.events.push(self.event(
+                    tick,
+                    None,
+                    EventKind::LandAll,
+                    format!("{why}: every drone lands"),
+                ));
+            }
+            self.land_everyone(tick, plan, true);
+        } else if nobody_flies {
+            self.land_everyone(tick, plan, !over);
+        } else if over {
+            self.land_everyone(tick, plan, false);
+        } else if let Some(t) = law_tick {
+            plan.law = Some(LawTick {
+                tick: t,
+                status: self.statuses(),
+            });
+        }
+        if let Stage::Landing { end } = self.stage
+            && tick >= end
+            && !self
+                .state
+                .iter()
+                .any(|s| matches!(s, State::Landing { .. }))
+        {
+            self.stage = Stage::Done;
+            plan.entered = Some(Phase::Done);
+        }
+    }
+
+    fn land_everyone(&mut self, tick: u64, plan: &mut Plan, early: bool) {
+        if matches!(self.stage, Stage::Landing { .. }) {
+            return;
+        }
+        if early {
+            plan.events.push(self.event(
+                tick,
+                None,
+                EventKind::EarlyLanding,
+                "landing before the end of the law phase".into(),
+            ));
+        }
+        for k in 0..self.crafts.len() {
+            self.land(tick, k, plan);
+        }
+        self.stage = Stage::Landing {
+            end: tick + self.timing.land,
+        };
+        plan.entered = Some(Phase::Landing);
+    }
+
+    /// Each agent's status, as the law and the recording see it (an agent that is not
+    /// connected is lost).
+    pub fn statuses(&self) -> Vec<DroneStatus> {
+        let mut out = vec![DroneStatus::Lost; self.agents];
+        for (k, c) in self.crafts.iter().enumerate() {
+            if let Some(i) = c.agent
+                && let Some(s) = out.get_mut(i)
+            {
+                *s = match self.state[k] {
+                    State::Up => DroneStatus::Flying,
+                    State::Landing { .. } | State::Down | State::Ground => DroneStatus::Landing,
+                    State::Lost | State::Out | State::Stopped => DroneStatus::Lost,
+                };
+            }
+        }
+        out
+    }
+
+    /// Where each craft is at the end: landed needs a fresh (under a second) sample within
+    /// 10 cm of its start height.
+    pub fn final_states(&self) -> Vec<FinalState> {
+        (0..self.crafts.len())
+            .map(|k| match self.state[k] {
+                State::Ground => FinalState::NotFlown,
+                State::Up | State::Landing { .. } => FinalState::Airborne,
+                State::Lost => FinalState::Lost,
+                State::Out | State::Stopped => FinalState::Locked,
+                State::Down => match self.last[k].sample {
+                    Some(s) if s.age < 1.0 && s.p.z <= self.crafts[k].start.z + 0.1 => {
+                        FinalState::Landed
+                    }
+                    _ => FinalState::Airborne,
+                },
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TIMING: Timing = Timing {
+        dt: 0.01,
+        takeoff: 10,
+        law: 300,
+        land: 20,
+    };
+
+    fn crafts() -> Vec<Craft> {
+        let c = |name: &str, agent, flown| Craft {
+            name: name.into(),
+            agent,
+            flown,
+            start: Vector3::new(0.0, 0.0, 0.0),
+        };
+        vec![
+            c("a", Some(0), true),
+            c("b", Some(1), true),
+            c("o", None, true),
+        ]
+    }
+
+    fn safety() -> Safety {
+        Safety {
+            geofence: Some((Vector3::new(-1.0, -1.0, -0.1), Vector3::new(1.0, 1.0, 2.0))),
+            ..Safety::default()
+        }
+    }
+
+    fn fine(z: f64) -> Observed {
+        Observed {
+            sample: Some(Seen {
+                p: Vector3::new(0.0, 0.0, z),
+                age: 0.01,
+            }),
+            link_dead: None,
+            supervisor: Some(0b1_1000),
+            vbat: Some(3.9),
+        }
+    }
+
+    struct Run {
+        m: Machine,
+        tick: u64,
+        seen: Vec<Observed>,
+        plans: Vec<Plan>,
+    }
+
+    impl Run {
+        fn new(safety: Safety) -> Run {
+            Run {
+                m: Machine::new(crafts(), 2, safety, TIMING),
+                tick: 0,
+                seen: vec![fine(0.5); 3],
+                plans: Vec::new(),
+            }
+        }
+
+        fn step(&mut self, op: Operator) -> &Plan {
+            let p = self.m.step(self.tick, op, &self.seen);
+            self.tick += 1;
+            self.plans.push(p);
+            self.plans.last().unwrap()
+        }
+
+        /// Steps until the phase is `phase` (at most 1000 ticks).
+        fn until(&mut self, phase: Phase) {
+            for _ in 0..1000 {
+                if self.m.phase() == phase {
+                    return;
+                }
+                self.step(Operator::Fly);
+            }
+            panic!("never reached {phase:?}");
+        }
+
+        fn actions(&self) -> Vec<(usize, Action)> {
+            self.plans.iter().flat_map(|p| p.actions.clone()).collect()
+        }
+
+        fn kinds(&self) -> Vec<EventKind> {
+            self.plans
+                .iter()
+                .flat_map(|p| p.events.iter().map(|e| e.kind))
+                .collect()
+        }
+
+        fn count(&self, k: usize, a: Action) -> usize {
+            self.actions().iter().filter(|x| **x == (k, a)).count()
+        }
+    }
+
+    #[test]
+    fn a_plain_flight_takes_off_flies_lands_once_and_stops_the_motors() {
+        let mut r = Run::new(safety());
+        assert_eq!(r.step(Operator::Fly).entered, Some(Phase::Takeoff));
+        r.until(Phase::Law);
+        r.until(Phase::Landing);
+        let law_ticks = r.plans.iter().filter(|p| p.law.is_some()).count();
+        assert_eq!(law_ticks, 301, "law ticks 0..=300");
+        r.seen = vec![fine(0.0); 3];
+        r.until(Phase::Done);
+        for k in 0..3 {
+            assert_eq!(r.count(k, Action::TakeOff), 1);
+            assert_eq!(r.count(k, Action::Land), 1);
+            assert_eq!(r.count(k, Action::Stop), 1);
+        }
+        assert!(r.kinds().is_empty(), "{:?}", r.kinds());
+        assert_eq!(r.m.final_states(), [FinalState::Landed; 3]);
+        assert_eq!(
+            r.step(Operator::Fly),
+            &Plan::default(),
+            "nothing after the end"
+        );
+    }
+
+    #[test]
+    fn the_operator_before_take_off_stops_the_run_with_nothing_up() {
+        let mut r = Run::new(safety());
+        r.step(Operator::Land);
+        assert!(r.m.done());
+        assert!(r.actions().is_empty());
+        assert_eq!(r.kinds(), [EventKind::OperatorLand]);
+        assert_eq!(r.m.final_states(), [FinalState::NotFlown; 3]);
+    }
+
+    #[test]
+    fn the_operator_lands_everyone_during_take_off_then_stop_stops_everything() {
+        let mut r = Run::new(safety());
+        r.step(Operator::Fly);
+        r.step(Operator::Fly);
+        assert_eq!(r.step(Operator::Land).entered, Some(Phase::Landing));
+        assert_eq!(
+            r.kinds(),
+            [EventKind::OperatorLand, EventKind::EarlyLanding]
+        );
+        assert!(r.plans.iter().all(|p| p.law.is_none()), "no law tick");
+        r.step(Operator::Land);
+        assert_eq!(
+            r.step(Operator::EmergencyStop).entered,
+            Some(Phase::EmergencyStop)
+        );
+        r.step(Operator::EmergencyStop);
+        assert_eq!(r.step(Operator::EmergencyStop).entered, Some(Phase::Done));
+        for k in 0..3 {
+            assert_eq!(r.count(k, Action::EmergencyStop), 3);
+            assert_eq!(r.count(k, Action::Land), 1);
+        }
+        assert_eq!(r.m.final_states(), [FinalState::Locked; 3]);
+    }
+
+    #[test]
+    fn a_stale_sample_lands_that_drone_once_but_a_late_tick_is_given_a_turn() {
+        let mut r = Run::new(safety());
+        r.until(Phase::Law);
+        r.seen[0].sample.as_mut().unwrap().age = 0.3;
+        // A late tick (three skipped): not judged on it.
+        r.tick += 3;
+        assert!(r.step(Operator::Fly).events.is_empty());
+        let p = r.step(Operator::Fly).clone();
+        assert_eq!(p.events[0].kind, EventKind::StalePosition);
+        assert_eq!(p.events[0].drone.as_deref(), Some("a"));
+        assert!(p.events[0].t.is_some());
+        assert_eq!(p.actions, [(0, Action::Land)]);
+        let law = p.law.unwrap();
+        assert_eq!(law.status, [DroneStatus::Landing, DroneStatus::Flying]);
+        for _ in 0..30 {
+            r.step(Operator::Fly);
+        }
+        assert_eq!(r.count(0, Action::Land), 1, "landed once");
+        assert_eq!(
+            r.count(0, Action::Stop),
+            1,
+            "motors stopped after touchdown"
+        );
+        assert_eq!(r.kinds(), [EventKind::StalePosition], "said once");
+    }
+
+    #[test]
+    fn a_breach_lands_that_drone_or_everyone_in_every_phase() {
+        let mut r = Run::new(safety());
+        r.step(Operator::Fly);
+        // During take-off: climbs through the ceiling.
+        r.seen[1] = fine(2.5);
+        let p = r.step(Operator::Fly).clone();
+        assert_eq!(p.events[0].kind, EventKind::Geofence);
+        assert_eq!(p.events[0].t, None, "before the law phase");
+        assert_eq!(p.actions, [(1, Action::Land)]);
+        r.until(Phase::Law);
+        assert_eq!(r.kinds(), [EventKind::Geofence], "said once");
+
+        let mut r = Run::new(Safety {
+            on_breach: BreachAction::LandAll,
+            ..safety()
+        });
+        r.until(Phase::Law);
+        r.seen[2] = fine(-0.5);
+        let p = r.step(Operator::Fly).clone();
+        assert_eq!(p.entered, Some(Phase::Landing));
+        assert_eq!(
+            p.events.iter().map(|e| e.kind).collect::<Vec<_>>(),
+            [
+                EventKind::Geofence,
+                EventKind::LandAll,
+                EventKind::EarlyLanding
+            ]
+        );
+        assert_eq!(p.actions.len(), 3);
+        assert!(p.law.is_none());
+    }
+
+    #[test]
+    fn a_dead_link_puts_the_drone_out_or_lands_everyone() {
+        let mut r = Run::new(safety());
+        r.until(Phase::Law);
+        r.seen[1].link_dead = Some("no ack".into());
+        let p = r.step(Operator::Fly).clone();
+        assert_eq!(p.events[0].kind, EventKind::LinkLost);
+        assert!(p.actions.is_empty(), "nothing can reach it");
+        assert_eq!(
+            p.law.unwrap().status,
+            [DroneStatus::Flying, DroneStatus::Lost]
+        );
+        r.until(Phase::Landing);
+        r.seen = vec![fine(0.0); 3];
+        r.until(Phase::Done);
+        assert_eq!(r.count(1, Action::Land), 0);
+        assert_eq!(
+            r.m.final_states(),
+            [FinalState::Landed, FinalState::Lost, FinalState::Landed]
+        );
+
+        // The obstacle drone's loss, with land-all.
+        let mut r = Run::new(Safety {
+            on_link_lost: LinkLostAction::LandAll,
+            ..safety()
+        });
+        r.until(Phase::Law);
+        r.seen[2].link_dead = Some("no ack".into());
+        let p = r.step(Operator::Fly).clone();
+        assert_eq!(p.events[0].drone.as_deref(), Some("o"));
+        assert_eq!(p.entered, Some(Phase::Landing));
+        assert_eq!(p.actions, [(0, Action::Land), (1, Action::Land)]);
+    }
+
+    #[test]
+    fn a_link_lost_while_landing_is_said() {
+        let mut r = Run::new(safety());
+        r.until(Phase::Landing);
+        r.seen[0].link_dead = Some("no ack".into());
+        let p = r.step(Operator::Fly).clone();
+        assert!(p.events[0].detail.contains("while landing"));
+        r.seen = vec![fine(0.0); 3];
+        r.until(Phase::Done);
+        assert_eq!(r.m.final_states()[0], FinalState::Lost);
+    }
+
+    #[test]
+    fn a_locked_crashed_or_tumbled_supervisor_puts_the_drone_out() {
+        for (bit, kind) in [
+            (6, EventKind::Locked),
+            (7, EventKind::Crashed),
+            (5, EventKind::Tumbled),
+        ] {
+            let mut r = Run::new(safety());
+            r.until(Phase::Law);
+            r.seen[0].supervisor = Some(1 << bit);
+            let p = r.step(Operator::Fly).clone();
+            assert_eq!(p.events[0].kind, kind);
+            assert_eq!(
+                p.law.unwrap().status,
+                [DroneStatus::Lost, DroneStatus::Flying]
+            );
+            r.until(Phase::Done);
+            assert_eq!(r.m.final_states()[0], FinalState::Locked);
+            assert_eq!(r.count(0, Action::Land), 0);
+        }
+    }
+
+    #[test]
+    fn a_low_battery_for_a_second_lands_that_drone() {
+        let mut r = Run::new(Safety {
+            land_battery: 3.3,
+            ..safety()
+        });
+        r.until(Phase::Law);
+        r.seen[0].vbat = Some(3.2);
+        // A dip shorter than a second is not enough.
+        for _ in 0..50 {
+            assert!(r.step(Operator::Fly).events.is_empty());
+        }
+        r.seen[0].vbat = Some(3.5);
+        r.step(Operator::Fly);
+        r.seen[0].vbat = Some(3.2);
+        for _ in 0..100 {
+            assert!(r.step(Operator::Fly).events.is_empty());
+        }
+        let p = r.step(Operator::Fly).clone();
+        assert_eq!(p.events[0].kind, EventKind::Battery);
+        assert_eq!(p.actions, [(0, Action::Land)]);
+    }
+
+    #[test]
+    fn when_no_agent_flies_the_law_phase_ends() {
+        let mut r = Run::new(safety());
+        r.until(Phase::Law);
+        r.seen[0].link_dead = Some("gone".into());
+        r.seen[1].link_dead = Some("gone".into());
+        let p = r.step(Operator::Fly).clone();
+        assert_eq!(p.entered, Some(Phase::Landing));
+        assert_eq!(p.actions, [(2, Action::Land)], "the obstacle drone lands");
+        assert!(r.kinds().contains(&EventKind::EarlyLanding));
+    }
+
+    #[test]
+    fn a_drone_still_high_or_unheard_at_the_end_is_airborne() {
+        let mut r = Run::new(safety());
+        r.until(Phase::Landing);
+        r.seen[0] = fine(1.0);
+        r.seen[1].sample.as_mut().unwrap().age = 2.0;
+        r.seen[1].sample.as_mut().unwrap().p.z = 0.0;
+        r.seen[2] = fine(0.05);
+        r.until(Phase::Done);
+        assert_eq!(
+            r.m.final_states(),
+            [
+                FinalState::Airborne,
+                FinalState::Airborne,
+                FinalState::Landed
+            ]
+        );
+    }
+
+    #[test]
+    fn an_unflown_obstacle_drone_takes_no_command_but_the_emergency_stop() {
+        let mut cs = crafts();
+        cs[2].flown = false;
+        let mut m = Machine::new(cs, 2, safety(), TIMING);
+        let seen = vec![fine(0.0); 3];
+        let p = m.step(0, Operator::Fly, &seen);
+        assert_eq!(p.actions, [(0, Action::TakeOff), (1, Action::TakeOff)]);
+        let p = m.step(1, Operator::EmergencyStop, &seen);
+        assert!(p.actions.contains(&(2, Action::EmergencyStop)));
+        assert_eq!(m.final_states()[2], FinalState::NotFlown);
+    }
+}

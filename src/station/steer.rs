@@ -1,0 +1,264 @@
+//! One law tick of the flight, pure: the newest samples of every object in, the law's
+//! commands, the separation filter, the airframe's limits and each flying agent's setpoint
+//! out. It keeps what carries from tick to tick (the last command, the full-state reference,
+//! the law's workspace); it reads no clock and sends nothing.
+
+use nalgebra::Vector3;
+
+use super::machine::DroneStatus;
+use super::output::{self, AccelLimits, OutputMode, ReferenceState, Setpoint, ThrustMap};
+use crate::law::{Command, DroneState, FormationLaw, LawError, Snapshot, Workspace};
+use crate::mission::{Mission, ObstacleKind};
+use crate::separation::{Outcome, Stage};
+
+/// How commands become setpoints (the flight's options).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OutputStage {
+    /// The output mode.
+    pub mode: OutputMode,
+    /// The airframe's limits: commands beyond are clipped.
+    pub limits: AccelLimits,
+    /// Full-state mode: the reference's pull towards the measurement (horizontal, vertical), s.
+    pub reference_tau: (f64, f64),
+    /// Velocity mode: acceleration per m/s of velocity error of the onboard loop.
+    pub velocity_gain: f64,
+    /// Attitude mode: the thrust map.
+    pub thrust: ThrustMap,
+}
+
+/// The law phase's state between ticks.
+pub struct Steer<'m> {
+    law: &'m FormationLaw,
+    out: OutputStage,
+    dt: f64,
+    max_age: f64,
+    /// Each agent's state as the law saw it at the last tick.
+    pub states: Vec<DroneState>,
+    /// Each agent's last command sent (after the limits).
+    pub last_u: Vec<Vector3<f64>>,
+    /// The law's commands of the last tick.
+    pub cmds: Vec<Command>,
+    /// Obstacles' positions and velocities as the law saw them.
+    pub obstacles: Vec<Vector3<f64>>,
+    /// Obstacles' velocities.
+    pub obstacle_v: Vec<Vector3<f64>>,
+    /// What went on the air at the last tick, per agent.
+    pub setpoints: Vec<Option<Setpoint>>,
+    /// Commands clipped to the airframe's limits, so far (drone-ticks).
+    pub clipped: u64,
+    fixed: Vec<Option<Vector3<f64>>>,
+    refs: Vec<Option<ReferenceState>>,
+    ws: Workspace,
+    stage: Stage,
+}
+
+impl<'m> Steer<'m> {
+    /// The law phase of `mission`, every object at its start.
+    pub fn new(mission: &'m Mission, out: OutputStage) -> Steer<'m> {
+        let n = mission.law.drones();
+        Steer {
+            law: &mission.law,
+            out,
+            dt: 1.0 / mission.rate_hz,
+            max_age: mission.safety.max_sample_age,
+            states: mission
+                .drones
+                .iter()
+                .map(|d| DroneState {
+                    p: d.initial_position,
+                    v: Vector3::zeros(),
+                })
+                .collect(),
+            last_u: vec![Vector3::zeros(); n],
+            cmds: Vec::with_capacity(n),
+            obstacles: mission
+                .obstacles
+                .iter()
+                .map(|o| o.initial_position())
+                .collect(),
+            obstacle_v: vec![Vector3::zeros(); mission.obstacles.len()],
+            setpoints: vec![None; n],
+            clipped: 0,
+            fixed: mission
+                .obstacles
+                .iter()
+                .map(|o| match &o.kind {
+                    ObstacleKind::Fixed { position } => Some(*position),
+                    _ => None,
+                })
+                .collect(),
+            refs: vec![None; n],
+            ws: Workspace::new(),
+            stage: Stage::new(mission.separation, mission.safety.geofence),
+        }
+    }
+
+    /// Law time of law tick `tick`, s.
+    pub fn time(&self, tick: u64) -> f64 {
+        tick as f64 * self.dt
+    }
+
+    /// The law it runs.
+    pub fn law(&self) -> &'m FormationLaw {
+        self.law
+    }
+
+    /// Object `k`'s (the mission's object order) newest sample, `age` s old: an agent's is
+    /// carried to now under its last command; a fixed obstacle stays where the mission puts it.
+    pub fn observe(&mut self, k: usize, p: Vector3<f64>, v: Vector3<f64>, age: f64) {
+        let n = self.states.len();
+        if k < n {
+            let r = ReferenceState { p, v }.ahead(&self.last_u[k], age.min(self.max_age));
+            self.states[k] = DroneState { p: r.p, v: r.v };
+        } else if let Some(j) = Some(k - n).filter(|j| *j < self.obstacles.len())
+            && self.fixed[j].is_none()
+        {
+            self.obstacles[j] = p;
+            self.obstacle_v[j] = v;
+        }
+    }
+
+    /// Law tick `tick` (`status`: each agent's): the law, the filter, and a setpoint for
+    /// each flying agent (in `setpoints`); the filter's outcome is [`Steer::filtered`].
+    pub fn tick(&mut self, tick: u64, status: &[DroneStatus]) -> Result<(), LawError> {
+        let t = self.time(tick);
+        let active: Vec<bool> = status.iter().map(|s| *s == DroneStatus::Flying).collect();
+        self.law.inputs_active(
+            &Snapshot {
+                t,
+                drones: &self.states,
+                obstacles: &self.obstacles,
+            },
+            &active,
+            &mut self.ws,
+            &mut self.cmds,
+        )?;
+        let filtered = self.stage.run(
+            self.law,
+            t,
+            &self.states,
+            &active,
+            &self.cmds,
+            &self.obstacles,
+            &self.obstacle_v,
+        );
+        for (i, &flying) in active.iter().enumerate() {
+            self.setpoints[i] = None;
+            if !flying {
+                continue;
+            }
+            let (u, clipped) = self.out.limits.apply(&filtered.u[i]);
+            self.clipped += u64::from(clipped);
+            self.last_u[i] = u;
+            let r = (self.out.mode == OutputMode::FullState).then(|| {
+                reference(
+                    &mut self.refs[i],
+                    &self.states[i],
+                    &u,
+                    self.dt,
+                    self.out.reference_tau,
+                )
+            });
+            self.setpoints[i] = Some(output::setpoint(
+                self.out.mode,
+                &u,
+                &self.states[i].p,
+                &self.states[i].v,
+                r,
+                self.out.velocity_gain,
+                &self.out.thrust,
+            ));
+        }
+        Ok(())
+    }
+
+    /// The separation filter's outcome at the last tick.
+    pub fn filtered(&self) -> &Outcome {
+        self.stage.outcome()
+    }
+
+    /// Takes agent `i`'s setpoint of the last tick off the record: its send failed.
+    pub fn unsent(&mut self, i: usize) {
+        if let Some(s) = self.setpoints.get_mut(i) {
+            *s = None;
+        }
+    }
+}
+
+/// The full-state reference: integrated from u, pulled towards the measured state (so that
+/// it cannot run away from a drone that lags, and noise is filtered); the reference now, and
+/// advanced for the next tick.
+fn reference(
+    r: &mut Option<ReferenceState>,
+    s: &DroneState,
+    u: &Vector3<f64>,
+    dt: f64,
+    tau: (f64, f64),
+) -> ReferenceState {
+    let r = r.get_or_insert(ReferenceState { p: s.p, v: s.v });
+    let (kh, kz) = ((dt / tau.0).min(1.0), (dt / tau.1).min(1.0));
+    let k = Vector3::new(kh, kh, kz);
+    r.p += (s.p - r.p).component_mul(&k);
+    r.v += (s.v - r.v).component_mul(&k);
+    let now = *r;
+    r.advance(u, dt);
+    now
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const PAPER: &str = include_str!("../../config/paper.toml");
+
+    fn stage() -> OutputStage {
+        OutputStage {
+            mode: OutputMode::FullState,
+            limits: AccelLimits::default(),
+            reference_tau: (0.1, 2.0),
+            velocity_gain: 4.0,
+            thrust: ThrustMap::default(),
+        }
+    }
+
+    #[test]
+    fn only_flying_agents_get_setpoints_and_the_same_inputs_give_the_same_outputs() {
+        let m = Mission::parse(PAPER, "paper.toml").unwrap();
+        let n = m.law.drones();
+        let run = || {
+            let mut s = Steer::new(&m, stage());
+            let mut status = vec![DroneStatus::Flying; n];
+            status[1] = DroneStatus::Lost;
+            let mut out = Vec::new();
+            for tick in 0..20 {
+                for (k, p) in m.initial_positions().iter().enumerate() {
+                    s.observe(k, *p + Vector3::new(0.0, 0.0, 1.0), Vector3::zeros(), 0.01);
+                }
+                s.tick(tick, &status).unwrap();
+                out.push(s.setpoints.clone());
+            }
+            (out, s.clipped)
+        };
+        let (a, clipped) = run();
+        assert_eq!(a, run().0, "deterministic");
+        assert!(a.iter().all(|sp| sp[1].is_none() && sp[0].is_some()));
+        assert!(clipped <= 20 * n as u64);
+    }
+
+    #[test]
+    fn a_fixed_obstacle_stays_where_the_mission_puts_it() {
+        let m = Mission::parse(PAPER, "paper.toml").unwrap();
+        let n = m.law.drones();
+        let mut s = Steer::new(&m, stage());
+        let before = s.obstacles.clone();
+        for j in 0..before.len() {
+            s.observe(n + j, Vector3::new(9.0, 9.0, 9.0), Vector3::zeros(), 0.0);
+        }
+        for (j, o) in m.obstacles.iter().enumerate() {
+            match o.kind {
+                ObstacleKind::Fixed { .. } => assert_eq!(s.obstacles[j], before[j]),
+                _ => assert_eq!(s.obstacles[j], Vector3::new(9.0, 9.0, 9.0)),
+            }
+        }
+    }
+}

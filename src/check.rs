@@ -3,7 +3,8 @@
 //!
 //! Besides the theorem's conditions, a "separation" condition: with the separation filter on,
 //! no two formation spots may come closer than `separation.min_distance` (the filter would
-//! never let the agents reach them).
+//! never let the agents reach them); and [`crate::airspace`]'s: every start, take-off point
+//! and spot inside the geofence, and within what a full-state packet carries.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -145,8 +146,9 @@ impl SeparationCheck {
     }
 }
 
-/// The conditions `check` holds a valid mission to (Theorem 1's, then the separation
-/// condition), and the separation check behind the last.
+/// The conditions `check` holds a valid mission to (Theorem 1's, the separation condition,
+/// then the geofence and packet-range conditions of [`crate::airspace`]), and the separation
+/// check.
 pub fn report_of(mission: &Mission) -> (TheoremReport, SeparationCheck) {
     let mut report = theorem::check(
         &mission.law,
@@ -155,6 +157,12 @@ pub fn report_of(mission: &Mission) -> (TheoremReport, SeparationCheck) {
     );
     let separation = SeparationCheck::of(mission);
     report.conditions.push(separation.condition());
+    report
+        .conditions
+        .push(crate::airspace::geofence_condition(mission));
+    report
+        .conditions
+        .push(crate::airspace::packet_condition(mission));
     (report, separation)
 }
 

@@ -6,6 +6,7 @@
 //! [`bench`] back the `cfbridge check` and `cfbridge bench` commands; [`sim_server`] runs
 //! virtual Crazyflies behind UDP endpoints. See `ARCHITECTURE.md`.
 
+pub mod airspace;
 pub mod bench;
 pub mod check;
 pub mod colours;

@@ -231,3 +231,32 @@ fn sim_and_fly_refuse_what_check_refuses_unless_forced() {
     let s: serde_json::Value = serde_json::from_slice(&out.stdout).expect("a summary");
     assert_eq!(s["ticks"], 2801, "{stderr}");
 }
+
+#[test]
+fn a_take_off_through_the_ceiling_is_refused_naming_the_drone() {
+    // height = 5 under the paper room's 2.5 m ceiling: check fails the geofence condition,
+    // and sim refuses to fly it.
+    let path = variant("ceiling", "height = 1.0 ", "height = 5.0 ");
+    let (code, v) = json(&path);
+    assert_eq!(code, 1, "{v}");
+    assert_eq!(
+        failed_conditions(&v),
+        ["geofence: starts, take-off and spots inside"]
+    );
+    let c = v["conditions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["holds"] == false)
+        .unwrap();
+    let detail = c["detail"].as_str().unwrap();
+    assert!(detail.contains("cf1's take-off point"), "{detail}");
+    assert!(c["margin"].as_f64().unwrap() < -2.0, "{c}");
+    let out = cfbridge(&["sim", path.to_str().unwrap(), "--no-record"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains("take-off point"),
+        "{}",
+        text(&out.stderr)
+    );
+}

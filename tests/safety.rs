@@ -444,3 +444,57 @@ async fn a_drone_outside_the_geofence_fails_the_preflight_check() {
         "{e}"
     );
 }
+
+/// Every Crazyflie of `world` built like a 2.1 Brushless or a Bolt: it waits to be armed.
+fn needing_arming(world: &World) {
+    for k in 1..=5 {
+        world
+            .with_mut(&addr(k), |v| {
+                v.firmware_mut().supervisor_mut().set_auto_arm(false)
+            })
+            .unwrap();
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn drones_that_need_arming_are_armed_last_and_fly() {
+    let mut m = mission(PAPER);
+    let world = sim_server::simulate(&mut m, Model::PointMass, 1).unwrap();
+    needing_arming(&world);
+    let armed = |w: &World| {
+        (1..=5).all(|k| {
+            w.with(&addr(k), |v| v.firmware().supervisor().is_armed())
+                .unwrap()
+        })
+    };
+    assert!(!armed(&world), "not armed before the flight");
+    let s = fly(
+        &m,
+        Arc::new(Transport::new(Some(world.clone()))),
+        &FlightOptions::default(),
+    )
+    .await
+    .expect("flies");
+    assert_eq!(s.outcome, FlightOutcome::Completed, "{:?}", s.safety_events);
+    assert_eq!(finals(&s), [FinalState::Landed; 5]);
+    assert_eq!(s.ticks, 2801);
+
+    // A pre-flight check that fails leaves them unarmed: arming comes last.
+    let text = PAPER.replace(
+        "geofence_min = [-3.5, -2.5, -0.1]",
+        "geofence_min = [-1.5, -2.5, -0.1]",
+    );
+    let mut m = mission(&text);
+    let world = sim_server::simulate(&mut m, Model::PointMass, 1).unwrap();
+    needing_arming(&world);
+    let opts = FlightOptions::default();
+    let err = fly(&m, Arc::new(Transport::new(Some(world.clone()))), &opts)
+        .await
+        .unwrap_err();
+    assert!(err.to_string().contains("inside the geofence"), "{err}");
+    assert!((1..=5).all(|k| {
+        !world
+            .with(&addr(k), |v| v.firmware().supervisor().is_armed())
+            .unwrap()
+    }));
+}

@@ -143,6 +143,11 @@ impl Vehicle {
         &self.fw
     }
 
+    /// The firmware, to configure it or inject a fault.
+    pub fn firmware_mut(&mut self) -> &mut Firmware {
+        &mut self.fw
+    }
+
     /// Milliseconds since boot.
     pub fn now_ms(&self) -> u64 {
         self.tick

@@ -794,13 +794,14 @@ fn safety(p: &mut Problems, t: Option<&Spanned<super::file::SafetyTable>>) -> Sa
     }
     if let Some(v) = &s.land_battery {
         let x = *v.get_ref();
-        if x.is_finite() && (2.5..=4.3).contains(&x) {
+        // One cell (Crazyflie 2.x) to two (Bolt).
+        if x.is_finite() && (2.5..=8.8).contains(&x) {
             out.land_battery = x;
         } else {
             p.at(
                 span(v),
                 "safety.land_battery",
-                format!("{x} V is not a Crazyflie battery's voltage: expected 2.5 to 4.3 V"),
+                format!("{x} V is not a Crazyflie battery's voltage: expected 2.5 to 8.8 V"),
             );
         }
     }

@@ -137,9 +137,12 @@ impl std::fmt::Display for SafetyEvent {
 pub enum FinalState {
     /// On the ground: landed, its last position at its start height.
     Landed,
-    /// Its motors were cut (the emergency stop, or its supervisor locked it after a crash or
-    /// a tumble); the firmware needs a reboot.
+    /// Its motors were cut by the emergency stop, or its supervisor locked (the commander
+    /// watchdog, the emergency-stop watchdog); the firmware needs a reboot.
     Locked,
+    /// Its supervisor saw a crash or a tumble; it needs crash recovery (or a reboot) before
+    /// it flies again.
+    Crashed,
     /// Its link failed: where it is is not known.
     Lost,
     /// Not known to be down: still flying when the run ended.
@@ -169,6 +172,7 @@ impl FinalState {
         match self {
             FinalState::Landed => "landed",
             FinalState::Locked => "locked",
+            FinalState::Crashed => "crashed",
             FinalState::Lost => "lost",
             FinalState::Airborne => "airborne",
             FinalState::NotFlown => "not_flown",

@@ -20,7 +20,7 @@ use super::connect::{Flyer, apply_params, connect_all};
 use super::effects::{KeepAlive, carry_out, dead_links, drain, land_after_failure, send_setpoints};
 use super::events::{EventKind, FinalState, FlightOutcome, SafetyEvent};
 use super::guard::{Airborne, Failure, guarded};
-use super::health::{Health, preflight};
+use super::health::{Health, disarm, preflight};
 use super::machine::{Craft, LawTick, Machine, Observed, Seen, Timing};
 pub use super::machine::{Operator, Phase};
 use super::output::{AccelLimits, OutputMode, ThrustMap};
@@ -282,10 +282,13 @@ async fn fly_connected(
     note_missing(mission, missing, &mut summary)?;
     apply_params(flyers, mission, opts).await?;
     let (source, health) = start_logs(flyers, mission, opts).await?;
-    preflight(flyers, &health, &source, mission.safety.geofence, opts).await?;
+    let armed = preflight(flyers, &health, &source, mission.safety.geofence, opts).await?;
     info!("pre-flight checks passed");
     let mut flight = Flight::new(mission, flyers, opts, &source, &health, airborne, record);
     flight.run(&mut summary).await?;
+    if !flight.machine.took_off() {
+        disarm(flyers, &armed).await;
+    }
     finish(
         &mut summary,
         mission,
@@ -478,8 +481,11 @@ impl<'a> Flight<'a> {
         clock.set_missed_tick_behavior(MissedTickBehavior::Skip);
         let mut next = 0;
         while !self.machine.done() {
-            clock.tick().await;
-            let tick = ((start.elapsed().as_secs_f64() / dt).round() as u64).max(next);
+            // The tick the clock scheduled (not when this task woke up: a late wake-up is
+            // the same tick, late).
+            let at = clock.tick().await;
+            let due = at.saturating_duration_since(start).as_secs_f64() / dt;
+            let tick = (due.round() as u64).max(next);
             if tick > next {
                 warn!("ticks {next} to {} missed: skipped", tick - 1);
             }
@@ -542,8 +548,8 @@ impl<'a> Flight<'a> {
                             age: age(now, &s),
                         }),
                     link_dead: self.failed[k].take(),
-                    supervisor: h.map(|h| h.1),
-                    vbat: h.map(|h| h.0),
+                    supervisor: h.map(|h| h.info),
+                    vbat: h.map(|h| h.vbat),
                 }
             })
             .collect()
@@ -620,14 +626,14 @@ impl<'a> Flight<'a> {
         let t = tick as f64 / self.mission.rate_hz;
         let mut h = Vec::new();
         for (k, f) in self.flyers.iter().enumerate() {
-            if let Some((vbat, info, var)) = self.health.get(k) {
-                summary.lowest_battery_v = summary.lowest_battery_v.min(vbat);
+            if let Some(r) = self.health.get(k) {
+                summary.lowest_battery_v = summary.lowest_battery_v.min(r.vbat);
                 h.push(super::records::HealthRecord {
                     name: &f.spec.name,
-                    vbat,
-                    supervisor_info: info,
-                    supervisor: super::supervisor::flags(info),
-                    variance: var,
+                    vbat: r.vbat,
+                    supervisor_info: r.info,
+                    supervisor: super::supervisor::flags(r.info),
+                    variance: r.variance,
                 });
             }
         }
@@ -664,7 +670,7 @@ impl<'a> Flight<'a> {
     fn report(&self, summary: &FlightSummary) {
         let Some(p) = &self.opts.progress else { return };
         let lowest = (0..self.flyers.len())
-            .filter_map(|k| self.health.get(k).map(|h| h.0))
+            .filter_map(|k| self.health.get(k).map(|h| h.vbat))
             .fold(f64::NAN, f64::min);
         let _ = p.send(Progress {
             phase: self.machine.phase(),

@@ -14,7 +14,15 @@ use super::flight::{FlightError, FlightOptions};
 use super::position::{PositionSource, Sample};
 
 /// Battery voltage, supervisor.info and the largest Kalman position variance of one drone.
-pub type HealthSample = (f64, u16, f64);
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HealthSample {
+    /// Battery voltage, V (`pm.vbat`).
+    pub vbat: f64,
+    /// `supervisor.info`.
+    pub info: u16,
+    /// The largest Kalman position variance, m^2.
+    pub variance: f64,
+}
 
 /// Battery, supervisor and Kalman health of every Crazyflie, logged at 10 Hz.
 pub struct Health {
@@ -71,11 +79,11 @@ impl Health {
                         .map(|n| num(d.data.get(*n)))
                         .fold(0.0, f64::max);
                     if let Ok(mut s) = slots[k].lock() {
-                        *s = Some((
-                            num(d.data.get("pm.vbat")),
-                            num(d.data.get("supervisor.info")) as u16,
-                            var,
-                        ));
+                        *s = Some(HealthSample {
+                            vbat: num(d.data.get("pm.vbat")),
+                            info: num(d.data.get("supervisor.info")) as u16,
+                            variance: var,
+                        });
                     }
                 }
             }));
@@ -90,15 +98,23 @@ impl Health {
 }
 
 /// Why flyer `spec` cannot take off on these readings, if it cannot: the check that failed
-/// and by how much. Pure; NaN readings fail.
+/// and by how much. Pure; NaN readings fail. A supervisor waiting to be armed passes until
+/// the arming request has gone out (`arming_asked`): drones are armed last, once every
+/// other check passes, since an armed drone's propellers turn.
 pub fn preflight_failure(
     spec: &crate::mission::Crazyflie,
     health: Option<HealthSample>,
     sample: Option<Sample>,
     geofence: Option<(Vector3<f64>, Vector3<f64>)>,
     opts: &FlightOptions,
+    arming_asked: bool,
 ) -> Option<(&'static str, String)> {
-    let Some((vbat, info, var)) = health else {
+    let Some(HealthSample {
+        vbat,
+        info,
+        variance: var,
+    }) = health
+    else {
         return Some(("telemetry", "no battery and estimator log yet".into()));
     };
     let Some(s) = sample else {
@@ -111,7 +127,7 @@ pub fn preflight_failure(
             "battery",
             format!("{vbat:.2} V, below {:.2} V", opts.min_battery),
         ))
-    } else if info & super::supervisor::CAN_FLY == 0 {
+    } else if info & super::supervisor::CAN_FLY == 0 && (arming_asked || !needs_arming(info)) {
         Some((
             "supervisor can fly",
             format!(
@@ -146,52 +162,93 @@ pub fn preflight_failure(
 
 /// Waits until every Crazyflie passes the pre-flight checks, or names the first that fails.
 /// A drone whose supervisor says it can be armed and is neither armed nor arming itself
-/// (a Crazyflie 2.1 Brushless, a Bolt) is sent one arming request.
+/// (a Crazyflie 2.1 Brushless, a Bolt) is sent an arming request once every other check of
+/// every drone passes (and again each second until armed). Returns the drones it armed; on
+/// a failure, it disarms them before returning.
 pub async fn preflight(
     flyers: &[Flyer],
     health: &Health,
     source: &dyn PositionSource,
     geofence: Option<(Vector3<f64>, Vector3<f64>)>,
     opts: &FlightOptions,
-) -> Result<(), FlightError> {
+) -> Result<Vec<bool>, FlightError> {
     let deadline = Instant::now() + opts.preflight_timeout;
-    let mut armed = vec![false; flyers.len()];
+    let mut asked: Vec<Option<Instant>> = vec![None; flyers.len()];
     loop {
-        let mut failing = None;
-        for (k, f) in flyers.iter().enumerate() {
-            let reading = health.get(k);
-            if let Some((_, info, _)) = reading
-                && needs_arming(info)
-                && !armed[k]
-            {
-                armed[k] = true;
-                tracing::info!(drone = %f.spec.name, "arming");
-                f.cf.supervisor
-                    .send_arming_request(true)
-                    .await
-                    .map_err(|e| FlightError::Link {
-                        name: f.spec.name.clone(),
-                        detail: format!("cannot arm: {e}"),
-                    })?;
-            }
+        let failing = flyers.iter().enumerate().find_map(|(k, f)| {
             let sample = source.latest(f.spec.object);
-            if let Some((check, detail)) =
-                preflight_failure(&f.spec, reading, sample, geofence, opts)
-            {
-                failing = Some((f.spec.name.clone(), check, detail));
-                break;
-            }
-        }
+            preflight_failure(
+                &f.spec,
+                health.get(k),
+                sample,
+                geofence,
+                opts,
+                asked[k].is_some(),
+            )
+            .map(|(check, detail)| (f.spec.name.clone(), check, detail))
+        });
+        let armed: Vec<bool> = asked.iter().map(Option::is_some).collect();
         match failing {
-            None => return Ok(()),
+            None => {
+                let waiting = arm_waiting(flyers, health, &mut asked).await;
+                if let Err(e) = waiting {
+                    disarm(flyers, &armed).await;
+                    return Err(e);
+                }
+                if !waiting.unwrap_or(false) {
+                    return Ok(asked.iter().map(Option::is_some).collect());
+                }
+            }
             Some((name, check, detail)) if Instant::now() >= deadline => {
+                disarm(flyers, &armed).await;
                 return Err(FlightError::Preflight {
                     name,
                     check,
                     detail,
                 });
             }
-            Some(_) => sleep(Duration::from_millis(100)).await,
+            Some(_) => {}
+        }
+        sleep(Duration::from_millis(100)).await;
+    }
+}
+
+/// Sends an arming request to every drone that waits to be armed (at most once a second
+/// each); whether any waits.
+async fn arm_waiting(
+    flyers: &[Flyer],
+    health: &Health,
+    asked: &mut [Option<Instant>],
+) -> Result<bool, FlightError> {
+    let mut waiting = false;
+    for (k, f) in flyers.iter().enumerate() {
+        let Some(h) = health.get(k).filter(|h| needs_arming(h.info)) else {
+            continue;
+        };
+        waiting = true;
+        if asked[k].is_some_and(|t| t.elapsed() < Duration::from_secs(1)) {
+            continue;
+        }
+        tracing::info!(drone = %f.spec.name, info = h.info, "arming");
+        asked[k] = Some(Instant::now());
+        f.cf.supervisor
+            .send_arming_request(true)
+            .await
+            .map_err(|e| FlightError::Link {
+                name: f.spec.name.clone(),
+                detail: format!("cannot arm: {e}"),
+            })?;
+    }
+    Ok(waiting)
+}
+
+/// Disarms the drones `armed` says were armed (a run that ends before take-off: their
+/// propellers would turn until the firmware's own timeout).
+pub async fn disarm(flyers: &[Flyer], armed: &[bool]) {
+    for (f, _) in flyers.iter().zip(armed).filter(|(_, a)| **a) {
+        tracing::info!(drone = %f.spec.name, "disarming");
+        if let Err(e) = f.cf.supervisor.send_arming_request(false).await {
+            tracing::warn!(drone = %f.spec.name, "cannot disarm: {e}");
         }
     }
 }
@@ -229,25 +286,37 @@ mod tests {
         let s = spec();
         let opts = FlightOptions::default();
         let fence = Some((Vector3::new(-3.0, -3.0, -0.1), Vector3::new(3.0, 3.0, 2.0)));
-        let ok = (3.9, 0b1_1000, 1e-5);
+        let h = |vbat, info, variance| HealthSample {
+            vbat,
+            info,
+            variance,
+        };
+        let ok = h(3.9, 0b1_1000, 1e-5);
         let at_start = sample(s.initial_position);
-        let check = |h, smp| preflight_failure(&s, h, smp, fence, &opts).map(|f| f.0);
+        let check = |h, smp| preflight_failure(&s, h, smp, fence, &opts, false).map(|f| f.0);
         assert_eq!(check(Some(ok), at_start), None);
         assert_eq!(check(None, at_start), Some("telemetry"));
         assert_eq!(check(Some(ok), None), Some("position estimate present"));
-        assert_eq!(check(Some((3.5, ok.1, ok.2)), at_start), Some("battery"));
         assert_eq!(
-            check(Some((f64::NAN, ok.1, ok.2)), at_start),
+            check(Some(h(3.5, ok.info, 1e-5)), at_start),
             Some("battery")
         );
         assert_eq!(
-            check(Some((3.9, 0b1, ok.2)), at_start),
+            check(Some(h(f64::NAN, ok.info, 1e-5)), at_start),
+            Some("battery")
+        );
+        assert_eq!(
+            check(Some(h(3.9, 0, 1e-5)), at_start),
             Some("supervisor can fly")
         );
         assert_eq!(
-            check(Some((3.9, ok.1, f64::NAN)), at_start),
+            check(Some(h(3.9, ok.info, f64::NAN)), at_start),
             Some("position settled")
         );
+        // Waiting to be armed passes, until the request has gone out.
+        assert_eq!(check(Some(h(3.9, 0b1, 1e-5)), at_start), None);
+        let asked = preflight_failure(&s, Some(h(3.9, 0b1, 1e-5)), at_start, fence, &opts, true);
+        assert_eq!(asked.map(|f| f.0), Some("supervisor can fly"));
         let out = sample(Vector3::new(5.0, 0.0, 0.0));
         assert_eq!(check(Some(ok), out), Some("inside the geofence"));
         let nan = sample(Vector3::new(f64::NAN, 0.0, 0.0));

@@ -110,8 +110,11 @@ pub struct Timing {
     pub takeoff: u64,
     /// The law phase's last tick (it runs law ticks 0..=law).
     pub law: u64,
-    /// Ticks from a land command to stopping the motors.
+    /// Ticks from a land command to the end of its landing (its duration and half a second).
     pub land: u64,
+    /// Ticks more to wait for a drone not yet seen down at the end of its landing (the land
+    /// may have reached it up to crazyflie-link's 1 s timeout late).
+    pub settle: u64,
 }
 
 impl Timing {
@@ -125,6 +128,7 @@ impl Timing {
             takeoff: ((takeoff + 0.5) * rate_hz).ceil() as u64,
             law: (duration * rate_hz).round() as u64,
             land: ((land + 0.5) * rate_hz).ceil() as u64,
+            settle: (1.5 * rate_hz).ceil() as u64,
         }
     }
 }
@@ -158,7 +162,8 @@ pub enum Action {
     TakeOff,
     /// Land where it is (high-level commander), handing an agent back to it.
     Land,
-    /// Stop the motors (high-level commander), after touchdown.
+    /// Stop the motors (high-level commander), once seen down at the end of its landing
+    /// (the firmware cuts them itself when its landing plan ends; this makes sure).
     Stop,
     /// Emergency stop: motors off, the firmware locked until rebooted.
     EmergencyStop,
@@ -193,14 +198,15 @@ enum State {
     Ground,
     /// In the air: taking off, flying the law, hovering (an obstacle drone).
     Up,
-    /// Sent its land; the motors stop at tick `until`.
+    /// Sent its land: its landing ends at tick `until`; if it is not seen down by then,
+    /// it is waited for until `until + settle`.
     Landing { until: u64 },
     /// Landed, motors stopped.
     Down,
     /// Its link died.
     Lost,
-    /// Its supervisor put it out (locked, crashed, tumbled).
-    Out,
+    /// Its supervisor put it out (locked, or crashed: true).
+    Out { crashed: bool },
     /// Emergency-stopped.
     Stopped,
 }
@@ -218,12 +224,41 @@ enum Stage {
 /// Emergency stops sent to every drone, one per tick.
 const ESTOP_REPEATS: u32 = 3;
 
-/// Supervisor bits that put a drone out, with the event each raises.
-const FAULT_BITS: [(u16, EventKind, &str); 3] = [
-    (1 << 6, EventKind::Locked, "locked"),
-    (1 << 7, EventKind::Crashed, "crashed"),
-    (1 << 5, EventKind::Tumbled, "tumbled"),
+/// How long a battery must stay below `land_battery` to land its drone, s (the firmware's
+/// own low-battery state waits as long, `PM_BAT_LOW_TIMEOUT`: the voltage sags under load).
+pub const BATTERY_LOW_S: f64 = 5.0;
+
+/// Supervisor bits that put a drone out, with the event each raises and whether it crashed.
+const FAULT_BITS: [(u16, EventKind, &str, bool); 3] = [
+    (1 << 6, EventKind::Locked, "locked", false),
+    (1 << 7, EventKind::Crashed, "crashed", true),
+    (1 << 5, EventKind::Tumbled, "tumbled", true),
 ];
+
+/// Why everyone lands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum LandAll {
+    /// The operator asked.
+    Operator,
+    /// A link died (`on_link_lost = "land-all"`).
+    LinkLost,
+    /// A supervisor put a drone out (`on_link_lost = "land-all"`).
+    SupervisorFault,
+    /// A drone left the geofence (`on_breach = "land-all"`).
+    Geofence,
+}
+
+impl LandAll {
+    /// The rule's words, for its `land_all` event (None: the operator's, said otherwise).
+    fn rule(self) -> Option<&'static str> {
+        match self {
+            LandAll::Operator => None,
+            LandAll::LinkLost => Some("link lost"),
+            LandAll::SupervisorFault => Some("a supervisor put a drone out"),
+            LandAll::Geofence => Some("geofence breach"),
+        }
+    }
+}
 
 /// The flight's state machine.
 #[derive(Debug, Clone)]
@@ -240,6 +275,7 @@ pub struct Machine {
     battery_said: Vec<bool>,
     law_start: Option<u64>,
     last_tick: Option<u64>,
+    excused: bool,
     operator_landed: bool,
 }
 
@@ -260,6 +296,7 @@ impl Machine {
             battery_said: vec![false; n],
             law_start: None,
             last_tick: None,
+            excused: false,
             operator_landed: false,
         }
     }
@@ -274,6 +311,11 @@ impl Machine {
             Stage::Stopping { .. } => Phase::EmergencyStop,
             Stage::Done => Phase::Done,
         }
+    }
+
+    /// Whether anything was sent a take-off.
+    pub fn took_off(&self) -> bool {
+        !matches!(self.stage, Stage::Start) && self.state.iter().any(|s| *s != State::Ground)
     }
 
     /// Whether the flight is over.
@@ -294,7 +336,12 @@ impl Machine {
 
     /// One station tick: `seen[k]` is what is known of craft `k`.
     pub fn step(&mut self, tick: u64, operator: Operator, seen: &[Observed]) -> Plan {
-        let late = self.last_tick.is_some_and(|l| tick > l + 1);
+        debug_assert_eq!(seen.len(), self.crafts.len(), "one observation per craft");
+        // A late tick (ticks skipped before it) is not judged on stale samples: the readers
+        // had no turn while the station stalled. Only one in a row: a station that is late
+        // at every tick still judges every other one.
+        let late = self.last_tick.is_some_and(|l| tick > l + 1) && !self.excused;
+        self.excused = late;
         self.last_tick = Some(tick);
         for (last, now) in self.last.iter_mut().zip(seen) {
             *last = now.clone();
@@ -326,11 +373,11 @@ impl Machine {
                 EventKind::OperatorLand,
                 "the operator asked every drone to land".into(),
             ));
-            land_all = Some(None);
+            land_all = Some(LandAll::Operator);
         }
         for k in 0..self.crafts.len() {
             if let Some(why) = self.judge(tick, k, late, &mut plan) {
-                land_all = land_all.or(Some(Some(why)));
+                land_all = land_all.or(Some(why));
             }
         }
         self.advance(tick, land_all, &mut plan);
@@ -399,7 +446,7 @@ impl Machine {
 
     /// Judges craft `k`'s observation: events, its own landing; why everyone must land, if
     /// they must.
-    fn judge(&mut self, tick: u64, k: usize, late: bool, plan: &mut Plan) -> Option<&'static str> {
+    fn judge(&mut self, tick: u64, k: usize, late: bool, plan: &mut Plan) -> Option<LandAll> {
         if !self.may_be_up(k) {
             return None;
         }
@@ -434,7 +481,7 @@ impl Machine {
                 Some(k),
                 EventKind::Battery,
                 format!(
-                    "battery {v:.2} V, below {:.2} V for a second: landing",
+                    "battery {v:.2} V, below {:.2} V for {BATTERY_LOW_S} s: landing",
                     self.safety.land_battery
                 ),
             ));
@@ -451,7 +498,7 @@ impl Machine {
         k: usize,
         seen: &Observed,
         plan: &mut Plan,
-    ) -> Option<Option<&'static str>> {
+    ) -> Option<Option<LandAll>> {
         let land_all = |why| (self.safety.on_link_lost == LinkLostAction::LandAll).then_some(why);
         let (kind, detail, why) = if let Some(reason) = &seen.link_dead {
             let while_landing = if matches!(self.state[k], State::Landing { .. }) {
@@ -461,15 +508,16 @@ impl Machine {
             };
             let detail = format!("link lost{while_landing} ({reason})");
             self.state[k] = State::Lost;
-            (EventKind::LinkLost, detail, land_all("link lost"))
+            (EventKind::LinkLost, detail, land_all(LandAll::LinkLost))
         } else {
             let info = seen.supervisor?;
-            let (_, kind, word) = FAULT_BITS.iter().find(|(bit, _, _)| info & bit != 0)?;
-            self.state[k] = State::Out;
+            let (_, kind, word, crashed) =
+                FAULT_BITS.iter().find(|(bit, _, _, _)| info & bit != 0)?;
+            self.state[k] = State::Out { crashed: *crashed };
             let detail = format!(
                 "the supervisor says {word} (supervisor.info = {info:#06x}): out, an obstacle where it is"
             );
-            (*kind, detail, land_all("supervisor fault"))
+            (*kind, detail, land_all(LandAll::SupervisorFault))
         };
         plan.events.push(self.event(tick, Some(k), kind, detail));
         Some(why)
@@ -483,7 +531,7 @@ impl Machine {
         k: usize,
         p: &Vector3<f64>,
         plan: &mut Plan,
-    ) -> Option<&'static str> {
+    ) -> Option<LandAll> {
         let (lo, hi) = self.safety.geofence?;
         if self.breached[k] || (0..3).all(|a| p[a] >= lo[a] && p[a] <= hi[a]) {
             return None;
@@ -500,11 +548,11 @@ impl Machine {
                 self.land(tick, k, plan);
                 None
             }
-            BreachAction::LandAll => Some("geofence breach"),
+            BreachAction::LandAll => Some(LandAll::Geofence),
         }
     }
 
-    /// Whether craft `k`'s battery has just been low for a second (said once).
+    /// Whether craft `k`'s battery has just been low for [`BATTERY_LOW_S`] (said once).
     fn battery_low(&mut self, tick: u64, k: usize, vbat: Option<f64>) -> bool {
         let low = vbat.is_some_and(|v| v < self.safety.land_battery);
         if !low {
@@ -512,8 +560,8 @@ impl Machine {
             return false;
         }
         let since = *self.low_since[k].get_or_insert(tick);
-        let second = (1.0 / self.timing.dt).round() as u64;
-        if self.battery_said[k] || tick - since < second {
+        let long = (BATTERY_LOW_S / self.timing.dt).round() as u64;
+        if self.battery_said[k] || tick.saturating_sub(since) < long {
             return false;
         }
         self.battery_said[k] = true;
@@ -530,15 +578,20 @@ impl Machine {
         }
     }
 
-    /// Phase changes, landings' ends, and the law tick. `land_all`: everyone lands, for a
-    /// rule's reason (`Some(why)`) or the operator's (`None`).
-    fn advance(&mut self, tick: u64, land_all: Option<Option<&'static str>>, plan: &mut Plan) {
+    /// Phase changes, landings' ends, and the law tick. `land_all`: everyone lands, and why.
+    fn advance(&mut self, tick: u64, land_all: Option<LandAll>, plan: &mut Plan) {
         for k in 0..self.crafts.len() {
-            if let State::Landing { until } = self.state[k]
-                && tick >= until
-            {
+            let State::Landing { until } = self.state[k] else {
+                continue;
+            };
+            if tick >= until && self.seen_down(k) {
+                // Down: the motors are stopped, once.
                 self.state[k] = State::Down;
                 plan.actions.push((k, Action::Stop));
+            } else if tick >= until + self.timing.settle {
+                // Not seen down: left to the firmware (its landing plan ends with the motors
+                // off); the final state says what its last position says.
+                self.state[k] = State::Down;
             }
         }
         if let Stage::TakeOff { end } = self.stage
@@ -550,7 +603,7 @@ impl Machine {
             plan.entered = Some(Phase::Law);
         }
         let law_tick = match self.stage {
-            Stage::Law { start } => Some(tick - start),
+            Stage::Law { start } => Some(tick.saturating_sub(start)),
             _ => None,
         };
         let nobody_flies = law_tick.is_some()
@@ -559,7 +612,7 @@ impl Machine {
         let over = law_tick.is_some_and(|t| t > self.timing.law);
         let landing = matches!(self.stage, Stage::Landing { .. });
         if let Some(why) = land_all.filter(|_| !landing) {
-            if let Some(why) = why {
+            if let Some(why) = why.rule() {
                 plan.events.push(self.event(
                     tick,
                     None,
@@ -622,28 +675,32 @@ impl Machine {
                 *s = match self.state[k] {
                     State::Up => DroneStatus::Flying,
                     State::Landing { .. } | State::Down | State::Ground => DroneStatus::Landing,
-                    State::Lost | State::Out | State::Stopped => DroneStatus::Lost,
+                    State::Lost | State::Out { .. } | State::Stopped => DroneStatus::Lost,
                 };
             }
         }
         out
     }
 
-    /// Where each craft is at the end: landed needs a fresh (under a second) sample within
-    /// 10 cm of its start height.
+    /// Whether craft `k` is seen down: a fresh (under a second) sample within 10 cm of its
+    /// start height.
+    fn seen_down(&self, k: usize) -> bool {
+        self.last[k]
+            .sample
+            .is_some_and(|s| s.age < 1.0 && s.p.z <= self.crafts[k].start.z + 0.1)
+    }
+
+    /// Where each craft is at the end: landed needs it seen down.
     pub fn final_states(&self) -> Vec<FinalState> {
         (0..self.crafts.len())
             .map(|k| match self.state[k] {
                 State::Ground => FinalState::NotFlown,
                 State::Up | State::Landing { .. } => FinalState::Airborne,
                 State::Lost => FinalState::Lost,
-                State::Out | State::Stopped => FinalState::Locked,
-                State::Down => match self.last[k].sample {
-                    Some(s) if s.age < 1.0 && s.p.z <= self.crafts[k].start.z + 0.1 => {
-                        FinalState::Landed
-                    }
-                    _ => FinalState::Airborne,
-                },
+                State::Out { crashed: true } => FinalState::Crashed,
+                State::Out { crashed: false } | State::Stopped => FinalState::Locked,
+                State::Down if self.seen_down(k) => FinalState::Landed,
+                State::Down => FinalState::Airborne,
             })
             .collect()
     }
@@ -656,8 +713,9 @@ mod tests {
     const TIMING: Timing = Timing {
         dt: 0.01,
         takeoff: 10,
-        law: 300,
+        law: 800,
         land: 20,
+        settle: 150,
     };
 
     fn crafts() -> Vec<Craft> {
@@ -717,9 +775,9 @@ mod tests {
             self.plans.last().unwrap()
         }
 
-        /// Steps until the phase is `phase` (at most 1000 ticks).
+        /// Steps until the phase is `phase` (at most 5000 ticks).
         fn until(&mut self, phase: Phase) {
-            for _ in 0..1000 {
+            for _ in 0..5000 {
                 if self.m.phase() == phase {
                     return;
                 }
@@ -751,7 +809,7 @@ mod tests {
         r.until(Phase::Law);
         r.until(Phase::Landing);
         let law_ticks = r.plans.iter().filter(|p| p.law.is_some()).count();
-        assert_eq!(law_ticks, 301, "law ticks 0..=300");
+        assert_eq!(law_ticks, 801, "law ticks 0..=800");
         r.seen = vec![fine(0.0); 3];
         r.until(Phase::Done);
         for k in 0..3 {
@@ -818,6 +876,7 @@ mod tests {
         assert_eq!(p.actions, [(0, Action::Land)]);
         let law = p.law.unwrap();
         assert_eq!(law.status, [DroneStatus::Landing, DroneStatus::Flying]);
+        r.seen[0].sample.as_mut().unwrap().p.z = 0.02;
         for _ in 0..30 {
             r.step(Operator::Fly);
         }
@@ -926,27 +985,32 @@ mod tests {
                 [DroneStatus::Lost, DroneStatus::Flying]
             );
             r.until(Phase::Done);
-            assert_eq!(r.m.final_states()[0], FinalState::Locked);
+            let end = if kind == EventKind::Locked {
+                FinalState::Locked
+            } else {
+                FinalState::Crashed
+            };
+            assert_eq!(r.m.final_states()[0], end);
             assert_eq!(r.count(0, Action::Land), 0);
         }
     }
 
     #[test]
-    fn a_low_battery_for_a_second_lands_that_drone() {
+    fn a_low_battery_for_five_seconds_lands_that_drone() {
         let mut r = Run::new(Safety {
             land_battery: 3.3,
             ..safety()
         });
         r.until(Phase::Law);
         r.seen[0].vbat = Some(3.2);
-        // A dip shorter than a second is not enough.
-        for _ in 0..50 {
+        // A dip shorter than five seconds (a sag under load) is not enough.
+        for _ in 0..250 {
             assert!(r.step(Operator::Fly).events.is_empty());
         }
         r.seen[0].vbat = Some(3.5);
         r.step(Operator::Fly);
         r.seen[0].vbat = Some(3.2);
-        for _ in 0..100 {
+        for _ in 0..500 {
             assert!(r.step(Operator::Fly).events.is_empty());
         }
         let p = r.step(Operator::Fly).clone();
@@ -996,5 +1060,49 @@ mod tests {
         let p = m.step(1, Operator::EmergencyStop, &seen);
         assert!(p.actions.contains(&(2, Action::EmergencyStop)));
         assert_eq!(m.final_states()[2], FinalState::NotFlown);
+    }
+
+    #[test]
+    fn a_station_late_at_every_tick_still_judges_stale_samples() {
+        let mut r = Run::new(safety());
+        r.until(Phase::Law);
+        r.seen[0].sample.as_mut().unwrap().age = 5.0;
+        let mut said = false;
+        for _ in 0..4 {
+            r.tick += 1; // one tick skipped before each
+            said |= r
+                .step(Operator::Fly)
+                .events
+                .iter()
+                .any(|e| e.kind == EventKind::StalePosition);
+        }
+        assert!(said, "judged on the second late tick at the latest");
+    }
+
+    #[test]
+    fn a_drone_not_seen_down_gets_no_stop_and_is_waited_for() {
+        let mut r = Run::new(safety());
+        r.until(Phase::Landing);
+        // Its land arrived late: still at 0.5 m at the end of its landing time.
+        for _ in 0..TIMING.land + 10 {
+            r.step(Operator::Fly);
+        }
+        assert_eq!(r.count(0, Action::Stop), 0, "no stop in the air");
+        assert_eq!(r.m.phase(), Phase::Landing, "waited for");
+        // Down now: stopped then.
+        r.seen[0].sample.as_mut().unwrap().p.z = 0.03;
+        r.step(Operator::Fly);
+        assert_eq!(r.count(0, Action::Stop), 1);
+        // The others never come down: given up on after `settle`, no stop, airborne.
+        r.until(Phase::Done);
+        assert_eq!(r.count(1, Action::Stop), 0);
+        assert_eq!(
+            r.m.final_states(),
+            [
+                FinalState::Landed,
+                FinalState::Airborne,
+                FinalState::Airborne
+            ]
+        );
     }
 }

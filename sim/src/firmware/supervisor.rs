@@ -77,6 +77,7 @@ pub struct Supervisor {
     upside_down_since: Option<u64>,
     tumbled: bool,
     entered_ms: u64,
+    auto_arm: bool,
 }
 
 impl Default for Supervisor {
@@ -99,6 +100,7 @@ impl Supervisor {
             upside_down_since: None,
             tumbled: false,
             entered_ms: 0,
+            auto_arm: true,
         }
     }
 
@@ -135,6 +137,16 @@ impl Supervisor {
     /// Flying or levelling out.
     pub fn is_flying(&self) -> bool {
         matches!(self.state, State::Flying | State::WarningLevelOut)
+    }
+
+    /// Builds that arm by themselves (`true`, the Crazyflie 2.x) or wait for an arming
+    /// request (`false`: `MOTORS_REQUIRE_ARMING`, the 2.1 Brushless and the Bolt). Turning it
+    /// off disarms a drone that is not flying.
+    pub fn set_auto_arm(&mut self, on: bool) {
+        self.auto_arm = on;
+        if !on && !self.is_flying() {
+            self.armed = false;
+        }
     }
 
     /// Whether the motors are armed.
@@ -200,8 +212,9 @@ impl Supervisor {
         ) {
             self.armed = false;
         }
-        // Crazyflie 2.x builds auto-arm.
-        if s == State::PreFlChecksPassed {
+        // Crazyflie 2.x builds auto-arm; a 2.1 Brushless or a Bolt waits for an arming
+        // request.
+        if s == State::PreFlChecksPassed && self.auto_arm {
             self.armed = true;
         }
     }
@@ -283,7 +296,7 @@ impl Supervisor {
         let bits = [
             self.state == State::PreFlChecksPassed,
             self.armed,
-            true,
+            self.auto_arm,
             self.can_fly(),
             self.is_flying(),
             self.tumbled,

@@ -176,6 +176,11 @@ impl Firmware {
         &self.params
     }
 
+    /// The supervisor, to configure it (a test's build of the firmware).
+    pub fn supervisor_mut(&mut self) -> &mut Supervisor {
+        &mut self.supervisor
+    }
+
     /// The supervisor.
     pub fn supervisor(&self) -> &Supervisor {
         &self.supervisor

@@ -387,17 +387,17 @@ impl World {
             let live = st.slots[slot].link.as_ref().map(|l| l.id);
             let held = std::mem::take(&mut st.slots[slot].held);
             for (id, bytes) in held.into_iter().filter(|(id, _)| Some(*id) == live) {
-                if let Some(at) = st.radio(radio).transmit(now, true) {
-                    st.seq += 1;
-                    let seq = st.seq;
-                    st.uplink.push(Reverse(Pending {
-                        at_us: at,
-                        seq,
-                        slot,
-                        link: id,
-                        bytes,
-                    }));
-                }
+                // Never dropped: crazyflie-link resends it until it is acknowledged.
+                let at = st.radio(radio).transmit(now, true).unwrap_or(now);
+                st.seq += 1;
+                let seq = st.seq;
+                st.uplink.push(Reverse(Pending {
+                    at_us: at,
+                    seq,
+                    slot,
+                    link: id,
+                    bytes,
+                }));
             }
         }
         Ok(())
@@ -412,6 +412,17 @@ impl World {
         let st = self.shared.lock();
         let slot = st.find(addr).ok_or(WorldError::NoVehicle(*addr))?;
         Ok(f(&st.slots[slot].vehicle))
+    }
+
+    /// Runs `f` on the vehicle at `addr`, mutably (a test's configuration or fault).
+    pub fn with_mut<T>(
+        &self,
+        addr: &SimAddress,
+        f: impl FnOnce(&mut Vehicle) -> T,
+    ) -> Result<T, WorldError> {
+        let mut st = self.shared.lock();
+        let slot = st.find(addr).ok_or(WorldError::NoVehicle(*addr))?;
+        Ok(f(&mut st.slots[slot].vehicle))
     }
 
     /// The true body state of the vehicle at `addr`.

@@ -59,9 +59,20 @@ fn csv_field(s: &str) -> String {
     }
 }
 
+/// What an export wrote.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Export {
+    /// The CSV files.
+    pub files: Vec<PathBuf>,
+    /// Messages exported.
+    pub messages: usize,
+    /// Why the recording ended before its end, if it did (the messages before are exported).
+    pub truncated: Option<String>,
+}
+
 /// Writes `DIR/<topic>.csv` for every topic of the recording at `path` (`/law/tick` becomes
-/// `law_tick.csv`); returns the files written.
-pub fn export_csv(path: &Path, dir: &Path) -> Result<Vec<PathBuf>, ExportError> {
+/// `law_tick.csv`), up to the first damage.
+pub fn export_csv(path: &Path, dir: &Path) -> Result<Export, ExportError> {
     let rec = read(path)?;
     let mut tables: BTreeMap<String, Table> = BTreeMap::new();
     for (k, (topic, data)) in rec.messages.iter().enumerate() {
@@ -108,7 +119,11 @@ pub fn export_csv(path: &Path, dir: &Path) -> Result<Vec<PathBuf>, ExportError> 
         std::fs::write(&file, text).map_err(|e| write_err(&file, e))?;
         written.push(file);
     }
-    Ok(written)
+    Ok(Export {
+        files: written,
+        messages: rec.messages.len(),
+        truncated: rec.truncated,
+    })
 }
 
 #[cfg(test)]

@@ -1,5 +1,6 @@
 //! The `cfbridge` command line.
 
+use std::io::Write as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -16,6 +17,24 @@ use cfbridge::station::flight::{FlightOptions, FlightSummary, Operator, Phase, P
 use cfbridge::station::output::OutputMode;
 use cfbridge::station::transport::Transport;
 use std::sync::Arc;
+
+/// `println!` that returns the error instead of panicking (a closed pipe: `cfbridge ... |
+/// head`), for `?`.
+macro_rules! outln {
+    () => {
+        writeln!(std::io::stdout().lock())?
+    };
+    ($($t:tt)*) => {
+        writeln!(std::io::stdout().lock(), $($t)*)?
+    };
+}
+
+/// `print!` that returns the error instead of panicking.
+macro_rules! out {
+    ($($t:tt)*) => {
+        write!(std::io::stdout().lock(), $($t)*)?
+    };
+}
 
 /// Ground station for swarms of Crazyflies flying a collision-free formation.
 #[derive(Debug, Parser)]
@@ -172,6 +191,10 @@ struct FlightArgs {
     /// Do not record the flight.
     #[arg(long)]
     no_record: bool,
+    /// Replace the --record file if it exists (by default an existing file is refused, and
+    /// a default name that is taken gets -2, -3, ...).
+    #[arg(long, requires = "record")]
+    overwrite: bool,
     /// Fly a mission that `cfbridge check` refuses (a Theorem 1 condition or the separation
     /// condition fails).
     #[arg(long)]
@@ -244,13 +267,15 @@ impl FlightArgs {
         let recorder = if self.no_record {
             None
         } else {
-            let path = self
-                .record
-                .clone()
-                .unwrap_or_else(|| cfbridge::record::default_path(&mission.name));
-            Some(Arc::new(std::sync::Mutex::new(
-                cfbridge::record::Recorder::create(&path, flush)?,
-            )))
+            use cfbridge::record::Recorder;
+            let recorder = match &self.record {
+                Some(path) if self.overwrite => Recorder::create(path, flush)?,
+                Some(path) => Recorder::create_new(path, flush)?,
+                None => {
+                    Recorder::create_unique(cfbridge::record::default_path(&mission.name), flush)?
+                }
+            };
+            Some(Arc::new(std::sync::Mutex::new(recorder)))
         };
         Ok(FlightOptions {
             output,
@@ -382,29 +407,32 @@ impl Signals {
 
 fn print_summary(s: &FlightSummary, json: bool) -> Result<()> {
     if json {
-        println!("{}", serde_json::to_string_pretty(s)?);
+        outln!("{}", serde_json::to_string_pretty(s)?);
         return Ok(());
     }
-    println!(
+    outln!(
         "mission `{}` flown ({}; {} Crazyflies, {} law ticks)",
-        s.mission, s.output, s.connected, s.ticks
+        s.mission,
+        s.output,
+        s.connected,
+        s.ticks
     );
-    print_metrics(&s.metrics);
-    print_separation(&s.separation);
-    println!("  lowest battery           {:.2} V", s.lowest_battery_v);
+    print_metrics(&s.metrics)?;
+    print_separation(&s.separation)?;
+    outln!("  lowest battery           {:.2} V", s.lowest_battery_v);
     if s.safety_events.is_empty() {
-        println!("  safety events            none");
+        outln!("  safety events            none");
     }
     for e in &s.safety_events {
-        println!("  safety: {e}");
+        outln!("  safety: {e}");
     }
     let states: Vec<String> = s
         .final_state
         .iter()
         .map(|(name, state)| format!("{name} {}", state.name()))
         .collect();
-    println!("  final state              {}", states.join(", "));
-    println!(
+    outln!("  final state              {}", states.join(", "));
+    outln!(
         "  outcome                  {} (exit {})",
         s.outcome.name(),
         s.outcome.exit_code()
@@ -412,12 +440,12 @@ fn print_summary(s: &FlightSummary, json: bool) -> Result<()> {
     Ok(())
 }
 
-fn print_separation(s: &cfbridge::separation::SeparationSummary) {
+fn print_separation(s: &cfbridge::separation::SeparationSummary) -> Result<()> {
     if s.mode == cfbridge::separation::FilterMode::Off {
-        println!("  separation filter        off (the paper's law alone)");
-        return;
+        outln!("  separation filter        off (the paper's law alone)");
+        return Ok(());
     }
-    println!(
+    outln!(
         "  separation filter        {}, min_distance {} m: changed {} ticks, largest change {:.2} m/s^2, largest slack {:.3} m/s^2",
         s.mode.name(),
         s.min_distance,
@@ -426,75 +454,83 @@ fn print_separation(s: &cfbridge::separation::SeparationSummary) {
         s.largest_slack
     );
     if s.infeasible_ticks + s.sweep_limit_ticks + s.braking_ticks > 0 {
-        println!(
+        outln!(
             "  separation trouble       {} ticks infeasible, {} at the solver's sweep limit, {} braking",
-            s.infeasible_ticks, s.sweep_limit_ticks, s.braking_ticks
+            s.infeasible_ticks,
+            s.sweep_limit_ticks,
+            s.braking_ticks
         );
     }
+    Ok(())
 }
 
-fn print_metrics(m: &cfbridge::metrics::FlightMetrics) {
+fn print_metrics(m: &cfbridge::metrics::FlightMetrics) -> Result<()> {
     if m.min_pair_distance_m.is_finite() {
-        println!(
+        outln!(
             "  smallest pair distance   {:.3} m ({} - {} at {:.2} s)",
-            m.min_pair_distance_m, m.min_pair.0, m.min_pair.1, m.min_pair.2
+            m.min_pair_distance_m,
+            m.min_pair.0,
+            m.min_pair.1,
+            m.min_pair.2
         );
     } else {
-        println!("  smallest pair distance   none (fewer than two agents, or no law tick)");
+        outln!("  smallest pair distance   none (fewer than two agents, or no law tick)");
     }
     if m.min_obstacle_distance_m.is_finite() {
-        println!(
+        outln!(
             "  smallest obstacle dist.  {:.3} m",
             m.min_obstacle_distance_m
         );
     } else {
-        println!("  smallest obstacle dist.  none (no obstacle, or no law tick)");
+        outln!("  smallest obstacle dist.  none (no obstacle, or no law tick)");
     }
     match m.formation_time_s {
-        Some(t) => println!("  in formation (0.05 m)    at {t:.2} s"),
-        None => println!("  in formation (0.05 m)    never"),
+        Some(t) => outln!("  in formation (0.05 m)    at {t:.2} s"),
+        None => outln!("  in formation (0.05 m)    never"),
     }
     if let Some(e) = m.error_before_first_move_m {
-        println!("  error before first move  {e:.3} m");
+        outln!("  error before first move  {e:.3} m");
     }
-    println!(
+    outln!(
         "  final formation error    {:.3} m",
         m.final_formation_error_m
     );
-    println!("  fastest agent            {:.2} m/s", m.max_speed_mps);
-    println!(
+    outln!("  fastest agent            {:.2} m/s", m.max_speed_mps);
+    outln!(
         "  pairs closer than {} m  {}",
         cfbridge::metrics::COLLISION_DISTANCE,
         m.pairs_below_collision_distance
     );
+    Ok(())
 }
 
-fn print_retune(r: &cfbridge::retune::Retune) {
+fn print_retune(r: &cfbridge::retune::Retune) -> Result<()> {
     let sets = r.set.join(", ");
     if !r.law_changed {
-        println!(
+        outln!(
             "note: with {sets} the law, its rate and the separation filter are the recorded ones (only the law's keys: gains, zones, graph, shape, offsets, reference, rate, and separation.* and the geofence, change a replay)"
         );
     }
     let c = &r.commands;
-    println!(
+    outln!(
         "commands of the law with {sets}, on the {} recorded ticks:",
         c.ticks
     );
     match (&c.first, &c.max_at) {
         (Some((tick, t, who)), Some((mtick, mt, mwho))) => {
-            println!(
+            outln!(
                 "  changed at {} ticks, first at tick {tick} ({t:.2} s, {who})",
                 c.ticks_changed
             );
-            println!(
+            outln!(
                 "  largest change of u      {:.3} m/s^2 (tick {mtick}, {mt:.2} s, {mwho}); mean {:.3} m/s^2",
-                c.max_change_mps2, c.mean_change_mps2
+                c.max_change_mps2,
+                c.mean_change_mps2
             );
         }
-        _ => println!("  unchanged: every command the same as recorded"),
+        _ => outln!("  unchanged: every command the same as recorded"),
     }
-    println!(
+    outln!(
         "re-flown on the double integrator from the recorded law-phase start ({:.2} s):",
         r.reflown_s
     );
@@ -532,18 +568,21 @@ fn print_retune(r: &cfbridge::retune::Retune) {
             m.pairs_below_collision_distance.to_string()
         }),
     ];
-    println!(
+    outln!(
         "  {:<28}{:<28}{:<28}with {sets}",
-        "", "recorded flight", "re-flown"
+        "",
+        "recorded flight",
+        "re-flown"
     );
     for (name, f) in rows {
-        println!(
+        outln!(
             "  {name:<28}{:<28}{:<28}{}",
             f(&r.recorded),
             f(&r.reflown),
             f(&r.reflown_with_set)
         );
     }
+    Ok(())
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -622,6 +661,26 @@ enum BenchTarget {
 
 use cfbridge::station::events::EXIT_REFUSED;
 
+/// The exit status of `replay` and `export` when the recording ends early (damaged, cut short)
+/// or holds no law tick: what they verified or wrote is less than a whole flight.
+const EXIT_INCOMPLETE: u8 = 3;
+
+/// Whether `e` is a write to a closed pipe.
+fn broken_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
+}
+
+/// Prints the summary; a closed pipe does not change the flight's exit status.
+fn report_summary(s: &FlightSummary, json: bool) -> Result<()> {
+    match print_summary(s, json) {
+        Err(e) if !broken_pipe(&e) => Err(e),
+        _ => Ok(()),
+    }
+}
+
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -631,6 +690,8 @@ fn main() -> ExitCode {
         .init();
     match run(Cli::parse()) {
         Ok(code) => code,
+        // The reader went away (`| head`): nothing more to say, and no one to say it to.
+        Err(e) if broken_pipe(&e) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::from(2)
@@ -643,11 +704,11 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Command::Check { mission, json } => {
             let outcome = CheckOutcome::run(&mission);
             if json {
-                println!("{}", outcome.json());
+                outln!("{}", outcome.json());
             } else if let CheckOutcome::Invalid { .. } = outcome {
                 eprint!("{}", outcome.text());
             } else {
-                print!("{}", outcome.text());
+                out!("{}", outcome.text());
             }
             Ok(ExitCode::from(outcome.exit_code()))
         }
@@ -673,7 +734,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             });
             close_recording(&opts);
             let summary = summary?;
-            print_summary(&summary, flight.json)?;
+            report_summary(&summary, flight.json)?;
             Ok(ExitCode::from(summary.outcome.exit_code()))
         }
         Command::Sim {
@@ -721,7 +782,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             });
             close_recording(&opts);
             let summary = summary?;
-            print_summary(&summary, flight.json)?;
+            report_summary(&summary, flight.json)?;
             tracing::info!(
                 "simulated {:.1} s in {:.2} s of wall time",
                 mission.duration(),
@@ -740,9 +801,9 @@ fn run(cli: Cli) -> Result<ExitCode> {
             }
             let r = cfbridge::retune::retune(&log, &set)?;
             if json {
-                println!("{}", serde_json::to_string_pretty(&r)?);
+                outln!("{}", serde_json::to_string_pretty(&r)?);
             } else {
-                print_retune(&r);
+                print_retune(&r)?;
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -756,12 +817,19 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 );
             }
             match r.mismatch {
+                None if r.truncated.is_some() || r.ticks == 0 => {
+                    outln!(
+                        "replayed {} ticks, every command bit-exact, of an incomplete recording",
+                        r.ticks
+                    );
+                    Ok(ExitCode::from(EXIT_INCOMPLETE))
+                }
                 None => {
-                    println!("replayed {} ticks: every command bit-exact", r.ticks);
+                    outln!("replayed {} ticks: every command bit-exact", r.ticks);
                     Ok(ExitCode::SUCCESS)
                 }
                 Some((tick, t, drone, field, rec, rep)) => {
-                    println!(
+                    outln!(
                         "first difference at tick {tick} (law time {t:.2} s), {drone} {field}: recorded {rec}, replayed {rep}"
                     );
                     Ok(ExitCode::from(1))
@@ -810,22 +878,33 @@ fn run(cli: Cli) -> Result<ExitCode> {
             if json {
                 let mut v = serde_json::to_value(&r)?;
                 v["figures"] = serde_json::json!(figures);
-                println!("{}", serde_json::to_string_pretty(&v)?);
+                outln!("{}", serde_json::to_string_pretty(&v)?);
             } else {
-                println!("{} s of law phase, {} agents", r.duration_s, r.drones.len());
-                print_metrics(&r.metrics);
-                print_separation(&r.separation);
+                outln!("{} s of law phase, {} agents", r.duration_s, r.drones.len());
+                print_metrics(&r.metrics)?;
+                print_separation(&r.separation)?;
                 for f in &figures {
-                    println!("figure: {}", f.display());
+                    outln!("figure: {}", f.display());
                 }
             }
             Ok(ExitCode::SUCCESS)
         }
         Command::Export { flight, csv } => {
-            for f in cfbridge::export::export_csv(&flight, &csv)? {
-                println!("{}", f.display());
+            let e = cfbridge::export::export_csv(&flight, &csv)?;
+            for f in &e.files {
+                outln!("{}", f.display());
             }
-            Ok(ExitCode::SUCCESS)
+            match &e.truncated {
+                Some(why) => {
+                    eprintln!(
+                        "{}: the recording ends early ({why}): exported the {} messages before it",
+                        flight.display(),
+                        e.messages
+                    );
+                    Ok(ExitCode::from(EXIT_INCOMPLETE))
+                }
+                None => Ok(ExitCode::SUCCESS),
+            }
         }
         Command::Scan { addresses, json } => {
             let addresses = if addresses.is_empty() {
@@ -840,16 +919,16 @@ fn run(cli: Cli) -> Result<ExitCode> {
             match runtime.block_on(cfbridge::scan::scan(&addresses)) {
                 Ok(r) => {
                     if json {
-                        println!("{}", serde_json::to_string_pretty(&r)?);
+                        outln!("{}", serde_json::to_string_pretty(&r)?);
                     } else {
                         for s in &r.radios {
-                            println!("Crazyradio {s}");
+                            outln!("Crazyradio {s}");
                         }
                         for u in &r.crazyflies {
-                            println!("Crazyflie {u}");
+                            outln!("Crazyflie {u}");
                         }
                         if r.crazyflies.is_empty() {
-                            println!("no Crazyflie answered");
+                            outln!("no Crazyflie answered");
                         }
                     }
                     Ok(ExitCode::SUCCESS)
@@ -881,9 +960,9 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 };
                 let server = sim_server::start(&mission, &opts).await?;
                 for (name, ep) in &server.endpoints {
-                    println!("{name} udp://{}", ep.local);
+                    outln!("{name} udp://{}", ep.local);
                 }
-                println!(
+                outln!(
                     "serving {} virtual Crazyflies; Ctrl-C stops",
                     server.endpoints.len()
                 );
@@ -916,9 +995,9 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let r =
                 bench::replay_bench(drones, hold_s, keep.as_deref()).map_err(anyhow::Error::msg)?;
             if json {
-                println!("{}", serde_json::to_string_pretty(&r)?);
+                outln!("{}", serde_json::to_string_pretty(&r)?);
             } else {
-                println!(
+                outln!(
                     "{} drones, {:.1} s flight: replay {:.3} s ({:.0}x), report {:.3} s ({:.3} s with the figures)",
                     r.drones,
                     r.flight_s,
@@ -935,22 +1014,24 @@ fn run(cli: Cli) -> Result<ExitCode> {
         } => {
             let r = bench::loop_bench().map_err(anyhow::Error::msg)?;
             if json {
-                println!("{}", serde_json::to_string_pretty(&r)?);
+                outln!("{}", serde_json::to_string_pretty(&r)?);
             } else {
                 for (n, p) in &r.tick_us {
-                    println!(
+                    outln!(
                         "{n:>3} drones: tick p50 {:.1} us, p99 {:.1} us",
-                        p.p50, p.p99
+                        p.p50,
+                        p.p99
                     );
                     if let Some(q) = r.tick_us_recording.get(n) {
-                        println!(
+                        outln!(
                             "{n:>3} drones, recorded: tick p50 {:.1} us, p99 {:.1} us",
-                            q.p50, q.p99
+                            q.p50,
+                            q.p99
                         );
                     }
                 }
                 for (k, s) in &r.connect_s {
-                    println!("connect 10 drones ({k}): {s:.3} s");
+                    outln!("connect 10 drones ({k}): {s:.3} s");
                 }
             }
             Ok(ExitCode::SUCCESS)
@@ -961,13 +1042,13 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let r =
                 bench::sim_bench(Duration::from_millis(budget_ms)).map_err(anyhow::Error::msg)?;
             if json {
-                println!("{}", serde_json::to_string_pretty(&r)?);
+                outln!("{}", serde_json::to_string_pretty(&r)?);
             } else {
-                println!("{:>7}  {:>16}", "drones", "drone-steps/s");
+                outln!("{:>7}  {:>16}", "drones", "drone-steps/s");
                 for (n, s) in &r.drone_steps_per_s {
-                    println!("{n:>7}  {s:>16.0}");
+                    outln!("{n:>7}  {s:>16.0}");
                 }
-                println!(
+                outln!(
                     "10 drones through crazyflie-lib, virtual time: {:.1}x real time",
                     r.realtime_factor_10_drones_full_stack
                 );
@@ -979,13 +1060,13 @@ fn run(cli: Cli) -> Result<ExitCode> {
         } => {
             let r = bench::filter_bench(&bench::FILTER_SIZES);
             if json {
-                println!("{}", serde_json::to_string_pretty(&r)?);
+                outln!("{}", serde_json::to_string_pretty(&r)?);
             } else {
-                println!("{:>7}  {:>10}  {:>10}", "agents", "p50 us", "p99 us");
+                outln!("{:>7}  {:>10}  {:>10}", "agents", "p50 us", "p99 us");
                 for (n, p) in &r.filter_step_us {
-                    println!("{n:>7}  {:>10.1}  {:>10.1}", p.p50, p.p99);
+                    outln!("{n:>7}  {:>10.1}  {:>10.1}", p.p50, p.p99);
                 }
-                println!("({} crossing scenes each)", r.scenes);
+                outln!("({} crossing scenes each)", r.scenes);
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -994,15 +1075,18 @@ fn run(cli: Cli) -> Result<ExitCode> {
         } => {
             let r = bench::law_bench(&bench::LAW_SIZES, Duration::from_millis(budget_ms));
             if json {
-                println!("{}", serde_json::to_string_pretty(&r)?);
+                outln!("{}", serde_json::to_string_pretty(&r)?);
             } else {
-                println!(
+                outln!(
                     "{:>7}  {:>14}  {:>14}  {:>8}",
-                    "drones", "grid us/step", "direct us/step", "speed-up"
+                    "drones",
+                    "grid us/step",
+                    "direct us/step",
+                    "speed-up"
                 );
                 for n in bench::LAW_SIZES {
                     let (g, d) = (r.law_step_us[&n], r.direct_step_us[&n]);
-                    println!("{n:>7}  {g:>14.2}  {d:>14.2}  {:>7.1}x", d / g);
+                    outln!("{n:>7}  {g:>14.2}  {d:>14.2}  {:>7.1}x", d / g);
                 }
             }
             Ok(ExitCode::SUCCESS)

@@ -36,6 +36,12 @@ pub enum RecordError {
         #[source]
         source: std::io::Error,
     },
+    /// The file is there already: a recording is never overwritten unless asked.
+    #[error("{}: a file of that name exists: give --overwrite to replace it, or another --record path", path.display())]
+    Exists {
+        /// The file.
+        path: PathBuf,
+    },
     /// The MCAP writer failed.
     #[error("{}: {detail}", path.display())]
     Mcap {
@@ -309,7 +315,42 @@ impl Recorder {
     /// Creates `path` (and its folder) and starts its writer thread, which flushes as
     /// `flush` says.
     pub fn create(path: impl AsRef<Path>, flush: Flush) -> Result<Recorder, RecordError> {
-        let path = path.as_ref().to_path_buf();
+        Recorder::open(path.as_ref(), flush, true)
+    }
+
+    /// Like [`Recorder::create`], but refuses a file that exists ([`RecordError::Exists`]).
+    pub fn create_new(path: impl AsRef<Path>, flush: Flush) -> Result<Recorder, RecordError> {
+        Recorder::open(path.as_ref(), flush, false)
+    }
+
+    /// A new recording at `base` or, if that file exists, at the first free `<stem>-2`,
+    /// `<stem>-3`, ... beside it: two runs started in the same second never share a file.
+    pub fn create_unique(base: impl AsRef<Path>, flush: Flush) -> Result<Recorder, RecordError> {
+        let base = base.as_ref();
+        let stem = base
+            .file_stem()
+            .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+        let ext = base
+            .extension()
+            .map_or_else(String::new, |e| format!(".{}", e.to_string_lossy()));
+        for k in 1..=1000 {
+            let path = if k == 1 {
+                base.to_path_buf()
+            } else {
+                base.with_file_name(format!("{stem}-{k}{ext}"))
+            };
+            match Recorder::open(&path, flush, false) {
+                Err(RecordError::Exists { .. }) => continue,
+                r => return r,
+            }
+        }
+        Err(RecordError::Exists {
+            path: base.to_path_buf(),
+        })
+    }
+
+    fn open(path: &Path, flush: Flush, overwrite: bool) -> Result<Recorder, RecordError> {
+        let path = path.to_path_buf();
         let io = |source| RecordError::Io {
             path: path.clone(),
             source,
@@ -317,7 +358,15 @@ impl Recorder {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(io)?;
         }
-        let file = File::create(&path).map_err(io)?;
+        let file = if overwrite {
+            File::create(&path)
+        } else {
+            File::create_new(&path)
+        };
+        let file = file.map_err(|e| match e.kind() {
+            std::io::ErrorKind::AlreadyExists => RecordError::Exists { path: path.clone() },
+            _ => io(e),
+        })?;
         let writer = mcap::WriteOptions::new()
             .profile("cfbridge")
             .chunk_size(Some(64 * 1024))
@@ -438,6 +487,38 @@ pub fn utc_stamp(unix: u64) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_existing_file_is_never_overwritten_unless_asked() {
+        let dir = std::env::temp_dir().join(format!("cfbridge-unique-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let base = dir.join("flight.mcap");
+        let names: Vec<PathBuf> = (0..3)
+            .map(|_| {
+                let mut r = Recorder::create_unique(&base, Flush::LogTime).unwrap();
+                let p = r.path().to_path_buf();
+                r.finish().unwrap();
+                p
+            })
+            .collect();
+        assert_eq!(
+            names,
+            [
+                base.clone(),
+                dir.join("flight-2.mcap"),
+                dir.join("flight-3.mcap")
+            ]
+        );
+        let before = std::fs::read(&base).unwrap();
+        assert!(matches!(
+            Recorder::create_new(&base, Flush::LogTime),
+            Err(RecordError::Exists { .. })
+        ));
+        assert_eq!(std::fs::read(&base).unwrap(), before, "untouched");
+        let mut r = Recorder::create(&base, Flush::LogTime).unwrap();
+        r.finish().unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     #[test]
     fn utc_stamps() {

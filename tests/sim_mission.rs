@@ -364,7 +364,11 @@ fn replay_is_bit_exact_recovers_cut_files_and_finds_a_changed_command() {
     let cut = dir.join("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
     let r = replay(&cut);
-    assert_eq!(r.status.code(), Some(0));
+    assert_eq!(
+        r.status.code(),
+        Some(3),
+        "what it verified is less than the file"
+    );
     assert!(String::from_utf8_lossy(&r.stderr).contains("ends early"));
 
     // One command changed: the replay names it.
@@ -422,7 +426,7 @@ fn a_recording_killed_mid_flight_still_replays() {
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert_eq!(
         out.status.code(),
-        Some(0),
+        Some(3),
         "{stdout}{}",
         String::from_utf8_lossy(&out.stderr)
     );

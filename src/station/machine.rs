@@ -447,6 +447,17 @@ impl Machine {
     /// Judges craft `k`'s observation: events, its own landing; why everyone must land, if
     /// they must.
     fn judge(&mut self, tick: u64, k: usize, late: bool, plan: &mut Plan) -> Option<LandAll> {
+        if self.state[k] == State::Ground
+            && let Some(reason) = &self.last[k].link_dead
+        {
+            // A drone that does not fly (an obstacle the mission keeps on the ground): its
+            // position is an obstacle's, so its loss is said too.
+            let detail = format!("link lost ({reason}): its last position stays an obstacle");
+            self.state[k] = State::Lost;
+            plan.events
+                .push(self.event(tick, Some(k), EventKind::LinkLost, detail));
+            return None;
+        }
         if !self.may_be_up(k) {
             return None;
         }
@@ -1057,9 +1068,14 @@ mod tests {
         let seen = vec![fine(0.0); 3];
         let p = m.step(0, Operator::Fly, &seen);
         assert_eq!(p.actions, [(0, Action::TakeOff), (1, Action::TakeOff)]);
-        let p = m.step(1, Operator::EmergencyStop, &seen);
+        let mut lost = seen.clone();
+        lost[2].link_dead = Some("no ack".into());
+        let p = m.step(1, Operator::Fly, &lost);
+        assert_eq!(p.events[0].kind, EventKind::LinkLost, "its loss is said");
+        assert_eq!(p.events[0].drone.as_deref(), Some("o"));
+        let p = m.step(2, Operator::EmergencyStop, &seen);
         assert!(p.actions.contains(&(2, Action::EmergencyStop)));
-        assert_eq!(m.final_states()[2], FinalState::NotFlown);
+        assert_eq!(m.final_states()[2], FinalState::Lost);
     }
 
     #[test]

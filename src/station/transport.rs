@@ -5,6 +5,7 @@
 
 use std::net::SocketAddr;
 use std::sync::Arc;
+use std::time::Duration;
 
 use async_trait::async_trait;
 use cfbridge_sim::link::{SimConnection, World};
@@ -13,6 +14,7 @@ use crazyflie_lib::crazyflie_link::{
 };
 use tokio::net::UdpSocket;
 use tokio::sync::watch;
+use tokio::time::Instant;
 
 use crate::uri::LinkUri;
 
@@ -141,10 +143,42 @@ impl Transport {
     }
 }
 
-/// cflib's UDP link from the ground side: one CRTP packet per datagram.
+/// How long a UDP peer may stay silent while the station sends before the link is dead, s
+/// (crazyflie-link's radio timeout: 1 s without an acknowledgement).
+pub const UDP_TIMEOUT: Duration = Duration::from_secs(1);
+
+/// cflib's UDP link from the ground side: one CRTP packet per datagram. UDP has no
+/// acknowledgement, so the link is dead when the peer has sent nothing for [`UDP_TIMEOUT`]
+/// while the station kept sending (a Crazyflie in flight streams its logs; an idle station
+/// expects nothing and declares nothing).
 struct UdpConnection {
     socket: UdpSocket,
-    status: watch::Sender<ConnectionStatus>,
+    status: Arc<watch::Sender<ConnectionStatus>>,
+    heard: Arc<std::sync::Mutex<Heard>>,
+    watchdog: tokio::task::JoinHandle<()>,
+}
+
+/// When the link last sent and last received, and whether it sent since.
+#[derive(Debug, Clone, Copy)]
+struct Heard {
+    rx: Instant,
+    sent_since: Option<Instant>,
+}
+
+impl Heard {
+    /// Why the link is dead at `now`, if it is: something sent more than `timeout` ago is
+    /// still unanswered and nothing came since.
+    fn dead(&self, now: Instant, timeout: Duration) -> bool {
+        self.sent_since
+            .is_some_and(|t| now.saturating_duration_since(t) > timeout)
+            && now.saturating_duration_since(self.rx) > timeout
+    }
+}
+
+impl Drop for UdpConnection {
+    fn drop(&mut self) {
+        self.watchdog.abort();
+    }
 }
 
 impl UdpConnection {
@@ -160,9 +194,17 @@ impl UdpConnection {
         };
         let socket = UdpSocket::bind(local).await?;
         socket.connect(peer).await?;
+        let status = Arc::new(watch::channel(ConnectionStatus::Connected).0);
+        let heard = Arc::new(std::sync::Mutex::new(Heard {
+            rx: Instant::now(),
+            sent_since: None,
+        }));
+        let watchdog = tokio::spawn(watch_udp(status.clone(), heard.clone(), peer));
         Ok(UdpConnection {
             socket,
-            status: watch::channel(ConnectionStatus::Connected).0,
+            status,
+            heard,
+            watchdog,
         })
     }
 }
@@ -199,6 +241,9 @@ impl ConnectionTrait for UdpConnection {
         if matches!(*self.status.borrow(), ConnectionStatus::Disconnected(_)) {
             return Err(crazyflie_link::Error::Timeout);
         }
+        if let Ok(mut h) = self.heard.lock() {
+            h.sent_since.get_or_insert_with(Instant::now);
+        }
         let mut d = vec![packet.get_header()];
         d.extend_from_slice(packet.get_data());
         // A datagram the peer refuses (nobody listening yet) is a lost packet, as on a radio.
@@ -213,7 +258,12 @@ impl ConnectionTrait for UdpConnection {
             tokio::select! {
                 r = self.socket.recv(&mut buf) => {
                     match r {
-                        Ok(n) if (1..=32).contains(&n) => return Ok(Packet::from(buf[..n].to_vec())),
+                        Ok(n) if (1..=32).contains(&n) => {
+                            if let Ok(mut h) = self.heard.lock() {
+                                *h = Heard { rx: Instant::now(), sent_since: None };
+                            }
+                            return Ok(Packet::from(buf[..n].to_vec()));
+                        }
                         // Empty or oversized datagrams, and refusals of earlier sends: ignore.
                         _ => continue,
                     }
@@ -225,6 +275,31 @@ impl ConnectionTrait for UdpConnection {
 
     async fn link_statistics(&self) -> Option<RadioLinkStatistics> {
         None
+    }
+}
+
+/// Declares the UDP link to `peer` dead when [`Heard::dead`] says so (checked every 100 ms).
+async fn watch_udp(
+    status: Arc<watch::Sender<ConnectionStatus>>,
+    heard: Arc<std::sync::Mutex<Heard>>,
+    peer: SocketAddr,
+) {
+    loop {
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        if matches!(*status.borrow(), ConnectionStatus::Disconnected(_)) {
+            return;
+        }
+        let dead = heard
+            .lock()
+            .map(|h| h.dead(Instant::now(), UDP_TIMEOUT))
+            .unwrap_or(false);
+        if dead {
+            let _ = status.send(ConnectionStatus::Disconnected(format!(
+                "Connection timeout: nothing from {peer} for {:.1} s",
+                UDP_TIMEOUT.as_secs_f64()
+            )));
+            return;
+        }
     }
 }
 
@@ -270,4 +345,31 @@ pub fn share(link: Connection) -> (Connection, Arc<Connection>) {
         Connection::new(Box::new(SharedLink(shared.clone()))),
         shared,
     )
+}
+
+#[cfg(test)]
+mod udp_tests {
+    use super::*;
+
+    #[test]
+    fn a_udp_link_is_dead_only_when_what_it_sent_goes_unanswered() {
+        let t0 = Instant::now();
+        let s = |ms| t0 + Duration::from_millis(ms);
+        let quiet = Heard {
+            rx: t0,
+            sent_since: None,
+        };
+        assert!(!quiet.dead(s(5000), UDP_TIMEOUT), "idle: nothing expected");
+        let sending = Heard {
+            rx: t0,
+            sent_since: Some(s(100)),
+        };
+        assert!(!sending.dead(s(1000), UDP_TIMEOUT));
+        assert!(sending.dead(s(1200), UDP_TIMEOUT));
+        let answered_late = Heard {
+            rx: s(1150),
+            sent_since: Some(s(100)),
+        };
+        assert!(!answered_late.dead(s(1200), UDP_TIMEOUT));
+    }
 }

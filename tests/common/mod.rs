@@ -37,6 +37,14 @@ impl SimServer {
     }
 }
 
+impl SimServer {
+    /// Its process id (to stop and continue it; not every test that shares this file does).
+    #[allow(dead_code)]
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+}
+
 impl Drop for SimServer {
     fn drop(&mut self) {
         let _ = self.child.kill();

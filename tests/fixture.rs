@@ -1,0 +1,53 @@
+//! The committed fixture recording (`tests/fixtures/short-v5.mcap`: `cfbridge sim
+//! tests/fixtures/short.toml`, seed 0, two seconds of the paper's law phase) is of the current
+//! recording format, every message matches its schema, it replays bit-exact and reports.
+//! When the format version changes, record it again under the new version's name:
+//! `cargo run --release -- sim tests/fixtures/short.toml --record tests/fixtures/short-vN.mcap`.
+
+#[path = "common/recording.rs"]
+mod recording;
+
+use std::path::Path;
+
+const FIXTURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/short-v5.mcap");
+
+#[test]
+fn the_fixture_is_of_the_current_format_and_replays_bit_exact() {
+    assert!(
+        FIXTURE.ends_with(&format!("-v{}.mcap", cfbridge::record::SCHEMA_VERSION)),
+        "the format version changed: record the fixture again (see this file's header)"
+    );
+    let bytes = std::fs::read(FIXTURE).unwrap();
+    let topics = recording::assert_messages_match_their_schemas(&bytes);
+    for t in [
+        "/mission",
+        "/phase",
+        "/position",
+        "/law/tick",
+        "/scene",
+        "/health",
+    ] {
+        assert!(topics.iter().any(|x| x == t), "{t} in {topics:?}");
+    }
+    let r = cfbridge::replay::replay(Path::new(FIXTURE)).unwrap();
+    assert_eq!(r.mismatch, None);
+    assert_eq!(r.truncated, None);
+    assert_eq!(r.ticks, 201, "law ticks 0..=200 at 100 Hz");
+    let report = cfbridge::report::report(Path::new(FIXTURE)).unwrap();
+    assert!(
+        report.metrics.min_pair_distance_m > 0.2,
+        "{:?}",
+        report.metrics
+    );
+    // The phases, in order, from take-off to the end.
+    let phases: Vec<String> = cfbridge::replay::read_topics(Path::new(FIXTURE), |t| t == "/phase")
+        .unwrap()
+        .messages
+        .iter()
+        .map(|(_, d)| serde_json::from_slice::<serde_json::Value>(d).unwrap()["phase"].to_string())
+        .collect();
+    assert_eq!(
+        phases,
+        ["\"Takeoff\"", "\"Law\"", "\"Landing\"", "\"Done\""]
+    );
+}

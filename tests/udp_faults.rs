@@ -1,0 +1,126 @@
+//! Faults over `udp://` against `cfbridge sim-server` in another process, in real time: the
+//! whole server killed mid-flight, and the server stalled for 2 s (SIGSTOP, SIGCONT). UDP
+//! has no acknowledgement: a link is dead when its peer stays silent for a second while the
+//! station sends. Each flight ends within seconds of the fault, every drone's link reported
+//! lost (the obstacle drone's too), exit 4.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+mod common;
+
+const PAPER: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/config/paper.toml");
+
+/// The paper mission with each Crazyflie at its endpoint of `server`.
+fn mission(server: &common::SimServer, tag: &str) -> (PathBuf, PathBuf) {
+    let mut text = std::fs::read_to_string(PAPER).unwrap();
+    for (k, uri) in server.uris.iter().enumerate() {
+        let radio = format!("uri = \"radio://0/80/2M/E7E7E7E70{}\"", k + 1);
+        assert_eq!(text.matches(&radio).count(), 1, "{radio}");
+        text = text.replace(&radio, &format!("uri = \"{uri}\""));
+    }
+    let dir = std::env::temp_dir().join(format!("cfbridge-udpf-{}-{tag}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("paper-udp.toml");
+    std::fs::write(&path, text).unwrap();
+    (path, dir)
+}
+
+/// `cfbridge fly` of `mission`, its stderr read until the law phase begins.
+fn fly_until_the_law_phase(mission: &Path, dir: &Path) -> (Child, std::thread::JoinHandle<String>) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+        .arg("fly")
+        .arg(mission)
+        .args(["--json", "--no-record", "--toc-cache"])
+        .arg(dir.join("toc"))
+        .env("CFBRIDGE_LOG", "info")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run cfbridge fly");
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let mut seen = String::new();
+    loop {
+        let line = lines
+            .next()
+            .expect("the flight reaches the law phase")
+            .unwrap();
+        seen.push_str(&line);
+        seen.push('\n');
+        if line.contains("phase: Law") {
+            break;
+        }
+    }
+    // The rest of stderr, for the failure messages.
+    let rest = std::thread::spawn(move || {
+        for line in lines.map_while(Result::ok) {
+            seen.push_str(&line);
+            seen.push('\n');
+        }
+        seen
+    });
+    (child, rest)
+}
+
+/// The flight's exit status and summary.
+fn finish(
+    child: Child,
+    stderr: std::thread::JoinHandle<String>,
+) -> (Option<i32>, serde_json::Value, String) {
+    let out = child.wait_with_output().unwrap();
+    let stderr = stderr.join().unwrap();
+    let s = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("a summary ({e}):\n{stderr}"));
+    (out.status.code(), s, stderr)
+}
+
+fn assert_every_link_lost(code: Option<i32>, s: &serde_json::Value, stderr: &str) {
+    assert_eq!(code, Some(4), "{s}\n{stderr}");
+    for name in ["cf1", "cf2", "cf3", "cf4", "ob"] {
+        assert_eq!(s["final_state"][name], "lost", "{name}: {s}");
+        assert!(
+            s["safety_events"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|e| e["kind"] == "link_lost" && e["drone"] == name),
+            "{name}'s link loss is said: {s}"
+        );
+    }
+    assert!(s["ticks"].as_u64().unwrap() < 2801, "ended early: {s}");
+}
+
+#[test]
+fn killing_the_sim_server_mid_flight_loses_every_link_and_says_so() {
+    let server = common::SimServer::start(PAPER);
+    let (path, dir) = mission(&server, "kill");
+    let (child, stderr) = fly_until_the_law_phase(&path, &dir);
+    std::thread::sleep(Duration::from_secs(2));
+    drop(server); // SIGKILL
+    let (code, s, stderr) = finish(child, stderr);
+    assert_every_link_lost(code, &s, &stderr);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn a_two_second_stall_of_the_sim_server_loses_every_link_and_says_so() {
+    let server = common::SimServer::start(PAPER);
+    let (path, dir) = mission(&server, "stall");
+    let (child, stderr) = fly_until_the_law_phase(&path, &dir);
+    std::thread::sleep(Duration::from_secs(2));
+    let pid = server.pid().to_string();
+    let signal = |sig: &str| {
+        let ok = Command::new("kill").args([sig, &pid]).status().unwrap();
+        assert!(ok.success(), "kill {sig}");
+    };
+    signal("-STOP");
+    std::thread::sleep(Duration::from_secs(2));
+    signal("-CONT");
+    let (code, s, stderr) = finish(child, stderr);
+    assert_every_link_lost(code, &s, &stderr);
+    drop(server);
+    let _ = std::fs::remove_dir_all(dir);
+}

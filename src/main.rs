@@ -18,22 +18,38 @@ use cfbridge::station::output::OutputMode;
 use cfbridge::station::transport::Transport;
 use std::sync::Arc;
 
-/// `println!` that returns the error instead of panicking (a closed pipe: `cfbridge ... |
-/// head`), for `?`.
+/// `println!` that never panics: a closed standard output (`cfbridge ... | head`) is
+/// ignored, so the command goes on to its own exit status; any other write error returns.
 macro_rules! outln {
     () => {
-        writeln!(std::io::stdout().lock())?
+        quiet_pipe(writeln!(std::io::stdout().lock()))?
     };
     ($($t:tt)*) => {
-        writeln!(std::io::stdout().lock(), $($t)*)?
+        quiet_pipe(writeln!(std::io::stdout().lock(), $($t)*))?
     };
 }
 
-/// `print!` that returns the error instead of panicking.
+/// `print!` that never panics (see [`outln`]).
 macro_rules! out {
     ($($t:tt)*) => {
-        write!(std::io::stdout().lock(), $($t)*)?
+        quiet_pipe(write!(std::io::stdout().lock(), $($t)*))?
     };
+}
+
+/// `eprintln!` that never panics and never fails: with standard error closed (a dropped ssh
+/// session) a message is lost, never the flight's handling of a signal.
+macro_rules! errln {
+    ($($t:tt)*) => {{
+        let _ = writeln!(std::io::stderr().lock(), $($t)*);
+    }};
+}
+
+/// A write's result, a closed pipe counted as success.
+fn quiet_pipe(r: std::io::Result<()>) -> std::io::Result<()> {
+    match r {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        r => r,
+    }
 }
 
 /// Ground station for swarms of Crazyflies flying a collision-free formation.
@@ -209,12 +225,10 @@ impl FlightArgs {
             return false;
         };
         if self.force {
-            eprintln!(
-                "warning: `cfbridge check` refuses this mission; flying it (--force):\n{why}"
-            );
+            errln!("warning: `cfbridge check` refuses this mission; flying it (--force):\n{why}");
             return false;
         }
-        eprintln!("error: `cfbridge check` refuses this mission (--force flies it anyway):\n{why}");
+        errln!("error: `cfbridge check` refuses this mission (--force flies it anyway):\n{why}");
         true
     }
 }
@@ -296,8 +310,8 @@ fn close_recording(opts: &FlightOptions) {
     let Some(rec) = &opts.recorder else { return };
     let Ok(mut r) = rec.lock() else { return };
     match r.finish() {
-        Ok(path) => eprintln!("recorded to {}", path.display()),
-        Err(e) => eprintln!("warning: recording not closed cleanly: {e}"),
+        Ok(path) => errln!("recorded to {}", path.display()),
+        Err(e) => errln!("warning: recording not closed cleanly: {e}"),
     }
 }
 
@@ -344,11 +358,11 @@ fn operator_from_signals() -> tokio::sync::watch::Receiver<Operator> {
     tokio::spawn(async move {
         let mut signals = Signals::new();
         let first = signals.next().await;
-        eprintln!("{first}: landing every drone (again: emergency stop)");
         let _ = tx.send(Operator::Land);
+        errln!("{first}: landing every drone (again: emergency stop)");
         let second = signals.next().await;
-        eprintln!("{second}: EMERGENCY STOP");
         let _ = tx.send(Operator::EmergencyStop);
+        errln!("{second}: EMERGENCY STOP");
     });
     rx
 }
@@ -371,7 +385,7 @@ impl Signals {
         ] {
             match signal(kind) {
                 Ok(s) => streams.push((s, name)),
-                Err(e) => eprintln!("warning: cannot watch {name}: {e}"),
+                Err(e) => errln!("warning: cannot watch {name}: {e}"),
             }
         }
         Signals { streams }
@@ -661,8 +675,9 @@ enum BenchTarget {
 
 use cfbridge::station::events::EXIT_REFUSED;
 
-/// The exit status of `replay` and `export` when the recording ends early (damaged, cut short)
-/// or holds no law tick: what they verified or wrote is less than a whole flight.
+/// The exit status of `replay`, `replay --set`, `report` and `export` when the recording
+/// ends early (damaged, cut short), and of `replay` when it holds no law tick: what they
+/// verified, used or wrote is less than a whole flight.
 const EXIT_INCOMPLETE: u8 = 3;
 
 /// Whether `e` is a write to a closed pipe.
@@ -693,7 +708,7 @@ fn main() -> ExitCode {
         // The reader went away (`| head`): nothing more to say, and no one to say it to.
         Err(e) if broken_pipe(&e) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            errln!("error: {e:#}");
             ExitCode::from(2)
         }
     }
@@ -706,7 +721,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             if json {
                 outln!("{}", outcome.json());
             } else if let CheckOutcome::Invalid { .. } = outcome {
-                eprint!("{}", outcome.text());
+                errln!("{}", outcome.text().trim_end());
             } else {
                 out!("{}", outcome.text());
             }
@@ -793,7 +808,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Command::Replay { flight, set, json } if !set.is_empty() => {
             let log = cfbridge::flight_log::FlightLog::load(&flight)?;
             if let Some(why) = &log.truncated {
-                eprintln!(
+                errln!(
                     "{}: the recording ends early ({why}): using the {} complete law ticks",
                     flight.display(),
                     log.ticks.len()
@@ -805,12 +820,16 @@ fn run(cli: Cli) -> Result<ExitCode> {
             } else {
                 print_retune(&r)?;
             }
-            Ok(ExitCode::SUCCESS)
+            Ok(ExitCode::from(if log.truncated.is_some() {
+                EXIT_INCOMPLETE
+            } else {
+                0
+            }))
         }
         Command::Replay { flight, .. } => {
             let r = cfbridge::replay::replay(&flight)?;
             if let Some(why) = &r.truncated {
-                eprintln!(
+                errln!(
                     "{}: the recording ends early ({why}): replayed the {} complete ticks",
                     flight.display(),
                     r.ticks
@@ -846,7 +865,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let log = cfbridge::flight_log::FlightLog::load(&flight)?;
             let r = cfbridge::report::report_of(&log);
             if let Some(why) = &r.truncated {
-                eprintln!(
+                errln!(
                     "{}: the recording ends early ({why}): recovered {} messages, {} law ticks ({:.2} s of law phase)",
                     flight.display(),
                     log.messages,
@@ -857,7 +876,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let figures = if no_figures {
                 Vec::new()
             } else if log.ticks.is_empty() {
-                eprintln!(
+                errln!(
                     "{}: no law tick recorded (the flight ended before the law phase): no figures",
                     flight.display()
                 );
@@ -887,24 +906,29 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     outln!("figure: {}", f.display());
                 }
             }
-            Ok(ExitCode::SUCCESS)
+            Ok(ExitCode::from(if r.truncated.is_some() {
+                EXIT_INCOMPLETE
+            } else {
+                0
+            }))
         }
         Command::Export { flight, csv } => {
             let e = cfbridge::export::export_csv(&flight, &csv)?;
+            if let Some(why) = &e.truncated {
+                errln!(
+                    "{}: the recording ends early ({why}): exported the {} messages before it",
+                    flight.display(),
+                    e.messages
+                );
+            }
             for f in &e.files {
                 outln!("{}", f.display());
             }
-            match &e.truncated {
-                Some(why) => {
-                    eprintln!(
-                        "{}: the recording ends early ({why}): exported the {} messages before it",
-                        flight.display(),
-                        e.messages
-                    );
-                    Ok(ExitCode::from(EXIT_INCOMPLETE))
-                }
-                None => Ok(ExitCode::SUCCESS),
-            }
+            Ok(ExitCode::from(if e.truncated.is_some() {
+                EXIT_INCOMPLETE
+            } else {
+                0
+            }))
         }
         Command::Scan { addresses, json } => {
             let addresses = if addresses.is_empty() {
@@ -934,7 +958,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     Ok(ExitCode::SUCCESS)
                 }
                 Err(e) => {
-                    eprintln!("error: {e}");
+                    errln!("error: {e}");
                     Ok(ExitCode::from(1))
                 }
             }
@@ -973,7 +997,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     .context("waiting for Ctrl-C")?;
                 for (name, ep) in &server.endpoints {
                     if ep.garbage() > 0 {
-                        eprintln!(
+                        errln!(
                             "{name}: dropped {} datagrams that were not CRTP packets",
                             ep.garbage()
                         );

@@ -446,7 +446,11 @@ fn a_recording_killed_mid_flight_still_replays() {
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
+    assert_eq!(
+        out.status.code(),
+        Some(3),
+        "less than a whole flight: {stderr}"
+    );
     assert!(
         stderr.contains("ends early") && stderr.contains(&format!("{ticks} law ticks")),
         "{stderr}"

@@ -2,7 +2,8 @@
 //! whole server killed mid-flight, and the server stalled for 2 s (SIGSTOP, SIGCONT). UDP
 //! has no acknowledgement: a link is dead when its peer stays silent for a second while the
 //! station sends. Each flight ends within seconds of the fault, every drone's link reported
-//! lost (the obstacle drone's too), exit 4.
+//! lost (the obstacle drone's too), exit 4. And the station itself stalled for 0.3 s: the
+//! late tick is skipped, the samples read meanwhile are fresh, nothing lands early.
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -121,6 +122,36 @@ fn a_two_second_stall_of_the_sim_server_loses_every_link_and_says_so() {
     signal("-CONT");
     let (code, s, stderr) = finish(child, stderr);
     assert_every_link_lost(code, &s, &stderr);
+    drop(server);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn a_short_stall_of_the_station_lands_nothing() {
+    // The station itself stops for 0.3 s (a loaded laptop): the datagrams that came
+    // meanwhile wait in its sockets. Its links are alive and its samples fresh once read:
+    // the mission goes on.
+    let server = common::SimServer::start(PAPER);
+    let (path, dir) = mission(&server, "station-stall");
+    let (child, stderr) = fly_until_the_law_phase(&path, &dir);
+    std::thread::sleep(Duration::from_secs(2));
+    let pid = child.id().to_string();
+    let signal = |sig: &str| {
+        let ok = Command::new("kill").args([sig, &pid]).status().unwrap();
+        assert!(ok.success(), "kill {sig}");
+    };
+    signal("-STOP");
+    std::thread::sleep(Duration::from_millis(300));
+    signal("-CONT");
+    let (code, s, stderr) = finish(child, stderr);
+    assert_eq!(s["safety_events"], serde_json::json!([]), "{stderr}");
+    assert_eq!(code, Some(0), "{s}\n{stderr}");
+    // The ticks of the stall were skipped, not made up for; the law phase went on to its end.
+    let ticks = s["ticks"].as_u64().unwrap();
+    assert!(ticks > 2700 && ticks <= 2801, "{ticks}");
+    for name in ["cf1", "cf2", "cf3", "cf4", "ob"] {
+        assert_eq!(s["final_state"][name], "landed", "{name}: {s}");
+    }
     drop(server);
     let _ = std::fs::remove_dir_all(dir);
 }

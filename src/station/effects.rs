@@ -1,7 +1,8 @@
-//! The flight's effects: a plan's actions carried out on the drones, all drones at once
-//! (crazyflie-lib queues each packet on its drone's link; nothing here waits for one drone
-//! before the next), the law's setpoints sent, the links watched, and the landing after a
-//! failure. Thin: what to do was decided by [`super::machine::Machine`].
+//! The flight's effects: a plan's actions carried out on the drones, all drones at once, the
+//! law's setpoints sent (one after the other: each only queues a packet on its drone's link,
+//! crazyflie-lib's uplink is unbounded, so none waits for another, and a `join_all` of fifty
+//! costs more than the sends), the links watched, and the landing after a failure. Thin:
+//! what to do was decided by [`super::machine::Machine`].
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -71,7 +72,7 @@ pub async fn land(f: &Flyer, mission: &Mission) -> Result<(), crazyflie_lib::Err
     Ok(())
 }
 
-/// Sends each agent's setpoint (`setpoints[i]` to `agents[i]`, a flyer index) concurrently;
+/// Sends each agent's setpoint (`setpoints[i]` to `agents[i]`, a flyer index);
 /// `opened[i]`: its first went out already (the attitude mode's thrust lock opens with a
 /// zero-thrust packet before the first). Returns the agents whose send failed, with why.
 pub async fn send_setpoints(
@@ -80,19 +81,14 @@ pub async fn send_setpoints(
     setpoints: &[Option<Setpoint>],
     opened: &mut [bool],
 ) -> Vec<(usize, String)> {
-    let sends = (0..setpoints.len()).filter_map(|i| {
-        let (k, sp) = (agents[i]?, setpoints[i]?);
-        let first = !opened[i];
-        Some(async move {
-            let r = send(&flyers[k], &sp, first).await;
-            (i, r.err().map(|e| e.to_string()))
-        })
-    });
     let mut failed = Vec::new();
-    for (i, r) in join_all(sends).await {
-        match r {
-            None => opened[i] = true,
-            Some(e) => failed.push((i, e)),
+    for i in 0..setpoints.len() {
+        let (Some(k), Some(sp)) = (agents[i], setpoints[i]) else {
+            continue;
+        };
+        match send(&flyers[k], &sp, !opened[i]).await {
+            Ok(()) => opened[i] = true,
+            Err(e) => failed.push((i, e.to_string())),
         }
     }
     failed
@@ -123,12 +119,13 @@ async fn send(f: &Flyer, setpoint: &Setpoint, first: bool) -> Result<(), crazyfl
 /// The flyers whose link has died since the last call (marked in `dead`), with the reason:
 /// crazyflie-link's own verdict (no acknowledgement for its timeout).
 pub async fn dead_links(flyers: &[Flyer], dead: &mut [bool]) -> Vec<(usize, String)> {
-    let statuses = join_all(flyers.iter().map(|f| f.link.status())).await;
+    // (Each status is a read of the link's state: nothing waits, so one after the other.)
     let mut out = Vec::new();
-    for (k, s) in statuses.into_iter().enumerate() {
-        if let ConnectionStatus::Disconnected(reason) = s
-            && !dead[k]
-        {
+    for (k, f) in flyers.iter().enumerate() {
+        if dead[k] {
+            continue;
+        }
+        if let ConnectionStatus::Disconnected(reason) = f.link.status().await {
             dead[k] = true;
             out.push((k, reason));
         }

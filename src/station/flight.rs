@@ -481,11 +481,13 @@ impl<'a> Flight<'a> {
         clock.set_missed_tick_behavior(MissedTickBehavior::Skip);
         let mut next = 0;
         while !self.machine.done() {
-            // The tick the clock scheduled (not when this task woke up: a late wake-up is
-            // the same tick, late).
+            // The tick the clock is at: the one it scheduled, or, after a stall (tokio hands
+            // back the first missed deadline at once), the last one whose time has come.
+            // (Floored: a wake-up less than a tick late is that tick, late.)
             let at = clock.tick().await;
-            let due = at.saturating_duration_since(start).as_secs_f64() / dt;
-            let tick = (due.round() as u64).max(next);
+            let scheduled = (at.saturating_duration_since(start).as_secs_f64() / dt).round();
+            let now = (start.elapsed().as_secs_f64() / dt).floor();
+            let tick = (scheduled.max(now) as u64).max(next);
             if tick > next {
                 warn!("ticks {next} to {} missed: skipped", tick - 1);
             }

@@ -278,20 +278,31 @@ impl ConnectionTrait for UdpConnection {
     }
 }
 
-/// Declares the UDP link to `peer` dead when [`Heard::dead`] says so (checked every 100 ms).
+/// Declares the UDP link to `peer` dead when [`Heard::dead`] says so (checked every 100 ms;
+/// not on a late wake-up, when what came meanwhile is still unread).
 async fn watch_udp(
     status: Arc<watch::Sender<ConnectionStatus>>,
     heard: Arc<std::sync::Mutex<Heard>>,
     peer: SocketAddr,
 ) {
+    let period = Duration::from_millis(100);
+    let mut last = Instant::now();
     loop {
-        tokio::time::sleep(Duration::from_millis(100)).await;
+        tokio::time::sleep(period).await;
         if matches!(*status.borrow(), ConnectionStatus::Disconnected(_)) {
             return;
         }
+        // Woken late (the station stalled): the datagrams that came meanwhile are still in
+        // the socket, unread. Judge next time, once the reader has had its turn.
+        let now = Instant::now();
+        let late = now.saturating_duration_since(last) > 3 * period;
+        last = now;
+        if late {
+            continue;
+        }
         let dead = heard
             .lock()
-            .map(|h| h.dead(Instant::now(), UDP_TIMEOUT))
+            .map(|h| h.dead(now, UDP_TIMEOUT))
             .unwrap_or(false);
         if dead {
             let _ = status.send(ConnectionStatus::Disconnected(format!(

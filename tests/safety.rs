@@ -498,3 +498,34 @@ async fn drones_that_need_arming_are_armed_last_and_fly() {
             .unwrap()
     }));
 }
+
+#[tokio::test(start_paused = true)]
+async fn a_setpoint_the_packet_cannot_carry_lands_that_drone() {
+    // cf1 starts 40 m out (no geofence): its full-state setpoint's position does not fit 16-bit
+    // millimetres, crazyflie-lib refuses to encode it. Its link is fine: it is landed, not lost.
+    let text: String = PAPER
+        .lines()
+        .filter(|l| !l.starts_with("geofence_"))
+        .collect::<Vec<_>>()
+        .join("\n")
+        .replace(
+            "initial_position = [-2.0, -0.4, 0.0]",
+            "initial_position = [40.0, -0.4, 0.0]",
+        );
+    let (s, w) = flight(mission(&text), |_, _, _| async {}).await;
+    assert_eq!(
+        events(&s, EventKind::SetpointRefused, Some("cf1")),
+        1,
+        "{:?}",
+        s.safety_events
+    );
+    assert_eq!(
+        events(&s, EventKind::LinkLost, None),
+        0,
+        "{:?}",
+        s.safety_events
+    );
+    assert_eq!(s.final_state["cf1"], FinalState::Landed);
+    assert_eq!(s.outcome, FlightOutcome::SafetyLanding);
+    assert!(z(&w, 1) < 0.05, "cf1 is down");
+}

@@ -72,15 +72,26 @@ pub async fn land(f: &Flyer, mission: &Mission) -> Result<(), crazyflie_lib::Err
     Ok(())
 }
 
+/// Why a setpoint did not go out.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Unsent {
+    /// crazyflie-lib refused to encode it (a full-state value beyond 16-bit millimetres, or
+    /// not finite): the link is fine, the setpoint is not.
+    Refused(String),
+    /// The link failed.
+    Link(String),
+}
+
 /// Sends each agent's setpoint (`setpoints[i]` to `agents[i]`, a flyer index);
 /// `opened[i]`: its first went out already (the attitude mode's thrust lock opens with a
-/// zero-thrust packet before the first). Returns the agents whose send failed, with why.
+/// zero-thrust packet before the first). Returns the agents whose setpoint did not go out,
+/// and why.
 pub async fn send_setpoints(
     flyers: &[Flyer],
     agents: &[Option<usize>],
     setpoints: &[Option<Setpoint>],
     opened: &mut [bool],
-) -> Vec<(usize, String)> {
+) -> Vec<(usize, Unsent)> {
     let mut failed = Vec::new();
     for i in 0..setpoints.len() {
         let (Some(k), Some(sp)) = (agents[i], setpoints[i]) else {
@@ -88,7 +99,10 @@ pub async fn send_setpoints(
         };
         match send(&flyers[k], &sp, !opened[i]).await {
             Ok(()) => opened[i] = true,
-            Err(e) => failed.push((i, e.to_string())),
+            Err(e @ crazyflie_lib::Error::InvalidArgument(_)) => {
+                failed.push((i, Unsent::Refused(e.to_string())))
+            }
+            Err(e) => failed.push((i, Unsent::Link(e.to_string()))),
         }
     }
     failed

@@ -24,8 +24,10 @@ pub enum EventKind {
     Crashed,
     /// A drone's supervisor said tumbled: out, an obstacle where it was.
     Tumbled,
-    /// A drone's battery stayed below `land_battery` for a second: it lands.
+    /// A drone's battery stayed below `land_battery`: it lands.
     Battery,
+    /// A drone's setpoint could not be encoded (beyond what the packet carries): it lands.
+    SetpointRefused,
     /// A rule landed every drone.
     LandAll,
     /// The law phase ended before its time.
@@ -38,7 +40,7 @@ pub enum EventKind {
 
 impl EventKind {
     /// Every kind.
-    pub const ALL: [EventKind; 12] = [
+    pub const ALL: [EventKind; 13] = [
         EventKind::NotConnected,
         EventKind::Geofence,
         EventKind::StalePosition,
@@ -47,6 +49,7 @@ impl EventKind {
         EventKind::Crashed,
         EventKind::Tumbled,
         EventKind::Battery,
+        EventKind::SetpointRefused,
         EventKind::LandAll,
         EventKind::EarlyLanding,
         EventKind::OperatorLand,
@@ -64,6 +67,7 @@ impl EventKind {
             EventKind::Crashed => "crashed",
             EventKind::Tumbled => "tumbled",
             EventKind::Battery => "battery",
+            EventKind::SetpointRefused => "setpoint_refused",
             EventKind::LandAll => "land_all",
             EventKind::EarlyLanding => "early_landing",
             EventKind::OperatorLand => "operator_land",
@@ -84,6 +88,7 @@ impl EventKind {
                 | EventKind::Crashed
                 | EventKind::Tumbled
                 | EventKind::Battery
+                | EventKind::SetpointRefused
                 | EventKind::LandAll
         )
     }

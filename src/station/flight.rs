@@ -17,7 +17,9 @@ use tokio::time::{Instant, MissedTickBehavior, timeout};
 use tracing::{info, warn};
 
 use super::connect::{Flyer, apply_params, connect_all};
-use super::effects::{KeepAlive, carry_out, dead_links, drain, land_after_failure, send_setpoints};
+use super::effects::{
+    KeepAlive, Unsent, carry_out, dead_links, drain, land_after_failure, send_setpoints,
+};
 use super::events::{EventKind, FinalState, FlightOutcome, SafetyEvent};
 use super::guard::{Airborne, Failure, guarded};
 use super::health::{Health, disarm, preflight};
@@ -407,6 +409,8 @@ struct Flight<'a> {
     dead: Vec<bool>,
     /// Sends that failed since the last tick, by flyer.
     failed: Vec<Option<String>>,
+    /// Setpoints refused since the last tick, by flyer.
+    refused: Vec<Option<String>>,
     /// Agents whose first setpoint went out.
     opened: Vec<bool>,
     keepalive: Option<KeepAlive>,
@@ -466,6 +470,7 @@ impl<'a> Flight<'a> {
                 .collect(),
             dead: vec![false; flyers.len()],
             failed: vec![None; flyers.len()],
+            refused: vec![None; flyers.len()],
             opened: vec![false; n],
             keepalive: None,
             law_time: 0.0,
@@ -550,6 +555,7 @@ impl<'a> Flight<'a> {
                             age: age(now, &s),
                         }),
                     link_dead: self.failed[k].take(),
+                    refused: self.refused[k].take(),
                     supervisor: h.map(|h| h.info),
                     vbat: h.map(|h| h.vbat),
                 }
@@ -604,10 +610,13 @@ impl<'a> Flight<'a> {
             &mut self.opened,
         )
         .await;
-        for (i, e) in failed {
+        for (i, why) in failed {
             self.steer.unsent(i);
             if let Some(k) = self.agents[i] {
-                self.failed[k].get_or_insert(e);
+                match why {
+                    Unsent::Link(e) => self.failed[k].get_or_insert(e),
+                    Unsent::Refused(e) => self.refused[k].get_or_insert(e),
+                };
             }
         }
         summary.saturated_commands = self.steer.clipped;

@@ -149,6 +149,9 @@ pub struct Observed {
     pub sample: Option<Seen>,
     /// Why its link is dead, if it is (no acknowledgement, or a send that failed).
     pub link_dead: Option<String>,
+    /// Why its last setpoint was refused before it went out, if it was (a value the packet
+    /// cannot carry): the link is fine, the drone lands.
+    pub refused: Option<String>,
     /// Its newest `supervisor.info`.
     pub supervisor: Option<u16>,
     /// Its newest battery voltage, V.
@@ -465,6 +468,15 @@ impl Machine {
         if let Some(land_all) = self.judge_out(tick, k, &seen, plan) {
             return land_all;
         }
+        if let Some(why) = &seen.refused
+            && self.state[k] == State::Up
+        {
+            let detail = format!("its setpoint could not be sent ({why}): landing");
+            plan.events
+                .push(self.event(tick, Some(k), EventKind::SetpointRefused, detail));
+            self.land(tick, k, plan);
+            return None;
+        }
         let landing = matches!(self.state[k], State::Landing { .. });
         if !landing && !late {
             let stale = seen
@@ -757,6 +769,7 @@ mod tests {
                 age: 0.01,
             }),
             link_dead: None,
+            refused: None,
             supervisor: Some(0b1_1000),
             vbat: Some(3.9),
         }
@@ -1076,6 +1089,20 @@ mod tests {
         let p = m.step(2, Operator::EmergencyStop, &seen);
         assert!(p.actions.contains(&(2, Action::EmergencyStop)));
         assert_eq!(m.final_states()[2], FinalState::Lost);
+    }
+
+    #[test]
+    fn a_refused_setpoint_lands_that_drone_with_its_link_alive() {
+        let mut r = Run::new(safety());
+        r.until(Phase::Law);
+        r.seen[1].refused = Some("beyond 16 bits".into());
+        let p = r.step(Operator::Fly).clone();
+        assert_eq!(p.events[0].kind, EventKind::SetpointRefused);
+        assert_eq!(p.actions, [(1, Action::Land)]);
+        assert_eq!(
+            p.law.unwrap().status,
+            [DroneStatus::Flying, DroneStatus::Landing]
+        );
     }
 
     #[test]

@@ -2,8 +2,9 @@
 //! whole server killed mid-flight, and the server stalled for 2 s (SIGSTOP, SIGCONT). UDP
 //! has no acknowledgement: a link is dead when its peer stays silent for a second while the
 //! station sends. Each flight ends within seconds of the fault, every drone's link reported
-//! lost (the obstacle drone's too), exit 4. And the station itself stalled for 0.3 s: the
-//! late tick is skipped, the samples read meanwhile are fresh, nothing lands early.
+//! lost (the obstacle drone's too), exit 4. The station itself stalled for 0.3 s: the late
+//! tick is skipped, the samples read meanwhile are fresh, nothing lands early. And a grounded
+//! obstacle drone's server killed: its link, which carries only pings, is found dead.
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -153,5 +154,47 @@ fn a_short_stall_of_the_station_lands_nothing() {
         assert_eq!(s["final_state"][name], "landed", "{name}: {s}");
     }
     drop(server);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn a_grounded_obstacle_drones_lost_link_is_said() {
+    // The obstacle drone stays on the ground (`fly = false`) at an endpoint of a second
+    // sim-server, killed 2 s into the law phase: nothing is sent to it but pings, and its
+    // link is found dead all the same. The agents fly on.
+    let agents = common::SimServer::start(PAPER);
+    let other = common::SimServer::start(PAPER);
+    let mut text = std::fs::read_to_string(PAPER).unwrap();
+    for (k, uri) in agents.uris.iter().enumerate().take(4) {
+        let radio = format!("uri = \"radio://0/80/2M/E7E7E7E70{}\"", k + 1);
+        text = text.replace(&radio, &format!("uri = \"{uri}\""));
+    }
+    text = text.replace(
+        "uri = \"radio://0/80/2M/E7E7E7E705\"",
+        &format!("uri = \"{}\"\nfly = false", other.uris[4]),
+    );
+    let dir = std::env::temp_dir().join(format!("cfbridge-udpf-{}-ground", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("paper-udp.toml");
+    std::fs::write(&path, text).unwrap();
+    let (child, stderr) = fly_until_the_law_phase(&path, &dir);
+    std::thread::sleep(Duration::from_secs(2));
+    drop(other);
+    let (code, s, stderr) = finish(child, stderr);
+    assert_eq!(code, Some(4), "{s}\n{stderr}");
+    assert_eq!(s["final_state"]["ob"], "lost", "{s}");
+    assert!(
+        s["safety_events"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|e| e["kind"] == "link_lost" && e["drone"] == "ob"),
+        "{s}"
+    );
+    for name in ["cf1", "cf2", "cf3", "cf4"] {
+        assert_eq!(s["final_state"][name], "landed", "{name}: {s}");
+    }
+    drop(agents);
     let _ = std::fs::remove_dir_all(dir);
 }

@@ -173,6 +173,44 @@ impl Drop for KeepAlive {
     }
 }
 
+/// Pings the connected drones that do not fly, every 250 ms, until dropped: their links
+/// carry nothing else from the station, and a `udp://` link (no acknowledgement) is only
+/// found dead when what it sent goes unanswered. (A radio link polls by itself.)
+pub struct Pinger(tokio::task::JoinHandle<()>);
+
+impl Pinger {
+    /// Starts it for the flyers that do not fly, if any.
+    pub fn start(flyers: &[Flyer]) -> Option<Pinger> {
+        let cfs: Vec<Arc<Crazyflie>> = (flyers.iter())
+            .filter(|f| !f.spec.flown)
+            .map(|f| f.cf.clone())
+            .collect();
+        if cfs.is_empty() {
+            return None;
+        }
+        Some(Pinger(tokio::spawn(async move {
+            loop {
+                sleep(Duration::from_millis(250)).await;
+                let ping = |cf: &Arc<Crazyflie>| {
+                    let cf = cf.clone();
+                    async move {
+                        let _ =
+                            tokio::time::timeout(Duration::from_secs(1), cf.link_service.ping())
+                                .await;
+                    }
+                };
+                join_all(cfs.iter().map(ping)).await;
+            }
+        })))
+    }
+}
+
+impl Drop for Pinger {
+    fn drop(&mut self) {
+        self.0.abort();
+    }
+}
+
 /// After a failure in the air: the drones `up` are landed where they are, the landing is
 /// waited out (with the emergency-stop watchdog's keepalive, when the mission runs it: its
 /// silence would stop them in the air), and their motors are stopped.

@@ -18,7 +18,7 @@ use tracing::{info, warn};
 
 use super::connect::{Flyer, apply_params, connect_all};
 use super::effects::{
-    KeepAlive, Unsent, carry_out, dead_links, drain, land_after_failure, send_setpoints,
+    KeepAlive, Pinger, Unsent, carry_out, dead_links, drain, land_after_failure, send_setpoints,
 };
 use super::events::{EventKind, FinalState, FlightOutcome, SafetyEvent};
 use super::guard::{Airborne, Failure, guarded};
@@ -414,6 +414,7 @@ struct Flight<'a> {
     /// Agents whose first setpoint went out.
     opened: Vec<bool>,
     keepalive: Option<KeepAlive>,
+    pinger: Option<Pinger>,
     law_time: f64,
 }
 
@@ -473,6 +474,7 @@ impl<'a> Flight<'a> {
             refused: vec![None; flyers.len()],
             opened: vec![false; n],
             keepalive: None,
+            pinger: None,
             law_time: 0.0,
         }
     }
@@ -565,8 +567,14 @@ impl<'a> Flight<'a> {
 
     fn entered(&mut self, phase: Phase) {
         info!("phase: {}", phase.name());
-        if phase == Phase::Takeoff && self.mission.safety.estop_keepalive {
-            self.keepalive = Some(KeepAlive::start(self.flyers));
+        if phase == Phase::Takeoff {
+            self.pinger = Pinger::start(self.flyers);
+            if self.mission.safety.estop_keepalive {
+                self.keepalive = Some(KeepAlive::start(self.flyers));
+            }
+        }
+        if phase == Phase::Done {
+            self.pinger = None;
         }
         if matches!(phase, Phase::Done | Phase::EmergencyStop) && self.keepalive.is_some() {
             // The emergency stop itself, or the end: the watchdog's keepalive stops.

@@ -79,6 +79,20 @@ fn finish(
     (out.status.code(), s, stderr)
 }
 
+/// Stops process `pid` for `d` (SIGSTOP, then SIGCONT).
+fn stop_for(pid: u32, d: Duration) {
+    let signal = |sig: &str| {
+        let ok = Command::new("kill")
+            .args([sig, &pid.to_string()])
+            .status()
+            .unwrap();
+        assert!(ok.success(), "kill {sig} {pid}");
+    };
+    signal("-STOP");
+    std::thread::sleep(d);
+    signal("-CONT");
+}
+
 fn assert_every_link_lost(code: Option<i32>, s: &serde_json::Value, stderr: &str) {
     assert_eq!(code, Some(4), "{s}\n{stderr}");
     for name in ["cf1", "cf2", "cf3", "cf4", "ob"] {
@@ -113,14 +127,7 @@ fn a_two_second_stall_of_the_sim_server_loses_every_link_and_says_so() {
     let (path, dir) = mission(&server, "stall");
     let (child, stderr) = fly_until_the_law_phase(&path, &dir);
     std::thread::sleep(Duration::from_secs(2));
-    let pid = server.pid().to_string();
-    let signal = |sig: &str| {
-        let ok = Command::new("kill").args([sig, &pid]).status().unwrap();
-        assert!(ok.success(), "kill {sig}");
-    };
-    signal("-STOP");
-    std::thread::sleep(Duration::from_secs(2));
-    signal("-CONT");
+    stop_for(server.pid(), Duration::from_secs(2));
     let (code, s, stderr) = finish(child, stderr);
     assert_every_link_lost(code, &s, &stderr);
     drop(server);
@@ -136,14 +143,7 @@ fn a_short_stall_of_the_station_lands_nothing() {
     let (path, dir) = mission(&server, "station-stall");
     let (child, stderr) = fly_until_the_law_phase(&path, &dir);
     std::thread::sleep(Duration::from_secs(2));
-    let pid = child.id().to_string();
-    let signal = |sig: &str| {
-        let ok = Command::new("kill").args([sig, &pid]).status().unwrap();
-        assert!(ok.success(), "kill {sig}");
-    };
-    signal("-STOP");
-    std::thread::sleep(Duration::from_millis(300));
-    signal("-CONT");
+    stop_for(child.id(), Duration::from_millis(300));
     let (code, s, stderr) = finish(child, stderr);
     assert_eq!(s["safety_events"], serde_json::json!([]), "{stderr}");
     assert_eq!(code, Some(0), "{s}\n{stderr}");

@@ -286,7 +286,15 @@ async fn fly_connected(
     let (source, health) = start_logs(flyers, mission, opts).await?;
     let armed = preflight(flyers, &health, &source, mission.safety.geofence, opts).await?;
     info!("pre-flight checks passed");
-    let mut flight = Flight::new(mission, flyers, opts, &source, &health, airborne, record);
+    let cx = Context {
+        mission,
+        flyers,
+        opts,
+        source: &source,
+        health: &health,
+        airborne,
+    };
+    let mut flight = Flight::new(cx, record);
     flight.run(&mut summary).await?;
     if !flight.machine.took_off() {
         disarm(flyers, &armed).await;
@@ -391,14 +399,21 @@ fn operator(opts: &FlightOptions) -> Operator {
         .map_or(Operator::Fly, |o| *o.borrow())
 }
 
-/// The flight from take-off on: the state machine, the law, and their effects.
-struct Flight<'a> {
+/// What the flight works with: the mission, the connected drones, the options, the position
+/// source, the health log, and the guard's record of who is up.
+#[derive(Clone, Copy)]
+struct Context<'a> {
     mission: &'a Mission,
     flyers: &'a [Flyer],
     opts: &'a FlightOptions,
     source: &'a dyn PositionSource,
     health: &'a Health,
     airborne: &'a Airborne,
+}
+
+/// The flight from take-off on: the state machine, the law, and their effects.
+struct Flight<'a> {
+    cx: Context<'a>,
     record: FlightRecord,
     machine: Machine,
     steer: Steer<'a>,
@@ -419,15 +434,13 @@ struct Flight<'a> {
 }
 
 impl<'a> Flight<'a> {
-    fn new(
-        mission: &'a Mission,
-        flyers: &'a [Flyer],
-        opts: &'a FlightOptions,
-        source: &'a dyn PositionSource,
-        health: &'a Health,
-        airborne: &'a Airborne,
-        record: FlightRecord,
-    ) -> Flight<'a> {
+    fn new(cx: Context<'a>, record: FlightRecord) -> Flight<'a> {
+        let Context {
+            mission,
+            flyers,
+            opts,
+            ..
+        } = cx;
         let n = mission.law.drones();
         let crafts = flyers
             .iter()
@@ -452,12 +465,7 @@ impl<'a> Flight<'a> {
             thrust: opts.thrust,
         };
         Flight {
-            mission,
-            flyers,
-            opts,
-            source,
-            health,
-            airborne,
+            cx,
             record,
             machine: Machine::new(crafts, n, mission.safety, timing),
             steer: Steer::new(mission, out),
@@ -482,7 +490,7 @@ impl<'a> Flight<'a> {
     /// Ticks at the law's rate until the machine is done. Missed ticks are skipped, never
     /// burst: after a stall the loop goes on at the tick the clock is at.
     async fn run(&mut self, summary: &mut FlightSummary) -> Result<(), FlightError> {
-        let dt = 1.0 / self.mission.rate_hz;
+        let dt = 1.0 / self.cx.mission.rate_hz;
         let start = Instant::now();
         let mut clock = tokio::time::interval_at(start, Duration::from_secs_f64(dt));
         clock.set_missed_tick_behavior(MissedTickBehavior::Skip);
@@ -502,7 +510,7 @@ impl<'a> Flight<'a> {
             self.tick(tick, summary).await?;
         }
         self.keepalive = None;
-        self.record.positions(self.source, &self.names);
+        self.record.positions(self.cx.source, &self.names);
         self.record.events(&summary.safety_events);
         Ok(())
     }
@@ -511,26 +519,32 @@ impl<'a> Flight<'a> {
     async fn tick(&mut self, tick: u64, summary: &mut FlightSummary) -> Result<(), FlightError> {
         let busy = std::time::Instant::now();
         let seen = self.observe().await;
-        let plan = self.machine.step(tick, operator(self.opts), &seen);
+        let plan = self.machine.step(tick, operator(self.cx.opts), &seen);
         summary.safety_events.extend(plan.events.iter().cloned());
         if let Some(phase) = plan.entered {
             self.entered(phase);
         }
-        let failed = carry_out(self.flyers, &plan.actions, self.mission, self.airborne).await;
+        let failed = carry_out(
+            self.cx.flyers,
+            &plan.actions,
+            self.cx.mission,
+            self.cx.airborne,
+        )
+        .await;
         for (k, e) in failed {
             self.failed[k].get_or_insert(e);
         }
         if let Some(law) = &plan.law {
             self.law_tick(law, summary).await?;
         }
-        self.record.positions(self.source, &self.names);
+        self.record.positions(self.cx.source, &self.names);
         self.record.events(&summary.safety_events);
         if tick.is_multiple_of(10) {
             self.health(tick, summary).await;
         }
         self.report(summary);
         if plan.law.is_some()
-            && let Some(times) = &self.opts.tick_times
+            && let Some(times) = &self.cx.opts.tick_times
             && let Ok(mut v) = times.lock()
         {
             v.push(busy.elapsed().as_secs_f64() * 1e6);
@@ -541,17 +555,18 @@ impl<'a> Flight<'a> {
     /// What is known of every flyer now: its newest sample and its age, its link (dead, or
     /// a send that failed), its supervisor and battery.
     async fn observe(&mut self) -> Vec<Observed> {
-        for (k, reason) in dead_links(self.flyers, &mut self.dead).await {
+        for (k, reason) in dead_links(self.cx.flyers, &mut self.dead).await {
             self.failed[k].get_or_insert(reason);
         }
         let now = Instant::now();
-        (0..self.flyers.len())
+        (0..self.cx.flyers.len())
             .map(|k| {
-                let h = self.health.get(k);
+                let h = self.cx.health.get(k);
                 Observed {
                     sample: self
+                        .cx
                         .source
-                        .latest(self.flyers[k].spec.object)
+                        .latest(self.cx.flyers[k].spec.object)
                         .map(|s| Seen {
                             p: s.p,
                             age: age(now, &s),
@@ -568,9 +583,9 @@ impl<'a> Flight<'a> {
     fn entered(&mut self, phase: Phase) {
         info!("phase: {}", phase.name());
         if phase == Phase::Takeoff {
-            self.pinger = Pinger::start(self.flyers);
-            if self.mission.safety.estop_keepalive {
-                self.keepalive = Some(KeepAlive::start(self.flyers));
+            self.pinger = Pinger::start(self.cx.flyers);
+            if self.cx.mission.safety.estop_keepalive {
+                self.keepalive = Some(KeepAlive::start(self.cx.flyers));
             }
         }
         if phase == Phase::Done {
@@ -591,7 +606,7 @@ impl<'a> Flight<'a> {
     ) -> Result<(), FlightError> {
         let now = Instant::now();
         for k in 0..self.names.len() {
-            if let Some(s) = self.source.latest(k) {
+            if let Some(s) = self.cx.source.latest(k) {
                 self.steer.observe(k, s.p, s.v, age(now, &s));
             }
         }
@@ -605,14 +620,14 @@ impl<'a> Flight<'a> {
             .collect();
         summary.separation.observe(self.steer.filtered());
         summary.metrics.observe(
-            &self.mission.law,
+            &self.cx.mission.law,
             t,
             &self.steer.states,
             &self.steer.obstacles,
             &active,
         );
         let failed = send_setpoints(
-            self.flyers,
+            self.cx.flyers,
             &self.agents,
             &self.steer.setpoints,
             &mut self.opened,
@@ -642,10 +657,10 @@ impl<'a> Flight<'a> {
 
     /// Every tenth tick: the lowest battery, and `/health` and `/link` on the recording.
     async fn health(&mut self, tick: u64, summary: &mut FlightSummary) {
-        let t = tick as f64 / self.mission.rate_hz;
+        let t = tick as f64 / self.cx.mission.rate_hz;
         let mut h = Vec::new();
-        for (k, f) in self.flyers.iter().enumerate() {
-            if let Some(r) = self.health.get(k) {
+        for (k, f) in self.cx.flyers.iter().enumerate() {
+            if let Some(r) = self.cx.health.get(k) {
                 summary.lowest_battery_v = summary.lowest_battery_v.min(r.vbat);
                 h.push(super::records::HealthRecord {
                     name: &f.spec.name,
@@ -662,8 +677,10 @@ impl<'a> Flight<'a> {
         self.record
             .write("/health", &serde_json::json!({"t": t, "crazyflies": h}));
         let stats =
-            futures::future::join_all(self.flyers.iter().map(|f| f.link.link_statistics())).await;
+            futures::future::join_all(self.cx.flyers.iter().map(|f| f.link.link_statistics()))
+                .await;
         let links: Vec<_> = self
+            .cx
             .flyers
             .iter()
             .zip(&stats)
@@ -687,9 +704,11 @@ impl<'a> Flight<'a> {
     }
 
     fn report(&self, summary: &FlightSummary) {
-        let Some(p) = &self.opts.progress else { return };
-        let lowest = (0..self.flyers.len())
-            .filter_map(|k| self.health.get(k).map(|h| h.vbat))
+        let Some(p) = &self.cx.opts.progress else {
+            return;
+        };
+        let lowest = (0..self.cx.flyers.len())
+            .filter_map(|k| self.cx.health.get(k).map(|h| h.vbat))
             .fold(f64::NAN, f64::min);
         let _ = p.send(Progress {
             phase: self.machine.phase(),

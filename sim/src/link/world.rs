@@ -116,6 +116,20 @@ impl State {
             .or_insert_with(|| Radio::new(model, seed.wrapping_add(id as u64)))
     }
 
+    /// Queues `bytes` from the station to the vehicle in `slot` over link `id`, arriving at
+    /// `at_us`.
+    fn send_up(&mut self, at_us: u64, slot: usize, id: u64, bytes: Vec<u8>) {
+        self.seq += 1;
+        let seq = self.seq;
+        self.uplink.push(Reverse(Pending {
+            at_us,
+            seq,
+            slot,
+            link: id,
+            bytes,
+        }));
+    }
+
     fn find(&self, addr: &SimAddress) -> Option<usize> {
         self.slots.iter().position(|s| s.addr == *addr)
     }
@@ -270,15 +284,7 @@ fn send_on(shared: &Shared, slot: usize, id: u64, pkt: &Packet) -> bool {
         return true;
     }
     if let Some(at) = st.radio(radio).transmit(now, true) {
-        st.seq += 1;
-        let seq = st.seq;
-        st.uplink.push(Reverse(Pending {
-            at_us: at,
-            seq,
-            slot,
-            link: id,
-            bytes: pkt.to_bytes(),
-        }));
+        st.send_up(at, slot, id, pkt.to_bytes());
     }
     true
 }
@@ -389,15 +395,7 @@ impl World {
             for (id, bytes) in held.into_iter().filter(|(id, _)| Some(*id) == live) {
                 // Never dropped: crazyflie-link resends it until it is acknowledged.
                 let at = st.radio(radio).transmit(now, true).unwrap_or(now);
-                st.seq += 1;
-                let seq = st.seq;
-                st.uplink.push(Reverse(Pending {
-                    at_us: at,
-                    seq,
-                    slot,
-                    link: id,
-                    bytes,
-                }));
+                st.send_up(at, slot, id, bytes);
             }
         }
         Ok(())

@@ -142,7 +142,7 @@ pub enum FlightError {
         /// The drone.
         name: String,
         /// The check.
-        check: &'static str,
+        check: super::health::PreflightCheck,
         /// By how much.
         detail: String,
     },

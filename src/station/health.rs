@@ -97,6 +97,46 @@ impl Health {
     }
 }
 
+/// A pre-flight check.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PreflightCheck {
+    /// The battery and estimator log is there.
+    Telemetry,
+    /// A position sample is there.
+    PositionPresent,
+    /// The battery is at `min_battery` or above.
+    Battery,
+    /// The supervisor lets the motors spin.
+    SupervisorCanFly,
+    /// The Kalman position variance is at most `max_variance`.
+    PositionSettled,
+    /// The estimate is inside the geofence.
+    InsideGeofence,
+    /// The estimate is within 0.5 m of the mission's initial position.
+    AtStart,
+}
+
+impl PreflightCheck {
+    /// As the error message says it.
+    pub fn name(self) -> &'static str {
+        match self {
+            PreflightCheck::Telemetry => "telemetry",
+            PreflightCheck::PositionPresent => "position estimate present",
+            PreflightCheck::Battery => "battery",
+            PreflightCheck::SupervisorCanFly => "supervisor can fly",
+            PreflightCheck::PositionSettled => "position settled",
+            PreflightCheck::InsideGeofence => "inside the geofence",
+            PreflightCheck::AtStart => "at its start",
+        }
+    }
+}
+
+impl std::fmt::Display for PreflightCheck {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// Why flyer `spec` cannot take off on these readings, if it cannot: the check that failed
 /// and by how much. Pure; NaN readings fail. A supervisor waiting to be armed passes until
 /// the arming request has gone out (`arming_asked`): drones are armed last, once every
@@ -108,28 +148,34 @@ pub fn preflight_failure(
     geofence: Option<(Vector3<f64>, Vector3<f64>)>,
     opts: &FlightOptions,
     arming_asked: bool,
-) -> Option<(&'static str, String)> {
+) -> Option<(PreflightCheck, String)> {
     let Some(HealthSample {
         vbat,
         info,
         variance: var,
     }) = health
     else {
-        return Some(("telemetry", "no battery and estimator log yet".into()));
+        return Some((
+            PreflightCheck::Telemetry,
+            "no battery and estimator log yet".into(),
+        ));
     };
     let Some(s) = sample else {
-        return Some(("position estimate present", "no position sample yet".into()));
+        return Some((
+            PreflightCheck::PositionPresent,
+            "no position sample yet".into(),
+        ));
     };
     let at = |p: &Vector3<f64>| format!("({:.2}, {:.2}, {:.2})", p.x, p.y, p.z);
     let from_start = (s.p - spec.initial_position).norm();
     if vbat.is_nan() || vbat < opts.min_battery {
         Some((
-            "battery",
+            PreflightCheck::Battery,
             format!("{vbat:.2} V, below {:.2} V", opts.min_battery),
         ))
     } else if info & super::supervisor::CAN_FLY == 0 && (arming_asked || !needs_arming(info)) {
         Some((
-            "supervisor can fly",
+            PreflightCheck::SupervisorCanFly,
             format!(
                 "supervisor.info = {info:#06x} ({})",
                 super::supervisor::flags(info).join(", ")
@@ -137,19 +183,19 @@ pub fn preflight_failure(
         ))
     } else if var.is_nan() || var > opts.max_variance {
         Some((
-            "position settled",
+            PreflightCheck::PositionSettled,
             format!("variance {var:.2e} m^2 above {:.1e}", opts.max_variance),
         ))
     } else if let Some((lo, hi)) = geofence
         && (0..3).any(|k| !(s.p[k] >= lo[k] && s.p[k] <= hi[k]))
     {
         Some((
-            "inside the geofence",
+            PreflightCheck::InsideGeofence,
             format!("estimate {} is outside it", at(&s.p)),
         ))
     } else if from_start.is_nan() || from_start > 0.5 {
         Some((
-            "at its start",
+            PreflightCheck::AtStart,
             format!(
                 "estimate {} is {from_start:.2} m from the mission's initial position",
                 at(&s.p)
@@ -295,34 +341,34 @@ mod tests {
         let at_start = sample(s.initial_position);
         let check = |h, smp| preflight_failure(&s, h, smp, fence, &opts, false).map(|f| f.0);
         assert_eq!(check(Some(ok), at_start), None);
-        assert_eq!(check(None, at_start), Some("telemetry"));
-        assert_eq!(check(Some(ok), None), Some("position estimate present"));
+        assert_eq!(check(None, at_start), Some(PreflightCheck::Telemetry));
+        assert_eq!(check(Some(ok), None), Some(PreflightCheck::PositionPresent));
         assert_eq!(
             check(Some(h(3.5, ok.info, 1e-5)), at_start),
-            Some("battery")
+            Some(PreflightCheck::Battery)
         );
         assert_eq!(
             check(Some(h(f64::NAN, ok.info, 1e-5)), at_start),
-            Some("battery")
+            Some(PreflightCheck::Battery)
         );
         assert_eq!(
             check(Some(h(3.9, 0, 1e-5)), at_start),
-            Some("supervisor can fly")
+            Some(PreflightCheck::SupervisorCanFly)
         );
         assert_eq!(
             check(Some(h(3.9, ok.info, f64::NAN)), at_start),
-            Some("position settled")
+            Some(PreflightCheck::PositionSettled)
         );
         // Waiting to be armed passes, until the request has gone out.
         assert_eq!(check(Some(h(3.9, 0b1, 1e-5)), at_start), None);
         let asked = preflight_failure(&s, Some(h(3.9, 0b1, 1e-5)), at_start, fence, &opts, true);
-        assert_eq!(asked.map(|f| f.0), Some("supervisor can fly"));
+        assert_eq!(asked.map(|f| f.0), Some(PreflightCheck::SupervisorCanFly));
         let out = sample(Vector3::new(5.0, 0.0, 0.0));
-        assert_eq!(check(Some(ok), out), Some("inside the geofence"));
+        assert_eq!(check(Some(ok), out), Some(PreflightCheck::InsideGeofence));
         let nan = sample(Vector3::new(f64::NAN, 0.0, 0.0));
-        assert_eq!(check(Some(ok), nan), Some("inside the geofence"));
+        assert_eq!(check(Some(ok), nan), Some(PreflightCheck::InsideGeofence));
         let away = sample(s.initial_position + Vector3::new(0.6, 0.0, 0.0));
-        assert_eq!(check(Some(ok), away), Some("at its start"));
+        assert_eq!(check(Some(ok), away), Some(PreflightCheck::AtStart));
     }
 
     #[test]

@@ -123,11 +123,18 @@ fn inside(p: &Vector3<f64>, lo: &Vector3<f64>, hi: &Vector3<f64>, margin: f64) -
         })
 }
 
+/// `mission`'s geofence condition and its packet-range condition (in that order), from one
+/// look at its points.
+pub fn conditions(mission: &Mission) -> [Condition; 2] {
+    let (points, stray) = points(mission);
+    [geofence_of(mission, &points, stray), packet_of(&points)]
+}
+
 /// The geofence condition of `mission`: starts and take-off points inside the geofence;
 /// spots inside it and above the floor (z = 0, which holds with no geofence too), with the
 /// filter on `min_distance / 2` inside each face and above the floor (it holds every centre
 /// so), and by the sampling's stray more.
-pub fn geofence_condition(mission: &Mission) -> Condition {
+fn geofence_of(mission: &Mission, points: &[Point], stray: f64) -> Condition {
     let name = GEOFENCE_CONDITION.to_string();
     let inf = Vector3::repeat(f64::INFINITY);
     let (lo, hi) = mission.safety.geofence.unwrap_or((-inf, inf));
@@ -137,9 +144,8 @@ pub fn geofence_condition(mission: &Mission) -> Condition {
     } else {
         0.0
     };
-    let (points, stray) = points(mission);
     let worst = points
-        .into_iter()
+        .iter()
         .map(|q| {
             let m = if q.spot {
                 inside(&q.p, &floor, &hi, filter + stray)
@@ -192,11 +198,10 @@ pub fn geofence_condition(mission: &Mission) -> Condition {
     }
 }
 
-/// The packet-range condition of `mission`.
-pub fn packet_condition(mission: &Mission) -> Condition {
-    let worst = points(mission)
-        .0
-        .into_iter()
+/// The packet-range condition of these points.
+fn packet_of(points: &[Point]) -> Condition {
+    let worst = points
+        .iter()
         .map(|q| {
             let m =
                 q.p.iter()
@@ -242,6 +247,14 @@ mod tests {
 
     fn mission(text: &str) -> Mission {
         Mission::parse(text, "paper.toml").unwrap()
+    }
+
+    fn geofence_condition(m: &Mission) -> Condition {
+        conditions(m)[0].clone()
+    }
+
+    fn packet_condition(m: &Mission) -> Condition {
+        conditions(m)[1].clone()
     }
 
     #[test]

@@ -159,10 +159,7 @@ pub fn report_of(mission: &Mission) -> (TheoremReport, SeparationCheck) {
     report.conditions.push(separation.condition());
     report
         .conditions
-        .push(crate::airspace::geofence_condition(mission));
-    report
-        .conditions
-        .push(crate::airspace::packet_condition(mission));
+        .extend(crate::airspace::conditions(mission));
     (report, separation)
 }
 

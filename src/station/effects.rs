@@ -10,7 +10,7 @@ use std::time::Duration;
 use crazyflie_lib::Crazyflie;
 use crazyflie_lib::crazyflie_link::ConnectionStatus;
 use futures::future::join_all;
-use tokio::time::{Instant, sleep};
+use tokio::time::sleep;
 use tracing::warn;
 
 use super::connect::Flyer;
@@ -147,68 +147,52 @@ pub async fn dead_links(flyers: &[Flyer], dead: &mut [bool]) -> Vec<(usize, Stri
     out
 }
 
-/// The supervisor's emergency-stop watchdog keepalive, every 250 ms until dropped.
-pub struct KeepAlive(tokio::task::JoinHandle<()>);
+/// A task that sends something to some drones every 250 ms, until dropped.
+pub struct Every250ms(tokio::task::JoinHandle<()>);
 
-impl KeepAlive {
-    /// Starts it for every flyer.
-    pub fn start(flyers: &[Flyer]) -> KeepAlive {
-        let cfs: Vec<Arc<Crazyflie>> = flyers.iter().map(|f| f.cf.clone()).collect();
-        KeepAlive(tokio::spawn(async move {
+impl Every250ms {
+    /// Runs `send` on each of `cfs` (all at once), then waits 250 ms, and again.
+    fn start<F, Fut>(cfs: Vec<Arc<Crazyflie>>, send: F) -> Every250ms
+    where
+        F: Fn(Arc<Crazyflie>) -> Fut + Send + 'static,
+        Fut: std::future::Future<Output = ()> + Send,
+    {
+        Every250ms(tokio::spawn(async move {
             loop {
-                join_all(
-                    cfs.iter()
-                        .map(|cf| cf.supervisor.send_emergency_stop_watchdog()),
-                )
-                .await;
+                join_all(cfs.iter().cloned().map(&send)).await;
                 sleep(Duration::from_millis(250)).await;
             }
         }))
     }
 }
 
-impl Drop for KeepAlive {
+impl Drop for Every250ms {
     fn drop(&mut self) {
         self.0.abort();
     }
 }
 
-/// Pings the connected drones that do not fly, every 250 ms, until dropped: their links
-/// carry nothing else from the station, and a `udp://` link (no acknowledgement) is only
-/// found dead when what it sent goes unanswered. (A radio link polls by itself.)
-pub struct Pinger(tokio::task::JoinHandle<()>);
-
-impl Pinger {
-    /// Starts it for the flyers that do not fly, if any.
-    pub fn start(flyers: &[Flyer]) -> Option<Pinger> {
-        let cfs: Vec<Arc<Crazyflie>> = (flyers.iter())
-            .filter(|f| !f.spec.flown)
-            .map(|f| f.cf.clone())
-            .collect();
-        if cfs.is_empty() {
-            return None;
-        }
-        Some(Pinger(tokio::spawn(async move {
-            loop {
-                sleep(Duration::from_millis(250)).await;
-                let ping = |cf: &Arc<Crazyflie>| {
-                    let cf = cf.clone();
-                    async move {
-                        let _ =
-                            tokio::time::timeout(Duration::from_secs(1), cf.link_service.ping())
-                                .await;
-                    }
-                };
-                join_all(cfs.iter().map(ping)).await;
-            }
-        })))
-    }
+/// The supervisor's emergency-stop watchdog keepalive to every flyer, until dropped.
+pub fn keepalive(flyers: &[Flyer]) -> Every250ms {
+    let cfs = flyers.iter().map(|f| f.cf.clone()).collect();
+    Every250ms::start(cfs, |cf| async move {
+        let _ = cf.supervisor.send_emergency_stop_watchdog().await;
+    })
 }
 
-impl Drop for Pinger {
-    fn drop(&mut self) {
-        self.0.abort();
-    }
+/// Pings the connected drones that do not fly (if any), until dropped: their links carry
+/// nothing else from the station, and a `udp://` link (no acknowledgement) is only found dead
+/// when what it sent goes unanswered. (A radio link polls by itself.)
+pub fn pinger(flyers: &[Flyer]) -> Option<Every250ms> {
+    let cfs: Vec<Arc<Crazyflie>> = (flyers.iter())
+        .filter(|f| !f.spec.flown)
+        .map(|f| f.cf.clone())
+        .collect();
+    (!cfs.is_empty()).then(|| {
+        Every250ms::start(cfs, |cf| async move {
+            let _ = tokio::time::timeout(Duration::from_secs(1), cf.link_service.ping()).await;
+        })
+    })
 }
 
 /// After a failure in the air: the drones `up` are landed where they are, the landing is
@@ -225,17 +209,10 @@ pub async fn land_after_failure(flyers: &[Flyer], up: Vec<usize>, mission: &Miss
             warn!(drone = %f.spec.name, "cannot land: {e}");
         }
     }
-    let keepalive = mission
-        .safety
-        .estop_keepalive
-        .then(|| KeepAlive::start(flyers));
-    sleep_until(Instant::now() + Duration::from_secs_f64(mission.land.duration + 0.5)).await;
+    let keepalive = mission.safety.estop_keepalive.then(|| keepalive(flyers));
+    sleep(Duration::from_secs_f64(mission.land.duration + 0.5)).await;
     drop(keepalive);
     join_all(up.iter().map(|f| f.cf.high_level_commander.stop(None))).await;
-}
-
-async fn sleep_until(t: Instant) {
-    tokio::time::sleep_until(t).await;
 }
 
 /// Waits until every link has carried what was sent before (a land, an emergency stop): a

@@ -18,7 +18,8 @@ use tracing::{info, warn};
 
 use super::connect::{Flyer, apply_params, connect_all};
 use super::effects::{
-    KeepAlive, Pinger, Unsent, carry_out, dead_links, drain, land_after_failure, send_setpoints,
+    Every250ms, Unsent, carry_out, dead_links, drain, keepalive, land_after_failure, pinger,
+    send_setpoints,
 };
 use super::events::{EventKind, FinalState, FlightOutcome, SafetyEvent};
 use super::guard::{Airborne, Failure, guarded};
@@ -428,8 +429,10 @@ struct Flight<'a> {
     refused: Vec<Option<String>>,
     /// Agents whose first setpoint went out.
     opened: Vec<bool>,
-    keepalive: Option<KeepAlive>,
-    pinger: Option<Pinger>,
+    /// Every object's newest sample this tick.
+    samples: Vec<Option<Sample>>,
+    keepalive: Option<Every250ms>,
+    pinger: Option<Every250ms>,
     law_time: f64,
 }
 
@@ -481,6 +484,7 @@ impl<'a> Flight<'a> {
             failed: vec![None; flyers.len()],
             refused: vec![None; flyers.len()],
             opened: vec![false; n],
+            samples: vec![None; mission.object_names().len()],
             keepalive: None,
             pinger: None,
             law_time: 0.0,
@@ -509,7 +513,6 @@ impl<'a> Flight<'a> {
             next = tick + 1;
             self.tick(tick, summary).await?;
         }
-        self.keepalive = None;
         self.record.positions(self.cx.source, &self.names);
         self.record.events(&summary.safety_events);
         Ok(())
@@ -558,19 +561,19 @@ impl<'a> Flight<'a> {
         for (k, reason) in dead_links(self.cx.flyers, &mut self.dead).await {
             self.failed[k].get_or_insert(reason);
         }
+        // Read once a tick: the machine judges them, the law tick steers on them.
         let now = Instant::now();
+        for (k, s) in self.samples.iter_mut().enumerate() {
+            *s = self.cx.source.latest(k);
+        }
         (0..self.cx.flyers.len())
             .map(|k| {
                 let h = self.cx.health.get(k);
                 Observed {
-                    sample: self
-                        .cx
-                        .source
-                        .latest(self.cx.flyers[k].spec.object)
-                        .map(|s| Seen {
-                            p: s.p,
-                            age: age(now, &s),
-                        }),
+                    sample: self.samples[self.cx.flyers[k].spec.object].map(|s| Seen {
+                        p: s.p,
+                        age: age(now, &s),
+                    }),
                     link_dead: self.failed[k].take(),
                     refused: self.refused[k].take(),
                     supervisor: h.map(|h| h.info),
@@ -583,15 +586,15 @@ impl<'a> Flight<'a> {
     fn entered(&mut self, phase: Phase) {
         info!("phase: {}", phase.name());
         if phase == Phase::Takeoff {
-            self.pinger = Pinger::start(self.cx.flyers);
+            self.pinger = pinger(self.cx.flyers);
             if self.cx.mission.safety.estop_keepalive {
-                self.keepalive = Some(KeepAlive::start(self.cx.flyers));
+                self.keepalive = Some(keepalive(self.cx.flyers));
             }
         }
         if phase == Phase::Done {
             self.pinger = None;
         }
-        if matches!(phase, Phase::Done | Phase::EmergencyStop) && self.keepalive.is_some() {
+        if matches!(phase, Phase::Done | Phase::EmergencyStop) {
             // The emergency stop itself, or the end: the watchdog's keepalive stops.
             self.keepalive = None;
         }
@@ -605,26 +608,21 @@ impl<'a> Flight<'a> {
         summary: &mut FlightSummary,
     ) -> Result<(), FlightError> {
         let now = Instant::now();
-        for k in 0..self.names.len() {
-            if let Some(s) = self.cx.source.latest(k) {
-                self.steer.observe(k, s.p, s.v, age(now, &s));
+        for (k, s) in self.samples.iter().enumerate() {
+            if let Some(s) = s {
+                self.steer.observe(k, s.p, s.v, age(now, s));
             }
         }
         let t = self.steer.time(law.tick);
         self.law_time = t;
         self.steer.tick(law.tick, &law.status)?;
-        let active: Vec<bool> = law
-            .status
-            .iter()
-            .map(|s| *s == super::machine::DroneStatus::Flying)
-            .collect();
         summary.separation.observe(self.steer.filtered());
         summary.metrics.observe(
             &self.cx.mission.law,
             t,
             &self.steer.states,
             &self.steer.obstacles,
-            &active,
+            &self.steer.active,
         );
         let failed = send_setpoints(
             self.cx.flyers,

@@ -318,7 +318,7 @@ impl Machine {
 
     /// Whether anything was sent a take-off.
     pub fn took_off(&self) -> bool {
-        !matches!(self.stage, Stage::Start) && self.state.iter().any(|s| *s != State::Ground)
+        self.state.iter().any(|s| *s != State::Ground)
     }
 
     /// Whether the flight is over.
@@ -378,8 +378,8 @@ impl Machine {
             ));
             land_all = Some(LandAll::Operator);
         }
-        for k in 0..self.crafts.len() {
-            if let Some(why) = self.judge(tick, k, late, &mut plan) {
+        for (k, now) in seen.iter().enumerate() {
+            if let Some(why) = self.judge(tick, k, now, late, &mut plan) {
                 land_all = land_all.or(Some(why));
             }
         }
@@ -449,9 +449,16 @@ impl Machine {
 
     /// Judges craft `k`'s observation: events, its own landing; why everyone must land, if
     /// they must.
-    fn judge(&mut self, tick: u64, k: usize, late: bool, plan: &mut Plan) -> Option<LandAll> {
+    fn judge(
+        &mut self,
+        tick: u64,
+        k: usize,
+        seen: &Observed,
+        late: bool,
+        plan: &mut Plan,
+    ) -> Option<LandAll> {
         if self.state[k] == State::Ground
-            && let Some(reason) = &self.last[k].link_dead
+            && let Some(reason) = &seen.link_dead
         {
             // A drone that does not fly (an obstacle the mission keeps on the ground): its
             // position is an obstacle's, so its loss is said too.
@@ -464,8 +471,7 @@ impl Machine {
         if !self.may_be_up(k) {
             return None;
         }
-        let seen = self.last[k].clone();
-        if let Some(land_all) = self.judge_out(tick, k, &seen, plan) {
+        if let Some(land_all) = self.judge_out(tick, k, seen, plan) {
             return land_all;
         }
         if let Some(why) = &seen.refused

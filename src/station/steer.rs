@@ -46,6 +46,8 @@ pub struct Steer<'m> {
     pub setpoints: Vec<Option<Setpoint>>,
     /// Commands clipped to the airframe's limits, so far (drone-ticks).
     pub clipped: u64,
+    /// Which agents flew the law at the last tick.
+    pub active: Vec<bool>,
     fixed: Vec<Option<Vector3<f64>>>,
     refs: Vec<Option<ReferenceState>>,
     ws: Workspace,
@@ -79,6 +81,7 @@ impl<'m> Steer<'m> {
             obstacle_v: vec![Vector3::zeros(); mission.obstacles.len()],
             setpoints: vec![None; n],
             clipped: 0,
+            active: vec![false; n],
             fixed: mission
                 .obstacles
                 .iter()
@@ -122,14 +125,17 @@ impl<'m> Steer<'m> {
     /// each flying agent (in `setpoints`); the filter's outcome is [`Steer::filtered`].
     pub fn tick(&mut self, tick: u64, status: &[DroneStatus]) -> Result<(), LawError> {
         let t = self.time(tick);
-        let active: Vec<bool> = status.iter().map(|s| *s == DroneStatus::Flying).collect();
+        self.active.clear();
+        self.active
+            .extend(status.iter().map(|s| *s == DroneStatus::Flying));
+        let active = &self.active;
         self.law.inputs_active(
             &Snapshot {
                 t,
                 drones: &self.states,
                 obstacles: &self.obstacles,
             },
-            &active,
+            active,
             &mut self.ws,
             &mut self.cmds,
         )?;
@@ -137,7 +143,7 @@ impl<'m> Steer<'m> {
             self.law,
             t,
             &self.states,
-            &active,
+            active,
             &self.cmds,
             &self.obstacles,
             &self.obstacle_v,

@@ -673,7 +673,8 @@ enum BenchTarget {
     },
 }
 
-use cfbridge::station::events::EXIT_REFUSED;
+use cfbridge::station::events::{EXIT_FAILED_IN_AIR, EXIT_REFUSED};
+use cfbridge::station::flight::FlightError;
 
 /// The exit status of `replay`, `replay --set`, `report` and `export` when the recording
 /// ends early (damaged, cut short), and of `replay` when it holds no law tick: what they
@@ -714,6 +715,18 @@ fn main() -> ExitCode {
     }
 }
 
+/// A flight that failed: after take-off (its drones were landed first) it is said here and
+/// exits [`EXIT_FAILED_IN_AIR`]; before, the error goes up (exit 2).
+fn failed(e: anyhow::Error) -> Result<ExitCode> {
+    match e.downcast_ref::<FlightError>() {
+        Some(FlightError::InAir { .. }) => {
+            errln!("error: {e:#}");
+            Ok(ExitCode::from(EXIT_FAILED_IN_AIR))
+        }
+        _ => Err(e),
+    }
+}
+
 fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Check { mission, json } => {
@@ -748,7 +761,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 fly(&mission, Arc::new(Transport::new(None)), &opts).await
             });
             close_recording(&opts);
-            let summary = summary?;
+            let summary = match summary {
+                Ok(s) => s,
+                Err(e) => return failed(e.into()),
+            };
             report_summary(&summary, flight.json)?;
             Ok(ExitCode::from(summary.outcome.exit_code()))
         }
@@ -796,7 +812,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 anyhow::Ok(fly(&mission, Arc::new(Transport::new(Some(world))), &opts).await?)
             });
             close_recording(&opts);
-            let summary = summary?;
+            let summary = match summary {
+                Ok(s) => s,
+                Err(e) => return failed(e),
+            };
             report_summary(&summary, flight.json)?;
             tracing::info!(
                 "simulated {:.1} s in {:.2} s of wall time",

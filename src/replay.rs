@@ -9,7 +9,7 @@ use serde::Deserialize;
 use crate::flight_log::FlightLog;
 use crate::law::{Command, Snapshot, Workspace};
 use crate::mission::Mission;
-use crate::record::SCHEMA_VERSION;
+use crate::record::READS;
 use crate::separation::Stage;
 
 /// Why a recording cannot be replayed.
@@ -46,8 +46,9 @@ pub enum ReplayError {
     },
     /// Written by a cfbridge whose recording format this one does not read.
     #[error(
-        "{}: channel {topic} has recording format version {found}; this cfbridge reads version {supported}",
-        path.display()
+        "{}: channel {topic} has recording format version {found}; this cfbridge reads versions {}",
+        path.display(),
+        supported.join(", ")
     )]
     SchemaVersion {
         /// The file.
@@ -56,8 +57,8 @@ pub enum ReplayError {
         topic: String,
         /// The version in the file.
         found: String,
-        /// The version this build reads.
-        supported: &'static str,
+        /// The versions this build reads.
+        supported: &'static [&'static str],
     },
     /// The recorded mission no longer validates.
     #[error("{}: the recorded mission: {detail}", path.display())]
@@ -178,11 +179,11 @@ fn check_channel(
             path: path.to_path_buf(),
             detail: format!("channel {topic} has no cfbridge_schema_version"),
         }),
-        Some(v) if v != SCHEMA_VERSION => Err(ReplayError::SchemaVersion {
+        Some(v) if !READS.contains(&v.as_str()) => Err(ReplayError::SchemaVersion {
             path: path.to_path_buf(),
             topic: topic.to_string(),
             found: v.clone(),
-            supported: SCHEMA_VERSION,
+            supported: &READS,
         }),
         Some(_) => Ok(()),
     }
@@ -628,6 +629,7 @@ pub fn replay(path: &Path) -> Result<ReplayOutcome, ReplayError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::record::SCHEMA_VERSION;
 
     /// A one-message MCAP file whose channel carries `meta`.
     fn file_with(name: &str, meta: &[(&str, &str)]) -> PathBuf {
@@ -735,7 +737,7 @@ mod tests {
         assert!(
             text.contains("/phase")
                 && text.contains("version 99")
-                && text.contains(&format!("version {SCHEMA_VERSION}")),
+                && text.contains(&format!("versions 5, {SCHEMA_VERSION}")),
             "{text}"
         );
     }

@@ -1,15 +1,17 @@
-//! The committed fixture recording (`tests/fixtures/short-v5.mcap`: `cfbridge sim
+//! The committed fixture recording (`tests/fixtures/short-v6.mcap`: `cfbridge sim
 //! tests/fixtures/short.toml`, seed 0, two seconds of the paper's law phase) is of the current
 //! recording format, every message matches its schema, it replays bit-exact and reports.
 //! When the format version changes, record it again under the new version's name:
 //! `cargo run --release -- sim tests/fixtures/short.toml --record tests/fixtures/short-vN.mcap`.
+//! The fixture of each older version this build still reads (`record::READS`) stays, and
+//! still replays bit-exact.
 
 #[path = "common/recording.rs"]
 mod recording;
 
 use std::path::Path;
 
-const FIXTURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/short-v5.mcap");
+const FIXTURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/short-v6.mcap");
 
 #[test]
 fn the_fixture_is_of_the_current_format_and_replays_bit_exact() {
@@ -50,4 +52,19 @@ fn the_fixture_is_of_the_current_format_and_replays_bit_exact() {
         phases,
         ["\"Takeoff\"", "\"Law\"", "\"Landing\"", "\"Done\""]
     );
+}
+
+#[test]
+fn every_older_format_this_build_reads_still_replays_bit_exact() {
+    for v in cfbridge::record::READS {
+        let path = format!(
+            "{}/tests/fixtures/short-v{v}.mcap",
+            env!("CARGO_MANIFEST_DIR")
+        );
+        assert!(Path::new(&path).exists(), "a fixture of version {v}");
+        let r = cfbridge::replay::replay(Path::new(&path)).unwrap();
+        assert_eq!(r.mismatch, None, "version {v}");
+        assert_eq!(r.truncated, None, "version {v}");
+        assert_eq!(r.ticks, 201, "version {v}");
+    }
 }

@@ -267,6 +267,68 @@ async fn a_lost_link_leaves_an_obstacle_and_the_others_go_on() {
 }
 
 #[tokio::test(start_paused = true)]
+async fn a_link_back_within_the_watchdogs_window_is_reconnected_and_landed() {
+    // cf2 out of reach for 1.3 s: crazyflie-link declares its link dead after 1 s, the
+    // station connects again as soon as it answers, before the firmware's 2 s watchdog cuts
+    // the motors, and lands it. The others fly on.
+    let (s, w) = flight(mission(PAPER), |w, mut p, _| async move {
+        law_time(&mut p, 16.0).await;
+        w.cut(&addr(2), true).unwrap();
+        tokio::time::sleep(Duration::from_millis(1300)).await;
+        w.cut(&addr(2), false).unwrap();
+    })
+    .await;
+    assert_eq!(
+        events(&s, EventKind::LinkLost, Some("cf2")),
+        1,
+        "{:?}",
+        s.safety_events
+    );
+    assert_eq!(
+        events(&s, EventKind::Reconnected, Some("cf2")),
+        1,
+        "{:?}",
+        s.safety_events
+    );
+    assert_eq!(s.ticks, 2801, "the others flew the mission");
+    assert_eq!(finals(&s), [FinalState::Landed; 5], "{:?}", s.safety_events);
+    assert_eq!(s.outcome, FlightOutcome::SafetyLanding);
+    let st = w
+        .with(&addr(2), |v| v.firmware().supervisor().state())
+        .unwrap();
+    assert_ne!(st, State::Locked, "landed before its watchdog cut it");
+    assert!(z(&w, 2) < 0.05, "cf2 landed");
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_link_back_after_the_watchdog_says_the_drone_is_locked() {
+    // cf2 out of reach for 2.5 s: its watchdog has cut the motors (it fell) by the time its
+    // link is back; the station finds it locked instead of calling it lost.
+    let (s, w) = flight(mission(PAPER), |w, mut p, _| async move {
+        law_time(&mut p, 16.0).await;
+        w.cut(&addr(2), true).unwrap();
+        tokio::time::sleep(Duration::from_millis(2500)).await;
+        w.cut(&addr(2), false).unwrap();
+    })
+    .await;
+    assert_eq!(
+        events(&s, EventKind::Reconnected, Some("cf2")),
+        1,
+        "{:?}",
+        s.safety_events
+    );
+    assert_eq!(
+        events(&s, EventKind::Locked, Some("cf2")),
+        1,
+        "{:?}",
+        s.safety_events
+    );
+    assert_eq!(s.final_state["cf2"], FinalState::Locked);
+    assert_eq!(s.final_state["cf1"], FinalState::Landed);
+    assert!(z(&w, 2) < 0.05, "it fell");
+}
+
+#[tokio::test(start_paused = true)]
 async fn the_obstacle_drones_lost_link_is_reported() {
     // The obstacle drone (ob, address 5) flies no setpoints, yet its link's death is seen.
     let (s, _) = flight(mission(PAPER), |w, mut p, _| async move {
@@ -349,6 +411,9 @@ async fn second_ctrl_c_stops_every_motor() {
             .with(&addr(k), |v| v.firmware().supervisor().state())
             .unwrap();
         assert_eq!(st, State::Locked, "drone {k}");
+        // Unicast and by broadcast: three rounds of five, as Crazyswarm2 repeats them.
+        let heard = w.with(&addr(k), |v| v.firmware().broadcasts()).unwrap();
+        assert_eq!(heard, 15, "drone {k}'s broadcasts");
     }
 }
 

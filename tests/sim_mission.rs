@@ -47,6 +47,13 @@ fn sim(extra: &[&str]) -> serde_json::Value {
         "cfbridge sim {extra:?} failed:\n{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    // A clean flight warns of nothing (the default log level is warn): in particular every
+    // link still answers the ping before it is closed.
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !stderr.contains("WARN"),
+        "cfbridge sim {extra:?} warned:\n{stderr}"
+    );
     recording::assert_messages_match_their_schemas(&std::fs::read(&record).unwrap());
     let _ = std::fs::remove_file(&record);
     serde_json::from_slice(&out.stdout).expect("a JSON summary")

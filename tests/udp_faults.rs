@@ -1,10 +1,12 @@
 //! Faults over `udp://` against `cfbridge sim-server` in another process, in real time: the
-//! whole server killed mid-flight, and the server stalled for 2 s (SIGSTOP, SIGCONT). UDP
-//! has no acknowledgement: a link is dead when its peer stays silent for a second while the
-//! station sends. Each flight ends within seconds of the fault, every drone's link reported
-//! lost (the obstacle drone's too), exit 4. The station itself stalled for 0.3 s: the late
-//! tick is skipped, the samples read meanwhile are fresh, nothing lands early. And a grounded
-//! obstacle drone's server killed: its link, which carries only pings, is found dead.
+//! whole server killed mid-flight, and the server stalled (SIGSTOP, SIGCONT) for 4 s and for
+//! 1.4 s. UDP has no acknowledgement: a link is dead when its peer stays silent for a second
+//! while the station sends. Killed or stalled for longer than the reconnect window, each
+//! flight ends within seconds of the fault, every drone's link reported lost (the obstacle
+//! drone's too), exit 4; stalled for 1.4 s, every link is connected again before the
+//! firmware's 2 s watchdog and every drone lands. The station itself stalled for 0.3 s: the
+//! late tick is skipped, the samples read meanwhile are fresh, nothing lands early. And a
+//! grounded obstacle drone's server killed: its link, which carries only pings, is found dead.
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -122,14 +124,39 @@ fn killing_the_sim_server_mid_flight_loses_every_link_and_says_so() {
 }
 
 #[test]
-fn a_two_second_stall_of_the_sim_server_loses_every_link_and_says_so() {
+fn a_four_second_stall_of_the_sim_server_loses_every_link_and_says_so() {
     let server = common::SimServer::start(PAPER);
     let (path, dir) = mission(&server, "stall");
     let (child, stderr) = fly_until_the_law_phase(&path, &dir);
     std::thread::sleep(Duration::from_secs(2));
-    stop_for(server.pid(), Duration::from_secs(2));
+    stop_for(server.pid(), Duration::from_secs(4));
     let (code, s, stderr) = finish(child, stderr);
     assert_every_link_lost(code, &s, &stderr);
+    drop(server);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn a_short_stall_of_the_sim_server_is_reconnected_and_every_drone_lands() {
+    let server = common::SimServer::start(PAPER);
+    let (path, dir) = mission(&server, "short-stall");
+    let (child, stderr) = fly_until_the_law_phase(&path, &dir);
+    std::thread::sleep(Duration::from_secs(2));
+    stop_for(server.pid(), Duration::from_millis(1400));
+    let (code, s, stderr) = finish(child, stderr);
+    assert_eq!(code, Some(4), "{s}\n{stderr}");
+    let said = |kind: &str, name: &str| {
+        s["safety_events"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|e| e["kind"] == kind && e["drone"] == name)
+    };
+    for name in ["cf1", "cf2", "cf3", "cf4", "ob"] {
+        assert!(said("link_lost", name), "{name}: {s}\n{stderr}");
+        assert!(said("reconnected", name), "{name}: {s}\n{stderr}");
+        assert_eq!(s["final_state"][name], "landed", "{name}: {s}\n{stderr}");
+    }
     drop(server);
     let _ = std::fs::remove_dir_all(dir);
 }

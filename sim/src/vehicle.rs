@@ -158,6 +158,11 @@ impl Vehicle {
         self.fw.handle(pkt);
     }
 
+    /// A broadcast packet from the ground arrives now.
+    pub fn receive_broadcast(&mut self, pkt: &Packet) {
+        self.fw.handle_broadcast(pkt);
+    }
+
     /// The radio link is up this tick (see [`Firmware::link_alive`]).
     pub fn link_alive(&mut self) {
         self.fw.link_alive();

@@ -227,3 +227,38 @@ async fn a_cut_link_times_out_and_the_library_sees_it() {
     let closed = timeout(Duration::from_secs(5), cf.wait_disconnect()).await;
     assert!(closed.is_ok(), "the link reports the loss");
 }
+
+#[tokio::test(start_paused = true)]
+async fn a_link_opened_while_cut_connects_once_the_drone_answers() {
+    let w = world(Model::PointMass);
+    let cache = MemoryCache::default();
+    let cf = connect(&w, cache.clone()).await;
+    w.cut(&ADDR, true).unwrap();
+    timeout(Duration::from_secs(5), cf.wait_disconnect())
+        .await
+        .expect("the cut link times out");
+    // Opened while cut: it carries nothing until the drone answers again.
+    let link = SimConnection::new(w.open(&ADDR).unwrap()).into_connection();
+    let again = tokio::spawn(Crazyflie::connect_from_link(link, cache.clone()));
+    sleep(Duration::from_millis(300)).await;
+    assert!(!again.is_finished(), "nothing answers while cut");
+    w.cut(&ADDR, false).unwrap();
+    let cf2 = timeout(Duration::from_millis(500), again)
+        .await
+        .expect("connected soon after the link is back")
+        .unwrap()
+        .expect("connect");
+    assert!(cf2.link_service.ping().await.is_ok());
+    cf2.disconnect().await;
+
+    // Cut for longer than crazyflie-link's timeout: the link opened meanwhile times out.
+    w.cut(&ADDR, true).unwrap();
+    let link = SimConnection::new(w.open(&ADDR).unwrap()).into_connection();
+    let r = timeout(
+        Duration::from_secs(3),
+        Crazyflie::connect_from_link(link, cache),
+    )
+    .await
+    .expect("the connect gives up");
+    assert!(r.is_err(), "no connection to a drone out of reach");
+}

@@ -10,18 +10,73 @@ use tokio::time::{Instant, timeout};
 use tracing::{info, warn};
 
 use super::flight::{FlightError, FlightOptions};
-use super::toc_cache::DiskTocCache;
+use super::toc_cache::TocStore;
 use super::transport::{Transport, TransportError};
 use crate::mission::{Crazyflie as MissionCrazyflie, Mission, OnMissing};
+
+/// One connection to a Crazyflie: crazyflie-lib's handle and its link.
+#[derive(Clone)]
+pub struct Linked {
+    /// crazyflie-lib's handle.
+    pub cf: Arc<Crazyflie>,
+    /// The same link as `cf`'s, for its status and statistics.
+    pub link: Arc<crazyflie_lib::crazyflie_link::Connection>,
+}
+
+/// A drone's current connection, shared by everything that talks to it (the flight, the
+/// keepalive, the pings): replaced when a lost link is reconnected.
+#[derive(Clone)]
+pub struct LinkCell(Arc<std::sync::RwLock<Linked>>);
+
+impl LinkCell {
+    /// The current connection.
+    pub fn get(&self) -> Linked {
+        // A panic elsewhere must not cut the drone off: read even if poisoned.
+        self.0.read().unwrap_or_else(|p| p.into_inner()).clone()
+    }
+
+    /// Puts `new` in place of the current connection; returns the old one.
+    pub fn replace(&self, new: Linked) -> Linked {
+        let mut l = self.0.write().unwrap_or_else(|p| p.into_inner());
+        std::mem::replace(&mut *l, new)
+    }
+}
 
 /// A connected Crazyflie.
 pub struct Flyer {
     /// What the mission says of it.
     pub spec: MissionCrazyflie,
-    /// crazyflie-lib's handle.
-    pub cf: Arc<Crazyflie>,
-    /// The same link as `cf`'s, for its status and statistics.
-    pub link: Arc<crazyflie_lib::crazyflie_link::Connection>,
+    cell: LinkCell,
+}
+
+impl Flyer {
+    /// A drone of `spec` connected by `linked`.
+    pub fn new(spec: MissionCrazyflie, linked: Linked) -> Flyer {
+        Flyer {
+            spec,
+            cell: LinkCell(Arc::new(std::sync::RwLock::new(linked))),
+        }
+    }
+
+    /// crazyflie-lib's handle on its current connection.
+    pub fn cf(&self) -> Arc<Crazyflie> {
+        self.cell.get().cf
+    }
+
+    /// Its current link, for its status and statistics.
+    pub fn link(&self) -> Arc<crazyflie_lib::crazyflie_link::Connection> {
+        self.cell.get().link
+    }
+
+    /// Puts `new` in place of its connection (a lost link reconnected); returns the old one.
+    pub fn replace(&self, new: Linked) -> Linked {
+        self.cell.replace(new)
+    }
+
+    /// Its connection, shared (for tasks that outlive a reconnection).
+    pub fn cell(&self) -> LinkCell {
+        self.cell.clone()
+    }
 }
 
 /// The connected Crazyflies (mission order) and those that did not connect (flown without).
@@ -33,13 +88,18 @@ pub async fn connect_all(
     mission: &Mission,
     transport: &Arc<Transport>,
     opts: &FlightOptions,
+    tocs: &TocStore,
 ) -> Result<Connected, FlightError> {
     let mut set = JoinSet::new();
     let mut tasks = std::collections::HashMap::new();
     for (k, spec) in mission.crazyflies().into_iter().enumerate() {
         let span = tracing::info_span!("connect", drone = %spec.name);
-        let cache = opts.toc_cache.clone();
-        let attempt = connect_one(spec.clone(), transport.clone(), cache, opts.connect_timeout);
+        let attempt = connect_one(
+            spec.clone(),
+            transport.clone(),
+            tocs.clone(),
+            opts.connect_timeout,
+        );
         let task = set.spawn(tracing::Instrument::instrument(attempt, span));
         tasks.insert(task.id(), (k, spec));
     }
@@ -90,7 +150,7 @@ pub async fn connect_all(
     }
     if let Some((_, e)) = first_error {
         for (_, f) in flyers {
-            f.cf.disconnect().await;
+            f.cf().disconnect().await;
         }
         return Err(e);
     }
@@ -103,30 +163,38 @@ pub async fn connect_all(
 async fn connect_one(
     spec: MissionCrazyflie,
     transport: Arc<Transport>,
-    cache: Option<std::path::PathBuf>,
+    tocs: TocStore,
     wait: Duration,
 ) -> Result<Flyer, FlightError> {
+    let linked = link_up(&spec, &transport, &tocs, wait).await?;
+    Ok(Flyer::new(spec, linked))
+}
+
+/// Opens `spec`'s link and connects crazyflie-lib over it (its TOCs from `tocs` when they
+/// are there), within `wait`. A connect that does not finish is dropped.
+pub async fn link_up(
+    spec: &MissionCrazyflie,
+    transport: &Transport,
+    tocs: &TocStore,
+    wait: Duration,
+) -> Result<Linked, FlightError> {
     let err = |detail: String| FlightError::Connect {
         name: spec.name.clone(),
         detail,
     };
     let attempt = async {
         let (link, stats) = super::transport::share(transport.open(&spec.uri).await?);
-        let cf = match cache {
-            Some(dir) => Crazyflie::connect_from_link(link, DiskTocCache::new(dir)).await,
-            None => Crazyflie::connect_from_link(link, crazyflie_lib::NoTocCache).await,
-        };
-        cf.map(|cf| (cf, stats)).map_err(|e| err(e.to_string()))
+        let cf = Crazyflie::connect_from_link(link, tocs.clone()).await;
+        cf.map(|cf| Linked {
+            cf: Arc::new(cf),
+            link: stats,
+        })
+        .map_err(|e| err(e.to_string()))
     };
-    let (cf, link) = match timeout(wait, attempt).await {
-        Ok(r) => r?,
-        Err(_) => return Err(err(format!("no answer within {:.1} s", wait.as_secs_f64()))),
-    };
-    Ok(Flyer {
-        spec,
-        cf: Arc::new(cf),
-        link,
-    })
+    match timeout(wait, attempt).await {
+        Ok(r) => r,
+        Err(_) => Err(err(format!("no answer within {:.1} s", wait.as_secs_f64()))),
+    }
 }
 
 /// Connects every Crazyflie of `mission` (in parallel, as a flight does) and disconnects
@@ -137,12 +205,13 @@ pub async fn connect_only(
     opts: &FlightOptions,
 ) -> Result<(usize, Duration), FlightError> {
     let start = Instant::now();
-    let (flyers, _) = connect_all(mission, &transport, opts).await?;
+    let tocs = TocStore::new(opts.toc_cache.as_deref());
+    let (flyers, _) = connect_all(mission, &transport, opts, &tocs).await?;
     let took = start.elapsed();
     let count = flyers.len();
     let mut set = JoinSet::new();
     for f in flyers {
-        set.spawn(async move { f.cf.disconnect().await });
+        set.spawn(async move { f.cf().disconnect().await });
     }
     while set.join_next().await.is_some() {}
     Ok((count, took))
@@ -188,18 +257,14 @@ async fn write_param(f: &Flyer, name: &str, value: ParamValue) -> Result<(), Fli
         param: name.to_string(),
         detail,
     };
-    if !f
-        .cf
-        .param
-        .is_writable(name)
-        .map_err(|e| err(e.to_string()))?
-    {
+    let cf = f.cf();
+    if !cf.param.is_writable(name).map_err(|e| err(e.to_string()))? {
         return Err(err("read-only".into()));
     }
     let write = async {
         match value {
-            ParamValue::Typed(v) => f.cf.param.set(name, v).await,
-            ParamValue::Lossy(x) => f.cf.param.set_lossy(name, x).await,
+            ParamValue::Typed(v) => cf.param.set(name, v).await,
+            ParamValue::Lossy(x) => cf.param.set_lossy(name, x).await,
         }
     };
     match timeout(Duration::from_secs(2), write).await {

@@ -8,15 +8,16 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use crazyflie_lib::Crazyflie;
-use crazyflie_lib::crazyflie_link::ConnectionStatus;
+use crazyflie_lib::crazyflie_link::{ConnectionStatus, Packet};
 use futures::future::join_all;
 use tokio::time::sleep;
 use tracing::warn;
 
-use super::connect::Flyer;
+use super::connect::{Flyer, LinkCell};
 use super::guard::Airborne;
 use super::machine::Action;
 use super::output::Setpoint;
+use super::transport::Broadcast;
 use crate::mission::Mission;
 
 /// Carries out `actions` (by flyer index) concurrently; the guard learns who is up. Returns
@@ -29,13 +30,14 @@ pub async fn carry_out(
 ) -> Vec<(usize, String)> {
     let sends = actions.iter().map(|&(k, a)| async move {
         let f = &flyers[k];
+        let cf = f.cf();
         let r = match a {
             Action::TakeOff => {
                 // Up from now on for the guard, even if the send fails: it may have gone out.
                 airborne.took_off(k);
                 let z = f.spec.initial_position.z + mission.takeoff.height;
                 let d = mission.takeoff.duration as f32;
-                f.cf.high_level_commander
+                cf.high_level_commander
                     .take_off(z as f32, None, d, None)
                     .await
             }
@@ -46,15 +48,34 @@ pub async fn carry_out(
                 }
                 r
             }
-            Action::Stop => f.cf.high_level_commander.stop(None).await,
+            Action::Stop => cf.high_level_commander.stop(None).await,
             Action::EmergencyStop => {
                 airborne.landed(k);
-                f.cf.supervisor.send_emergency_stop().await
+                cf.supervisor.send_emergency_stop().await
             }
+            // Not a send: the flight's reconnector carries it out.
+            Action::Reconnect => Ok(()),
         };
         r.err().map(|e| (k, e.to_string()))
     });
     join_all(sends).await.into_iter().flatten().collect()
+}
+
+/// Emergency-stop broadcasts per round (the machine sends three rounds, a tick apart: 15 in
+/// all, as Crazyswarm2's `broadcasts.num_repeats` default; a broadcast is not acknowledged,
+/// so it is repeated).
+pub const ESTOP_BROADCASTS: usize = 5;
+
+/// One round of emergency stops by broadcast, on every radio and channel of the flight (the
+/// unicast ones go as well, by [`carry_out`]): supervisor port 9, channel 1, `[0x03]`, the
+/// header's link bits set as cflib sets them.
+pub async fn broadcast_estop(b: &mut Broadcast) {
+    let packet = Packet::from(vec![(9 << 4) | 0x0C | 1, 0x03]);
+    for _ in 0..ESTOP_BROADCASTS {
+        for e in b.send(&packet).await {
+            warn!("emergency-stop broadcast failed: {e}");
+        }
+    }
 }
 
 /// Hands the drone back to the high-level commander and lands it where it is.
@@ -63,11 +84,12 @@ pub async fn land(f: &Flyer, mission: &Mission) -> Result<(), crazyflie_lib::Err
     // when the low-level setpoints' priority drops, so no tick flies its idle "motors off"
     // output (notify-stop first would leave one 10 ms tick of zero thrust).
     let z = f.spec.initial_position.z as f32;
-    f.cf.high_level_commander
+    let cf = f.cf();
+    cf.high_level_commander
         .land(z, None, mission.land.duration as f32, None)
         .await?;
     if f.spec.agent {
-        f.cf.commander.notify_setpoint_stop(0).await?;
+        cf.commander.notify_setpoint_stop(0).await?;
     }
     Ok(())
 }
@@ -110,7 +132,8 @@ pub async fn send_setpoints(
 
 /// Sends one setpoint.
 async fn send(f: &Flyer, setpoint: &Setpoint, first: bool) -> Result<(), crazyflie_lib::Error> {
-    let c = &f.cf.commander;
+    let cf = f.cf();
+    let c = &cf.commander;
     match *setpoint {
         Setpoint::FullState { p, v, a } => {
             c.setpoint_full_state(p, v, a, [0.0, 0.0, 0.0, 1.0], [0.0; 3])
@@ -139,7 +162,7 @@ pub async fn dead_links(flyers: &[Flyer], dead: &mut [bool]) -> Vec<(usize, Stri
         if dead[k] {
             continue;
         }
-        if let ConnectionStatus::Disconnected(reason) = f.link.status().await {
+        if let ConnectionStatus::Disconnected(reason) = f.link().status().await {
             dead[k] = true;
             out.push((k, reason));
         }
@@ -151,15 +174,16 @@ pub async fn dead_links(flyers: &[Flyer], dead: &mut [bool]) -> Vec<(usize, Stri
 pub struct Every250ms(tokio::task::JoinHandle<()>);
 
 impl Every250ms {
-    /// Runs `send` on each of `cfs` (all at once), then waits 250 ms, and again.
-    fn start<F, Fut>(cfs: Vec<Arc<Crazyflie>>, send: F) -> Every250ms
+    /// Runs `send` on each drone's current connection (all at once), then waits 250 ms, and
+    /// again.
+    fn start<F, Fut>(cells: Vec<LinkCell>, send: F) -> Every250ms
     where
         F: Fn(Arc<Crazyflie>) -> Fut + Send + 'static,
         Fut: std::future::Future<Output = ()> + Send,
     {
         Every250ms(tokio::spawn(async move {
             loop {
-                join_all(cfs.iter().cloned().map(&send)).await;
+                join_all(cells.iter().map(|c| send(c.get().cf))).await;
                 sleep(Duration::from_millis(250)).await;
             }
         }))
@@ -174,8 +198,8 @@ impl Drop for Every250ms {
 
 /// The supervisor's emergency-stop watchdog keepalive to every flyer, until dropped.
 pub fn keepalive(flyers: &[Flyer]) -> Every250ms {
-    let cfs = flyers.iter().map(|f| f.cf.clone()).collect();
-    Every250ms::start(cfs, |cf| async move {
+    let cells = flyers.iter().map(Flyer::cell).collect();
+    Every250ms::start(cells, |cf| async move {
         let _ = cf.supervisor.send_emergency_stop_watchdog().await;
     })
 }
@@ -184,12 +208,12 @@ pub fn keepalive(flyers: &[Flyer]) -> Every250ms {
 /// nothing else from the station, and a `udp://` link (no acknowledgement) is only found dead
 /// when what it sent goes unanswered. (A radio link polls by itself.)
 pub fn pinger(flyers: &[Flyer]) -> Option<Every250ms> {
-    let cfs: Vec<Arc<Crazyflie>> = (flyers.iter())
+    let cells: Vec<LinkCell> = (flyers.iter())
         .filter(|f| !f.spec.flown)
-        .map(|f| f.cf.clone())
+        .map(Flyer::cell)
         .collect();
-    (!cfs.is_empty()).then(|| {
-        Every250ms::start(cfs, |cf| async move {
+    (!cells.is_empty()).then(|| {
+        Every250ms::start(cells, |cf| async move {
             let _ = tokio::time::timeout(Duration::from_secs(1), cf.link_service.ping()).await;
         })
     })
@@ -212,7 +236,11 @@ pub async fn land_after_failure(flyers: &[Flyer], up: Vec<usize>, mission: &Miss
     let keepalive = mission.safety.estop_keepalive.then(|| keepalive(flyers));
     sleep(Duration::from_secs_f64(mission.land.duration + 0.5)).await;
     drop(keepalive);
-    join_all(up.iter().map(|f| f.cf.high_level_commander.stop(None))).await;
+    join_all(
+        up.iter()
+            .map(|f| async { f.cf().high_level_commander.stop(None).await }),
+    )
+    .await;
 }
 
 /// Waits until every link has carried what was sent before (a land, an emergency stop): a
@@ -220,7 +248,7 @@ pub async fn land_after_failure(flyers: &[Flyer], up: Vec<usize>, mission: &Miss
 /// crazyflie-lib's `disconnect` drops what is still queued.
 pub async fn drain(flyers: &[Flyer]) {
     join_all(flyers.iter().map(|f| async move {
-        if let Err(e) = f.cf.link_service.ping().await {
+        if let Err(e) = f.cf().link_service.ping().await {
             warn!(drone = %f.spec.name, "no answer before disconnecting: {e}");
         }
     }))

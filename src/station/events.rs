@@ -18,6 +18,8 @@ pub enum EventKind {
     StalePosition,
     /// A drone's link failed.
     LinkLost,
+    /// A lost link was connected again (the drone is then landed).
+    Reconnected,
     /// A drone's supervisor said locked: out, an obstacle where it was.
     Locked,
     /// A drone's supervisor said crashed: out, an obstacle where it was.
@@ -40,11 +42,12 @@ pub enum EventKind {
 
 impl EventKind {
     /// Every kind.
-    pub const ALL: [EventKind; 13] = [
+    pub const ALL: [EventKind; 14] = [
         EventKind::NotConnected,
         EventKind::Geofence,
         EventKind::StalePosition,
         EventKind::LinkLost,
+        EventKind::Reconnected,
         EventKind::Locked,
         EventKind::Crashed,
         EventKind::Tumbled,
@@ -63,6 +66,7 @@ impl EventKind {
             EventKind::Geofence => "geofence",
             EventKind::StalePosition => "stale_position",
             EventKind::LinkLost => "link_lost",
+            EventKind::Reconnected => "reconnected",
             EventKind::Locked => "locked",
             EventKind::Crashed => "crashed",
             EventKind::Tumbled => "tumbled",
@@ -228,6 +232,10 @@ impl FlightOutcome {
 /// The exit status of `fly` and `sim` when the run was refused before take-off (a mission
 /// `check` refuses, a pre-flight check, a missing drone with `on_missing = "abort"`).
 pub const EXIT_REFUSED: u8 = 2;
+
+/// The exit status of `fly` and `sim` when the flight failed after take-off (a law error, a
+/// bug): every drone in the air was sent a land first.
+pub const EXIT_FAILED_IN_AIR: u8 = 6;
 
 #[cfg(test)]
 mod tests {

@@ -18,19 +18,21 @@ use tracing::{info, warn};
 
 use super::connect::{Flyer, apply_params, connect_all};
 use super::effects::{
-    Every250ms, Unsent, carry_out, dead_links, drain, keepalive, land_after_failure, pinger,
-    send_setpoints,
+    Every250ms, Unsent, broadcast_estop, carry_out, dead_links, drain, keepalive,
+    land_after_failure, pinger, send_setpoints,
 };
 use super::events::{EventKind, FinalState, FlightOutcome, SafetyEvent};
 use super::guard::{Airborne, Failure, guarded};
 use super::health::{Health, disarm, preflight};
-use super::machine::{Craft, LawTick, Machine, Observed, Seen, Timing};
+use super::machine::{Action, Craft, LawTick, Machine, Observed, Seen, Timing};
 pub use super::machine::{Operator, Phase};
 use super::output::{AccelLimits, OutputMode, ThrustMap};
 use super::position::{OnboardEstimate, PositionError, PositionSource, Sample};
+use super::reconnect::Reconnector;
 use super::records::FlightRecord;
 use super::steer::{OutputStage, Steer};
-use super::transport::{Transport, TransportError};
+use super::toc_cache::TocStore;
+use super::transport::{Broadcast, Transport, TransportError};
 use crate::law::LawError;
 use crate::metrics::FlightMetrics;
 use crate::mission::{Crazyflie as MissionCrazyflie, Mission};
@@ -153,11 +155,20 @@ pub enum FlightError {
     /// The law refused a snapshot.
     #[error(transparent)]
     Law(#[from] LawError),
-    /// The flight panicked (a bug); the drones in the air were sent a land.
-    #[error("the flight stopped on a bug ({detail}); every drone in the air was sent a land")]
+    /// The flight panicked (a bug).
+    #[error("the flight stopped on a bug ({detail})")]
     Panic {
         /// The panic's message.
         detail: String,
+    },
+    /// The flight failed with drones in the air: they were sent a land, and their landing
+    /// waited out, before this was returned.
+    #[error("{source}: the flight failed in the air; sent a land: {}", landed.join(", "))]
+    InAir {
+        /// What failed.
+        source: Box<FlightError>,
+        /// The drones that were up, sent a land.
+        landed: Vec<String>,
     },
     /// A command could not be sent.
     #[error("{name}: link lost: {detail}")]
@@ -252,20 +263,32 @@ pub async fn fly(
     opts: &FlightOptions,
 ) -> Result<FlightSummary, FlightError> {
     radio_budget(mission, opts)?;
-    let (flyers, missing) = connect_all(mission, &transport, opts).await?;
+    let tocs = TocStore::new(opts.toc_cache.as_deref());
+    let (flyers, missing) = connect_all(mission, &transport, opts, &tocs).await?;
     let airborne = Airborne::new(flyers.len());
-    let flight = fly_connected(mission, &flyers, &missing, opts, &airborne);
+    // The transport lives until the links are closed: in `sim` it holds the simulated world.
+    let again = (transport.clone(), tocs);
+    let flight = fly_connected(mission, &flyers, &missing, opts, &airborne, again);
     let result = guarded(&airborne, flight, |up| {
         land_after_failure(&flyers, up, mission)
     })
     .await;
     drain(&flyers).await;
     for f in &flyers {
-        f.cf.disconnect().await;
+        f.cf().disconnect().await;
     }
-    result.map_err(|failure| match failure {
-        Failure::Error(e) => e,
-        Failure::Panic(detail) => FlightError::Panic { detail },
+    result.map_err(|(failure, up)| {
+        let e = match failure {
+            Failure::Error(e) => e,
+            Failure::Panic(detail) => FlightError::Panic { detail },
+        };
+        if up.is_empty() {
+            return e;
+        }
+        FlightError::InAir {
+            source: Box::new(e),
+            landed: up.iter().map(|&k| flyers[k].spec.name.clone()).collect(),
+        }
     })
 }
 
@@ -275,6 +298,7 @@ async fn fly_connected(
     missing: &[(MissionCrazyflie, FlightError)],
     opts: &FlightOptions,
     airborne: &Airborne,
+    (transport, tocs): (Arc<Transport>, TocStore),
 ) -> Result<FlightSummary, FlightError> {
     let record = FlightRecord::new(opts.recorder.clone());
     record.write(
@@ -295,7 +319,11 @@ async fn fly_connected(
         health: &health,
         airborne,
     };
-    let mut flight = Flight::new(cx, record);
+    let broadcast = transport
+        .broadcast(flyers.iter().map(|f| &f.spec.uri))
+        .await?;
+    let again = Reconnector::new(transport, tocs, source.clone(), health.clone());
+    let mut flight = Flight::new(cx, record, again, broadcast);
     flight.run(&mut summary).await?;
     if !flight.machine.took_off() {
         disarm(flyers, &armed).await;
@@ -372,7 +400,7 @@ async fn start_logs(
     };
     let drones: Vec<_> = flyers
         .iter()
-        .map(|f| (f.spec.object, f.spec.name.clone(), f.cf.clone()))
+        .map(|f| (f.spec.object, f.spec.name.clone(), f.cf()))
         .collect();
     let objects = mission.object_names().len();
     let keep = opts.recorder.is_some();
@@ -431,13 +459,24 @@ struct Flight<'a> {
     opened: Vec<bool>,
     /// Every object's newest sample this tick.
     samples: Vec<Option<Sample>>,
+    /// Lost links being connected again.
+    again: Reconnector,
+    /// Flyers whose link came back since the last tick.
+    back: Vec<bool>,
+    /// To every drone at once (the emergency stop).
+    broadcast: Broadcast,
     keepalive: Option<Every250ms>,
     pinger: Option<Every250ms>,
     law_time: f64,
 }
 
 impl<'a> Flight<'a> {
-    fn new(cx: Context<'a>, record: FlightRecord) -> Flight<'a> {
+    fn new(
+        cx: Context<'a>,
+        record: FlightRecord,
+        again: Reconnector,
+        broadcast: Broadcast,
+    ) -> Flight<'a> {
         let Context {
             mission,
             flyers,
@@ -485,6 +524,9 @@ impl<'a> Flight<'a> {
             refused: vec![None; flyers.len()],
             opened: vec![false; n],
             samples: vec![None; mission.object_names().len()],
+            again,
+            back: vec![false; flyers.len()],
+            broadcast,
             keepalive: None,
             pinger: None,
             law_time: 0.0,
@@ -527,6 +569,18 @@ impl<'a> Flight<'a> {
         if let Some(phase) = plan.entered {
             self.entered(phase);
         }
+        for &(k, a) in &plan.actions {
+            if a == Action::Reconnect {
+                self.again.start(k, self.cx.flyers[k].spec.clone());
+            }
+        }
+        if plan
+            .actions
+            .iter()
+            .any(|(_, a)| *a == Action::EmergencyStop)
+        {
+            broadcast_estop(&mut self.broadcast).await;
+        }
         let failed = carry_out(
             self.cx.flyers,
             &plan.actions,
@@ -558,6 +612,14 @@ impl<'a> Flight<'a> {
     /// What is known of every flyer now: its newest sample and its age, its link (dead, or
     /// a send that failed), its supervisor and battery.
     async fn observe(&mut self) -> Vec<Observed> {
+        for (k, linked) in self.again.back() {
+            let old = self.cx.flyers[k].replace(linked);
+            // The old link is dead; its crazyflie-lib tasks are ended in the background.
+            tokio::spawn(async move { old.cf.disconnect().await });
+            self.dead[k] = false;
+            self.failed[k] = None;
+            self.back[k] = true;
+        }
         for (k, reason) in dead_links(self.cx.flyers, &mut self.dead).await {
             self.failed[k].get_or_insert(reason);
         }
@@ -578,6 +640,7 @@ impl<'a> Flight<'a> {
                     refused: self.refused[k].take(),
                     supervisor: h.map(|h| h.info),
                     vbat: h.map(|h| h.vbat),
+                    reconnected: std::mem::take(&mut self.back[k]),
                 }
             })
             .collect()
@@ -674,9 +737,13 @@ impl<'a> Flight<'a> {
         }
         self.record
             .write("/health", &serde_json::json!({"t": t, "crazyflies": h}));
-        let stats =
-            futures::future::join_all(self.cx.flyers.iter().map(|f| f.link.link_statistics()))
-                .await;
+        let stats = futures::future::join_all(
+            self.cx
+                .flyers
+                .iter()
+                .map(|f| async { f.link().link_statistics().await }),
+        )
+        .await;
         let links: Vec<_> = self
             .cx
             .flyers

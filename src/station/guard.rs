@@ -60,13 +60,13 @@ pub enum Failure<E> {
 }
 
 /// Runs `flight`; if it fails (an error or a panic) while drones are up in `airborne`,
-/// awaits `land` of those drones before returning the failure. `land` is not run after a
-/// success or a failure with every drone down.
+/// awaits `land` of those drones before returning the failure with them. `land` is not run
+/// after a success or a failure with every drone down.
 pub async fn guarded<T, E, L>(
     airborne: &Airborne,
     flight: impl Future<Output = Result<T, E>>,
     land: impl FnOnce(Vec<usize>) -> L,
-) -> Result<T, Failure<E>>
+) -> Result<T, (Failure<E>, Vec<usize>)>
 where
     L: Future<Output = ()>,
 {
@@ -77,10 +77,10 @@ where
     };
     let up = airborne.up();
     if !up.is_empty() {
-        land(up).await;
+        land(up.clone()).await;
         airborne.clear();
     }
-    Err(failure)
+    Err((failure, up))
 }
 
 fn panic_message(p: &(dyn Any + Send)) -> String {
@@ -118,7 +118,12 @@ mod tests {
         };
         let out = guarded(&airborne, flight, |up| async { landed.set(up) }).await;
         assert!(airborne.up().is_empty());
-        (out, landed.take())
+        let landed = landed.take();
+        let out = out.map_err(|(f, up)| {
+            assert_eq!(up, landed, "the failure names those landed");
+            f
+        });
+        (out, landed)
     }
 
     #[tokio::test]

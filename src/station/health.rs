@@ -4,14 +4,14 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use crazyflie_lib::Value;
 use crazyflie_lib::subsystems::log::LogPeriod;
+use crazyflie_lib::{Crazyflie, Value};
 use nalgebra::Vector3;
 use tokio::time::{Instant, sleep};
 
 use super::connect::Flyer;
 use super::flight::{FlightError, FlightOptions};
-use super::position::{PositionSource, Sample};
+use super::position::{PositionSource, Readers, Sample};
 
 /// Battery voltage, supervisor.info and the largest Kalman position variance of one drone.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -24,71 +24,81 @@ pub struct HealthSample {
     pub variance: f64,
 }
 
-/// Battery, supervisor and Kalman health of every Crazyflie, logged at 10 Hz.
+/// Battery, supervisor and Kalman health of every Crazyflie, logged at 10 Hz. Cloning
+/// shares it.
+#[derive(Clone)]
 pub struct Health {
     slots: Arc<Vec<std::sync::Mutex<Option<HealthSample>>>>,
-    tasks: Vec<tokio::task::JoinHandle<()>>,
+    readers: Arc<Readers>,
 }
 
-impl Drop for Health {
-    fn drop(&mut self) {
-        for t in &self.tasks {
-            t.abort();
-        }
-    }
-}
+/// The health log's variables.
+const HEALTH_VARS: [&str; 5] = [
+    "pm.vbat",
+    "supervisor.info",
+    "kalman.varX",
+    "kalman.varY",
+    "kalman.varZ",
+];
 
 impl Health {
     /// Starts the health log of every flyer.
     pub async fn start(flyers: &[Flyer]) -> Result<Self, FlightError> {
-        let slots: Arc<Vec<std::sync::Mutex<Option<HealthSample>>>> = Arc::new(
-            (0..flyers.len())
-                .map(|_| std::sync::Mutex::new(None))
-                .collect(),
-        );
-        let mut tasks = Vec::new();
+        let health = Health {
+            slots: Arc::new(
+                (0..flyers.len())
+                    .map(|_| std::sync::Mutex::new(None))
+                    .collect(),
+            ),
+            readers: Arc::new(Readers::new(flyers.len())),
+        };
         for (k, f) in flyers.iter().enumerate() {
-            let err = |e: crazyflie_lib::Error| FlightError::Connect {
-                name: f.spec.name.clone(),
-                detail: format!("cannot log battery and estimator health: {e}"),
-            };
-            let mut block = f.cf.log.create_block().await.map_err(err)?;
-            for v in [
-                "pm.vbat",
-                "supervisor.info",
-                "kalman.varX",
-                "kalman.varY",
-                "kalman.varZ",
-            ] {
-                block.add_variable(v).await.map_err(err)?;
-            }
-            let stream = block
-                .start(LogPeriod::from_millis(100).map_err(err)?)
-                .await
-                .map_err(err)?;
-            let slots = slots.clone();
-            tasks.push(tokio::spawn(async move {
-                let num = |v: Option<&Value>| match v {
-                    Some(Value::F32(x)) => *x as f64,
-                    Some(Value::U16(x)) => *x as f64,
-                    _ => f64::NAN,
-                };
-                while let Ok(d) = stream.next().await {
-                    let var = ["kalman.varX", "kalman.varY", "kalman.varZ"]
-                        .iter()
-                        .map(|n| num(d.data.get(*n)))
-                        .fold(0.0, f64::max);
-                    if let Ok(mut s) = slots[k].lock() {
-                        *s = Some(HealthSample {
-                            vbat: num(d.data.get("pm.vbat")),
-                            info: num(d.data.get("supervisor.info")) as u16,
-                            variance: var,
-                        });
-                    }
-                }
-            }));
+            health.attach(k, &f.spec.name, &f.cf()).await?;
         }
-        Ok(Health { slots, tasks })
+        Ok(health)
+    }
+
+    /// Starts flyer `k`'s health log on `cf` (a new connection to drone `name`), replacing
+    /// the reader of its old one; its reading is forgotten until the new log's first.
+    pub async fn attach(&self, k: usize, name: &str, cf: &Crazyflie) -> Result<(), FlightError> {
+        let err = |e: crazyflie_lib::Error| FlightError::Connect {
+            name: name.to_string(),
+            detail: format!("cannot log battery and estimator health: {e}"),
+        };
+        let mut block = cf.log.create_block().await.map_err(err)?;
+        for v in HEALTH_VARS {
+            block.add_variable(v).await.map_err(err)?;
+        }
+        let stream = block
+            .start(LogPeriod::from_millis(100).map_err(err)?)
+            .await
+            .map_err(err)?;
+        if let Some(Ok(mut s)) = self.slots.get(k).map(|s| s.lock()) {
+            *s = None;
+        }
+        let slots = self.slots.clone();
+        let task = tokio::spawn(async move {
+            let num = |v: Option<&Value>| match v {
+                Some(Value::F32(x)) => *x as f64,
+                Some(Value::U16(x)) => *x as f64,
+                _ => f64::NAN,
+            };
+            while let Ok(d) = stream.next().await {
+                let var = HEALTH_VARS[2..]
+                    .iter()
+                    .map(|n| num(d.data.get(*n)))
+                    .fold(0.0, f64::max);
+                if let Ok(mut s) = slots[k].lock() {
+                    *s = Some(HealthSample {
+                        vbat: num(d.data.get("pm.vbat")),
+                        info: num(d.data.get("supervisor.info")) as u16,
+                        variance: var,
+                    });
+                }
+            }
+        });
+        self.readers.set(k, task);
+        Ok(())
     }
 
     /// Flyer `k`'s newest reading.
@@ -277,7 +287,8 @@ async fn arm_waiting(
         }
         tracing::info!(drone = %f.spec.name, info = h.info, "arming");
         asked[k] = Some(Instant::now());
-        f.cf.supervisor
+        f.cf()
+            .supervisor
             .send_arming_request(true)
             .await
             .map_err(|e| FlightError::Link {
@@ -293,7 +304,7 @@ async fn arm_waiting(
 pub async fn disarm(flyers: &[Flyer], armed: &[bool]) {
     for (f, _) in flyers.iter().zip(armed).filter(|(_, a)| **a) {
         tracing::info!(drone = %f.spec.name, "disarming");
-        if let Err(e) = f.cf.supervisor.send_arming_request(false).await {
+        if let Err(e) = f.cf().supervisor.send_arming_request(false).await {
             tracing::warn!(drone = %f.spec.name, "cannot disarm: {e}");
         }
     }

@@ -7,7 +7,9 @@
 //!
 //! The rules, in every phase from take-off on:
 //! - a dead link (no acknowledgement, or a send that failed) puts the drone out: `lost`, its
-//!   last position an obstacle; with `on_link_lost = "land-all"` everyone lands;
+//!   last position an obstacle; with `on_link_lost = "land-all"` everyone lands; the link is
+//!   reconnected if it can be within [`RECONNECT_S`], and a drone that was in the air is then
+//!   landed (one seen on the floor has its motors stopped), an obstacle drone tracked again;
 //! - a supervisor that says locked, crashed or tumbled puts the drone out the same way;
 //! - a position sample older than `max_sample_age` lands that drone (the tick after a late
 //!   tick is judged, not the late one: the readers had no turn while the station stalled);
@@ -115,6 +117,8 @@ pub struct Timing {
     /// Ticks more to wait for a drone not yet seen down at the end of its landing (the land
     /// may have reached it up to crazyflie-link's 1 s timeout late).
     pub settle: u64,
+    /// Ticks a lost link is tried again for ([`RECONNECT_S`]).
+    pub reconnect: u64,
 }
 
 impl Timing {
@@ -129,6 +133,7 @@ impl Timing {
             law: (duration * rate_hz).round() as u64,
             land: ((land + 0.5) * rate_hz).ceil() as u64,
             settle: (1.5 * rate_hz).ceil() as u64,
+            reconnect: (RECONNECT_S * rate_hz).ceil() as u64,
         }
     }
 }
@@ -156,6 +161,9 @@ pub struct Observed {
     pub supervisor: Option<u16>,
     /// Its newest battery voltage, V.
     pub vbat: Option<f64>,
+    /// Its link was reconnected since the last tick (its logs set up again, a sample and a
+    /// health reading of the new link in).
+    pub reconnected: bool,
 }
 
 /// Something to send to one drone.
@@ -170,6 +178,8 @@ pub enum Action {
     Stop,
     /// Emergency stop: motors off, the firmware locked until rebooted.
     EmergencyStop,
+    /// Its link died: connect to it again, for up to [`RECONNECT_S`].
+    Reconnect,
 }
 
 /// A law tick.
@@ -206,8 +216,8 @@ enum State {
     Landing { until: u64 },
     /// Landed, motors stopped.
     Down,
-    /// Its link died.
-    Lost,
+    /// Its link died at tick `since`; `up`: it may have been in the air.
+    Lost { up: bool, since: u64 },
     /// Its supervisor put it out (locked, or crashed: true).
     Out { crashed: bool },
     /// Emergency-stopped.
@@ -223,6 +233,12 @@ enum Stage {
     Stopping { left: u32 },
     Done,
 }
+
+/// How long a lost link is tried again, s, from when it was declared dead. The link is
+/// declared dead after crazyflie-link's 1 s without an acknowledgement; the firmware cuts its
+/// motors 2 s after its last setpoint: a link back within the first second saves the drone
+/// (it is landed); one back later still tells where it is and what its supervisor says.
+pub const RECONNECT_S: f64 = 2.0;
 
 /// Emergency stops sent to every drone, one per tick.
 const ESTOP_REPEATS: u32 = 3;
@@ -463,10 +479,17 @@ impl Machine {
             // A drone that does not fly (an obstacle the mission keeps on the ground): its
             // position is an obstacle's, so its loss is said too.
             let detail = format!("link lost ({reason}): its last position stays an obstacle");
-            self.state[k] = State::Lost;
+            self.state[k] = State::Lost {
+                up: false,
+                since: tick,
+            };
             plan.events
                 .push(self.event(tick, Some(k), EventKind::LinkLost, detail));
+            plan.actions.push((k, Action::Reconnect));
             return None;
+        }
+        if seen.reconnected {
+            self.back(tick, k, seen.supervisor, plan);
         }
         if !self.may_be_up(k) {
             return None;
@@ -535,8 +558,12 @@ impl Machine {
             } else {
                 ""
             };
-            let detail = format!("link lost{while_landing} ({reason})");
-            self.state[k] = State::Lost;
+            let detail = format!("link lost{while_landing} ({reason}): reconnecting");
+            self.state[k] = State::Lost {
+                up: true,
+                since: tick,
+            };
+            plan.actions.push((k, Action::Reconnect));
             (EventKind::LinkLost, detail, land_all(LandAll::LinkLost))
         } else {
             let info = seen.supervisor?;
@@ -550,6 +577,34 @@ impl Machine {
         };
         plan.events.push(self.event(tick, Some(k), kind, detail));
         Some(why)
+    }
+
+    /// Craft `k`'s lost link is back: a drone that may be in the air is landed (or, seen on
+    /// the floor, has its motors stopped), an obstacle drone on the ground is tracked again.
+    /// A supervisor that says locked, crashed or tumbled is judged as in the air (it is out).
+    fn back(&mut self, tick: u64, k: usize, supervisor: Option<u16>, plan: &mut Plan) {
+        let State::Lost { up, since } = self.state[k] else {
+            return;
+        };
+        let after = tick.saturating_sub(since) as f64 * self.timing.dt;
+        let faulted = supervisor.is_some_and(|i| FAULT_BITS.iter().any(|f| i & f.0 != 0));
+        let detail = if !up {
+            self.state[k] = State::Ground;
+            format!("link back after {after:.1} s: tracked again")
+        } else if faulted {
+            self.state[k] = State::Up;
+            format!("link back after {after:.1} s")
+        } else if self.seen_down(k) {
+            self.state[k] = State::Down;
+            plan.actions.push((k, Action::Stop));
+            format!("link back after {after:.1} s: on the floor, motors stopped")
+        } else {
+            self.state[k] = State::Up;
+            self.land(tick, k, plan);
+            format!("link back after {after:.1} s: landing")
+        };
+        plan.events
+            .push(self.event(tick, Some(k), EventKind::Reconnected, detail));
     }
 
     /// Craft `k` at `p` outside the geofence (said once): it lands, or everyone does
@@ -662,10 +717,12 @@ impl Machine {
         }
         if let Stage::Landing { end } = self.stage
             && tick >= end
-            && !self
-                .state
-                .iter()
-                .any(|s| matches!(s, State::Landing { .. }))
+            && !self.state.iter().any(|s| match *s {
+                State::Landing { .. } => true,
+                // A lost drone that may be up: its link may yet come back, to land it.
+                State::Lost { up, since } => up && tick < since + self.timing.reconnect,
+                _ => false,
+            })
         {
             self.stage = Stage::Done;
             plan.entered = Some(Phase::Done);
@@ -704,7 +761,7 @@ impl Machine {
                 *s = match self.state[k] {
                     State::Up => DroneStatus::Flying,
                     State::Landing { .. } | State::Down | State::Ground => DroneStatus::Landing,
-                    State::Lost | State::Out { .. } | State::Stopped => DroneStatus::Lost,
+                    State::Lost { .. } | State::Out { .. } | State::Stopped => DroneStatus::Lost,
                 };
             }
         }
@@ -725,7 +782,7 @@ impl Machine {
             .map(|k| match self.state[k] {
                 State::Ground => FinalState::NotFlown,
                 State::Up | State::Landing { .. } => FinalState::Airborne,
-                State::Lost => FinalState::Lost,
+                State::Lost { .. } => FinalState::Lost,
                 State::Out { crashed: true } => FinalState::Crashed,
                 State::Out { crashed: false } | State::Stopped => FinalState::Locked,
                 State::Down if self.seen_down(k) => FinalState::Landed,
@@ -745,6 +802,7 @@ mod tests {
         law: 800,
         land: 20,
         settle: 150,
+        reconnect: 200,
     };
 
     fn crafts() -> Vec<Craft> {
@@ -778,6 +836,7 @@ mod tests {
             refused: None,
             supervisor: Some(0b1_1000),
             vbat: Some(3.9),
+            reconnected: false,
         }
     }
 
@@ -959,7 +1018,11 @@ mod tests {
         r.seen[1].link_dead = Some("no ack".into());
         let p = r.step(Operator::Fly).clone();
         assert_eq!(p.events[0].kind, EventKind::LinkLost);
-        assert!(p.actions.is_empty(), "nothing can reach it");
+        assert_eq!(
+            p.actions,
+            [(1, Action::Reconnect)],
+            "nothing else can reach it"
+        );
         assert_eq!(
             p.law.unwrap().status,
             [DroneStatus::Flying, DroneStatus::Lost]
@@ -983,7 +1046,102 @@ mod tests {
         let p = r.step(Operator::Fly).clone();
         assert_eq!(p.events[0].drone.as_deref(), Some("o"));
         assert_eq!(p.entered, Some(Phase::Landing));
-        assert_eq!(p.actions, [(0, Action::Land), (1, Action::Land)]);
+        assert_eq!(
+            p.actions,
+            [(2, Action::Reconnect), (0, Action::Land), (1, Action::Land)]
+        );
+    }
+
+    /// Runs a flight in which `b` loses its link at law time 1 s and, `after` ticks later,
+    /// is back at height `z`.
+    fn lost_and_back(after: u64, z: f64) -> Run {
+        let mut r = Run::new(safety());
+        r.until(Phase::Law);
+        for _ in 0..100 {
+            r.step(Operator::Fly);
+        }
+        r.seen[1].link_dead = Some("no ack".into());
+        r.step(Operator::Fly);
+        r.seen[1] = Observed {
+            sample: None,
+            ..fine(0.5)
+        };
+        for _ in 1..after {
+            r.step(Operator::Fly);
+        }
+        r.seen[1] = Observed {
+            reconnected: true,
+            ..fine(z)
+        };
+        r
+    }
+
+    #[test]
+    fn a_link_back_lands_the_drone_once_and_it_counts_as_landed() {
+        let mut r = lost_and_back(80, 0.5);
+        let p = r.step(Operator::Fly).clone();
+        assert_eq!(p.events[0].kind, EventKind::Reconnected);
+        assert!(p.events[0].detail.contains("after 0.8 s: landing"));
+        assert_eq!(p.actions, [(1, Action::Land)]);
+        assert_eq!(
+            p.law.unwrap().status,
+            [DroneStatus::Flying, DroneStatus::Landing],
+            "out of the formation: it lands"
+        );
+        r.seen[1] = fine(0.0);
+        r.until(Phase::Landing);
+        r.seen = vec![fine(0.0); 3];
+        r.until(Phase::Done);
+        assert_eq!(r.count(1, Action::Land), 1, "landed once");
+        assert_eq!(r.count(1, Action::Stop), 1);
+        assert_eq!(r.count(1, Action::Reconnect), 1);
+        assert_eq!(r.m.final_states(), [FinalState::Landed; 3]);
+    }
+
+    #[test]
+    fn a_link_back_on_the_floor_stops_the_motors_and_plans_no_landing() {
+        let mut r = lost_and_back(150, 0.0);
+        let p = r.step(Operator::Fly).clone();
+        assert!(p.events[0].detail.contains("on the floor"));
+        assert_eq!(p.actions, [(1, Action::Stop)]);
+        r.seen[1].reconnected = false;
+        r.until(Phase::Landing);
+        r.seen = vec![fine(0.0); 3];
+        r.until(Phase::Done);
+        assert_eq!(r.count(1, Action::Land), 0);
+        assert_eq!(r.m.final_states()[1], FinalState::Landed);
+    }
+
+    #[test]
+    fn a_link_back_with_a_locked_supervisor_is_out() {
+        let mut r = lost_and_back(150, 0.0);
+        r.seen[1].supervisor = Some(1 << 6);
+        let kinds: Vec<_> = r
+            .step(Operator::Fly)
+            .events
+            .iter()
+            .map(|e| e.kind)
+            .collect();
+        assert_eq!(kinds, [EventKind::Reconnected, EventKind::Locked]);
+        assert_eq!(r.m.final_states()[1], FinalState::Locked);
+    }
+
+    #[test]
+    fn the_end_waits_for_a_lost_drone_until_its_reconnect_window_is_over() {
+        let mut r = Run::new(safety());
+        r.until(Phase::Landing);
+        let landing = r.tick;
+        r.seen[1].link_dead = Some("no ack".into());
+        r.step(Operator::Fly);
+        r.seen = vec![fine(0.0); 3];
+        r.seen[1].sample = None;
+        r.until(Phase::Done);
+        assert!(
+            r.tick > landing + TIMING.reconnect,
+            "waited for b's link until {} (landing at {landing})",
+            r.tick
+        );
+        assert_eq!(r.m.final_states()[1], FinalState::Lost);
     }
 
     #[test]
@@ -1056,7 +1214,15 @@ mod tests {
         r.seen[1].link_dead = Some("gone".into());
         let p = r.step(Operator::Fly).clone();
         assert_eq!(p.entered, Some(Phase::Landing));
-        assert_eq!(p.actions, [(2, Action::Land)], "the obstacle drone lands");
+        assert_eq!(
+            p.actions,
+            [
+                (0, Action::Reconnect),
+                (1, Action::Reconnect),
+                (2, Action::Land)
+            ],
+            "the obstacle drone lands"
+        );
         assert!(r.kinds().contains(&EventKind::EarlyLanding));
     }
 
@@ -1092,7 +1258,18 @@ mod tests {
         let p = m.step(1, Operator::Fly, &lost);
         assert_eq!(p.events[0].kind, EventKind::LinkLost, "its loss is said");
         assert_eq!(p.events[0].drone.as_deref(), Some("o"));
-        let p = m.step(2, Operator::EmergencyStop, &seen);
+        assert_eq!(p.actions, [(2, Action::Reconnect)]);
+        let back = |mut s: Vec<Observed>| {
+            s[2].reconnected = true;
+            s
+        };
+        let p = m.step(2, Operator::Fly, &back(seen.clone()));
+        assert_eq!(p.events[0].kind, EventKind::Reconnected);
+        assert!(p.actions.is_empty(), "nothing sent: it stays on the ground");
+        assert_eq!(m.final_states()[2], FinalState::NotFlown, "tracked again");
+        lost[2].link_dead = Some("no ack again".into());
+        m.step(3, Operator::Fly, &lost);
+        let p = m.step(4, Operator::EmergencyStop, &seen);
         assert!(p.actions.contains(&(2, Action::EmergencyStop)));
         assert_eq!(m.final_states()[2], FinalState::Lost);
     }

@@ -13,6 +13,7 @@ pub mod health;
 pub mod machine;
 pub mod output;
 pub mod position;
+pub mod reconnect;
 pub mod records;
 pub mod steer;
 pub mod supervisor;

@@ -96,23 +96,45 @@ pub const ESTIMATE_VARS: [&str; 6] = [
     "stateEstimate.vz",
 ];
 
-/// Samples waiting for the recording: (object, sample).
-type SampleQueue = Arc<Mutex<Vec<(usize, Sample)>>>;
-
-/// The drones' onboard state estimate, logged at a fixed rate.
-pub struct OnboardEstimate {
-    slots: Arc<Vec<Mutex<Option<Sample>>>>,
+/// Each tracked object's newest sample, and (when kept) every sample not yet recorded.
+struct Slots {
+    latest: Vec<Mutex<Option<Sample>>>,
     /// Every sample since the last [`PositionSource::drain_new`], when asked to keep them.
-    new: Option<SampleQueue>,
-    tasks: Vec<JoinHandle<()>>,
+    new: Option<Mutex<Vec<(usize, Sample)>>>,
 }
 
-impl Drop for OnboardEstimate {
-    fn drop(&mut self) {
-        for t in &self.tasks {
-            t.abort();
+/// Reader tasks, by object: aborted when replaced or when the last handle goes.
+pub(crate) struct Readers(Mutex<Vec<Option<JoinHandle<()>>>>);
+
+impl Readers {
+    pub(crate) fn new(n: usize) -> Readers {
+        Readers(Mutex::new((0..n).map(|_| None).collect()))
+    }
+
+    /// Puts `task` in slot `k`, aborting the one it replaces.
+    pub(crate) fn set(&self, k: usize, task: JoinHandle<()>) {
+        let mut t = self.0.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(old) = t.get_mut(k).and_then(|t| t.replace(task)) {
+            old.abort();
         }
     }
+}
+
+impl Drop for Readers {
+    fn drop(&mut self) {
+        let t = self.0.get_mut().unwrap_or_else(|p| p.into_inner());
+        for task in t.iter().flatten() {
+            task.abort();
+        }
+    }
+}
+
+/// The drones' onboard state estimate, logged at a fixed rate. Cloning shares it.
+#[derive(Clone)]
+pub struct OnboardEstimate {
+    slots: Arc<Slots>,
+    readers: Arc<Readers>,
+    period_ms: u64,
 }
 
 fn f(v: Option<&Value>) -> f64 {
@@ -132,24 +154,40 @@ impl OnboardEstimate {
         period_ms: u64,
         keep: bool,
     ) -> Result<Self, PositionError> {
-        let slots: Arc<Vec<Mutex<Option<Sample>>>> =
-            Arc::new((0..objects).map(|_| Mutex::new(None)).collect());
-        let new = keep.then(|| Arc::new(Mutex::new(Vec::new())));
-        let mut tasks = Vec::new();
+        let source = OnboardEstimate {
+            slots: Arc::new(Slots {
+                latest: (0..objects).map(|_| Mutex::new(None)).collect(),
+                new: keep.then(|| Mutex::new(Vec::new())),
+            }),
+            readers: Arc::new(Readers::new(objects)),
+            period_ms,
+        };
         for (k, name, cf) in drones {
-            let err = |e: crazyflie_lib::Error| PositionError {
-                name: name.clone(),
-                detail: e.to_string(),
-            };
-            let mut block = cf.log.create_block().await.map_err(err)?;
-            for v in ESTIMATE_VARS {
-                block.add_variable(v).await.map_err(err)?;
-            }
-            let period = LogPeriod::from_millis(period_ms).map_err(err)?;
-            let stream = block.start(period).await.map_err(err)?;
-            let (slots, new, k) = (slots.clone(), new.clone(), *k);
-            let epoch = Instant::now();
-            tasks.push(tokio::spawn(async move {
+            source.attach(*k, name, cf).await?;
+        }
+        Ok(source)
+    }
+
+    /// Starts object `k`'s estimate log on `cf` (a new connection to drone `name`: the
+    /// firmware forgets its log blocks when its link goes quiet), replacing the reader of
+    /// its old one. Its samples' clock is mapped afresh (a rebooted firmware's clock starts
+    /// again at zero).
+    pub async fn attach(&self, k: usize, name: &str, cf: &Crazyflie) -> Result<(), PositionError> {
+        let err = |e: crazyflie_lib::Error| PositionError {
+            name: name.to_string(),
+            detail: e.to_string(),
+        };
+        let mut block = cf.log.create_block().await.map_err(err)?;
+        for v in ESTIMATE_VARS {
+            block.add_variable(v).await.map_err(err)?;
+        }
+        let period = LogPeriod::from_millis(self.period_ms).map_err(err)?;
+        let stream = block.start(period).await.map_err(err)?;
+        let slots = self.slots.clone();
+        let epoch = Instant::now();
+        self.readers.set(
+            k,
+            tokio::spawn(async move {
                 let mut clock = ClockMap::default();
                 // Ends when the link does: the samples then go stale, which the safety
                 // rules notice.
@@ -176,30 +214,30 @@ impl OnboardEstimate {
                         taken: epoch + std::time::Duration::from_secs_f64(taken),
                     };
                     if p.iter().chain(v.iter()).all(|x| x.is_finite())
-                        && let Ok(mut s) = slots[k].lock()
+                        && let Ok(mut s) = slots.latest[k].lock()
                     {
                         *s = Some(sample);
                     }
                     // The recording keeps even a sample the law cannot use.
-                    if let Some(new) = &new
+                    if let Some(new) = &slots.new
                         && let Ok(mut q) = new.lock()
                     {
                         q.push((k, sample));
                     }
                 }
-            }));
-        }
-        Ok(OnboardEstimate { slots, new, tasks })
+            }),
+        );
+        Ok(())
     }
 }
 
 impl PositionSource for OnboardEstimate {
     fn latest(&self, k: usize) -> Option<Sample> {
-        self.slots.get(k)?.lock().ok().and_then(|s| *s)
+        self.slots.latest.get(k)?.lock().ok().and_then(|s| *s)
     }
 
     fn drain_new(&self, out: &mut Vec<(usize, Sample)>) {
-        if let Some(new) = &self.new
+        if let Some(new) = &self.slots.new
             && let Ok(mut q) = new.lock()
         {
             out.append(&mut q);

@@ -1,7 +1,10 @@
-//! crazyflie-lib's TOC cache kept on disk: one JSON file per TOC, named by the cache key
-//! (version byte and CRC, in hex). A warm cache skips fetching every TOC item at connect.
+//! crazyflie-lib's TOC caches: on disk, one JSON file per TOC, named by the cache key
+//! (version byte and CRC, in hex); and a flight's [`TocStore`], in memory for the run and
+//! backed by the disk cache. A warm cache skips fetching every TOC item at connect.
 
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 
 use crazyflie_lib::TocCache;
 
@@ -41,6 +44,47 @@ impl TocCache for DiskTocCache {
     }
 }
 
+/// The TOCs a run knows: in memory (shared by every drone: drones of one firmware have the
+/// same TOCs, and a lost link connected again fetches none), and on disk when there is a
+/// cache folder. Cloning shares it.
+#[derive(Debug, Clone, Default)]
+pub struct TocStore {
+    memory: Arc<Mutex<HashMap<Vec<u8>, String>>>,
+    disk: Option<DiskTocCache>,
+}
+
+impl TocStore {
+    /// A store backed by the disk cache in `dir`, if any.
+    pub fn new(dir: Option<&Path>) -> Self {
+        TocStore {
+            memory: Arc::default(),
+            disk: dir.map(DiskTocCache::new),
+        }
+    }
+
+    fn memory(&self) -> std::sync::MutexGuard<'_, HashMap<Vec<u8>, String>> {
+        self.memory.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
+impl TocCache for TocStore {
+    fn get_toc(&self, key: &[u8]) -> Option<String> {
+        if let Some(t) = self.memory().get(key) {
+            return Some(t.clone());
+        }
+        let t = self.disk.as_ref()?.get_toc(key)?;
+        self.memory().insert(key.to_vec(), t.clone());
+        Some(t)
+    }
+
+    fn store_toc(&self, key: &[u8], toc: &str) {
+        self.memory().insert(key.to_vec(), toc.to_string());
+        if let Some(d) = &self.disk {
+            d.store_toc(key, toc);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -54,5 +98,22 @@ mod tests {
         assert_eq!(c.get_toc(&[1, 2, 3]).as_deref(), Some("{\"a\":1}"));
         assert!(dir.join("010203.json").exists());
         let _ = std::fs::remove_dir_all(dir);
+    }
+
+    #[test]
+    fn a_store_keeps_what_it_learns_and_reads_the_disk_through() {
+        let dir = std::env::temp_dir().join(format!("cfbridge-tocs-{}", std::process::id()));
+        DiskTocCache::new(&dir).store_toc(&[9], "disk");
+        let s = TocStore::new(Some(&dir));
+        assert_eq!(s.get_toc(&[9]).as_deref(), Some("disk"));
+        s.store_toc(&[1], "new");
+        let shared = s.clone();
+        let _ = std::fs::remove_dir_all(&dir);
+        assert_eq!(shared.get_toc(&[1]).as_deref(), Some("new"), "from memory");
+        assert_eq!(shared.get_toc(&[9]).as_deref(), Some("disk"), "remembered");
+        let bare = TocStore::new(None);
+        bare.store_toc(&[2], "mem");
+        assert_eq!(bare.get_toc(&[2]).as_deref(), Some("mem"));
+        assert_eq!(bare.get_toc(&[3]), None);
     }
 }

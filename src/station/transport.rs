@@ -143,6 +143,107 @@ impl Transport {
     }
 }
 
+/// The address every Crazyflie listens on besides its own, without acknowledging
+/// (crazyflie2-nrf-firmware `esb.c`: logical address 1, 0xFFE7E7E7E7).
+pub const BROADCAST_ADDRESS: [u8; 5] = [0xFF, 0xE7, 0xE7, 0xE7, 0xE7];
+
+/// Packets for every Crazyflie of a flight at once, without acknowledgement: one send per
+/// radio and channel the flight's links use (the emergency stop). Over a Crazyradio through
+/// crazyflie-link's shared radio (the async no-ack send: the dongle's other links are not
+/// stalled), in the simulator through its radio model. `udp://` has no broadcast (cflib's
+/// UDP protocol is one peer per endpoint): there, what is broadcast elsewhere goes unicast
+/// only.
+pub struct Broadcast {
+    radios: Vec<(crazyflie_link::SharedCrazyradio, u8)>,
+    sims: Vec<(World, u8, u8)>,
+}
+
+impl Broadcast {
+    /// Sends `packet` once on every radio and channel. Returns the sends that failed (a
+    /// radio unplugged), with why.
+    pub async fn send(&mut self, packet: &Packet) -> Vec<String> {
+        let mut bytes = vec![packet.get_header()];
+        bytes.extend_from_slice(packet.get_data());
+        let mut failed = Vec::new();
+        for (radio, channel) in &mut self.radios {
+            let sent = match crazyflie_link::crazyradio::Channel::from_number(*channel) {
+                Ok(c) => radio
+                    .send_packet_no_ack_async(c, BROADCAST_ADDRESS, bytes.clone())
+                    .await
+                    .map_err(|e| e.to_string()),
+                Err(e) => Err(e.to_string()),
+            };
+            if let Err(e) = sent {
+                failed.push(format!("channel {channel}: {e}"));
+            }
+        }
+        if let Ok(p) = cfbridge_sim::crtp::Packet::from_bytes(&bytes) {
+            for (world, radio, channel) in &self.sims {
+                world.broadcast(*radio, *channel, &p);
+            }
+        }
+        failed
+    }
+
+    /// Radios and channels it sends on.
+    pub fn len(&self) -> usize {
+        self.radios.len() + self.sims.len()
+    }
+
+    /// Whether it sends nowhere (every link is `udp://`).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+impl Transport {
+    /// A broadcast to the drones at `uris`: one sender per radio dongle and channel among
+    /// them (the radios the links opened already).
+    pub async fn broadcast<'u>(
+        &self,
+        uris: impl IntoIterator<Item = &'u LinkUri>,
+    ) -> Result<Broadcast, TransportError> {
+        let mut radios = std::collections::BTreeSet::new();
+        let mut sims = std::collections::BTreeSet::new();
+        for uri in uris {
+            match uri {
+                LinkUri::Radio(a) => radios.insert((a.dongle, a.channel)),
+                LinkUri::Sim(a) => sims.insert((a.dongle, a.channel)),
+                LinkUri::Udp { .. } => false,
+            };
+        }
+        let mut b = Broadcast {
+            radios: Vec::new(),
+            sims: Vec::new(),
+        };
+        if let Some(world) = &self.world {
+            b.sims = sims
+                .into_iter()
+                .map(|(r, c)| (world.clone(), r, c))
+                .collect();
+        }
+        if radios.is_empty() {
+            return Ok(b);
+        }
+        let ctx = self
+            .radio
+            .get_or_init(|| async { Arc::new(LinkContext::new()) })
+            .await
+            .clone();
+        for (dongle, channel) in radios {
+            let radio =
+                ctx.get_radio(dongle as usize)
+                    .await
+                    .map_err(|e| TransportError::NoRadio {
+                        uri: format!("radio://{dongle}"),
+                        detail: e.to_string(),
+                    })?;
+            b.radios.push((radio, channel));
+        }
+        Ok(b)
+    }
+}
+
 /// How long a UDP peer may stay silent while the station sends before the link is dead, s
 /// (crazyflie-link's radio timeout: 1 s without an acknowledgement).
 pub const UDP_TIMEOUT: Duration = Duration::from_secs(1);

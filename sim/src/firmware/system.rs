@@ -127,6 +127,8 @@ pub struct Firmware {
     motors: [u16; 4],
     outbox: Vec<Packet>,
     reboots: u32,
+    /// Broadcast packets received (the firmware's `radio.numRxBc`, not wrapped).
+    broadcasts: u32,
     controller: u8,
 }
 
@@ -162,6 +164,7 @@ impl Firmware {
             motors: [0; 4],
             outbox: Vec::new(),
             reboots: 0,
+            broadcasts: 0,
             controller: 1,
         }
     }
@@ -233,6 +236,18 @@ impl Firmware {
 
     fn reply(&mut self, p: Packet) {
         self.outbox.push(p);
+    }
+
+    /// Broadcast packets received since boot.
+    pub fn broadcasts(&self) -> u32 {
+        self.broadcasts
+    }
+
+    /// Handles one broadcast packet (no acknowledgement: what it answers waits in the queue
+    /// for the next unicast packet's).
+    pub fn handle_broadcast(&mut self, pkt: &Packet) {
+        self.broadcasts = self.broadcasts.wrapping_add(1);
+        self.handle(pkt);
     }
 
     /// Handles one packet from the ground at the current time.

@@ -111,9 +111,47 @@ impl Radio {
     }
 }
 
+impl Radio {
+    /// A broadcast (no acknowledgement, no retry) handed to the radio at `now_us`: it takes
+    /// one slot, and arrives at the returned time at every receiver for which `delivered`
+    /// draws true.
+    pub fn broadcast(&mut self, now_us: u64) -> u64 {
+        let slot = (1e6 / self.model.packets_per_second.max(1.0))
+            .round()
+            .max(1.0) as u64;
+        let start = now_us.max(self.next_free_us);
+        self.next_free_us = start + slot;
+        self.counters.attempts += 1;
+        start + slot + self.model.latency_us
+    }
+
+    /// Whether one receiver got a broadcast (each is lost on its own, as an attempt is).
+    pub fn delivered(&mut self) -> bool {
+        !(self.model.loss > 0.0 && self.rng.random_bool(self.model.loss.min(1.0)))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_broadcast_takes_one_slot_and_is_never_retried() {
+        let mut r = Radio::new(RadioModel::default(), 1);
+        assert_eq!(r.broadcast(0), 2000, "one 1 ms slot, then the latency");
+        assert_eq!(r.broadcast(0), 3000, "the next waits for the slot");
+        assert_eq!(r.counters().attempts, 2);
+        assert!(r.delivered(), "no loss by default");
+        let mut lossy = Radio::new(
+            RadioModel {
+                loss: 1.0,
+                ..RadioModel::default()
+            },
+            1,
+        );
+        lossy.broadcast(0);
+        assert!(!lossy.delivered());
+    }
 
     #[test]
     fn the_budget_is_shared_and_packets_queue() {

@@ -21,6 +21,9 @@ use crate::vehicle::{Vehicle, VehicleConfig};
 /// does ("Connection timeout").
 pub const LINK_TIMEOUT: Duration = Duration::from_millis(1000);
 
+/// The link id of broadcast packets (no link carries them).
+const BROADCAST_LINK: u64 = u64::MAX;
+
 /// Where a virtual Crazyflie listens: the same parts as a `radio://` URI.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct SimAddress {
@@ -144,7 +147,12 @@ impl State {
                 }
                 let Reverse(p) = self.uplink.pop().expect("peeked");
                 if let Ok(pkt) = Packet::from_bytes(&p.bytes) {
-                    self.slots[p.slot].vehicle.receive(&pkt);
+                    let v = &mut self.slots[p.slot].vehicle;
+                    if p.link == BROADCAST_LINK {
+                        v.receive_broadcast(&pkt);
+                    } else {
+                        v.receive(&pkt);
+                    }
                 }
             }
             for k in 0..self.slots.len() {
@@ -350,7 +358,8 @@ impl World {
         Ok(())
     }
 
-    /// Opens a link to the vehicle at `addr` (closing any link it had).
+    /// Opens a link to the vehicle at `addr` (closing any link it had). A link opened while
+    /// the vehicle is cut off ([`World::cut`]) carries nothing and times out after a second.
     pub fn open(&self, addr: &SimAddress) -> Result<RawLink, WorldError> {
         let mut st = self.shared.lock();
         let slot = st.find(addr).ok_or(WorldError::NoVehicle(*addr))?;
@@ -369,7 +378,8 @@ impl World {
                 "replaced by a new link".into(),
             ));
         }
-        st.slots[slot].cut = false;
+        // A cut link stays cut: the new link opens (crazyflie-link opens without waiting for
+        // an acknowledgement) and times out like any other while the drone is out of reach.
         st.slots[slot].held.clear();
         Ok(RawLink {
             shared: self.shared.clone(),
@@ -378,6 +388,31 @@ impl World {
             rx,
             status,
         })
+    }
+
+    /// Broadcasts `pkt` from radio `radio` on `channel`, as to the Crazyflies' broadcast
+    /// address: no acknowledgement, no retry, no reply; every vehicle on that radio and
+    /// channel that is in reach (not cut) gets it, each lost on its own with the radio's
+    /// loss, whether or not a link to it is open. Returns how many got it.
+    pub fn broadcast(&self, radio: u8, channel: u8, pkt: &Packet) -> usize {
+        let mut st = self.shared.lock();
+        if st.shutdown {
+            return 0;
+        }
+        let now = st.now_us();
+        let at = st.radio(radio).broadcast(now);
+        let mut got = 0;
+        for k in 0..st.slots.len() {
+            let s = &st.slots[k];
+            if s.addr.radio != radio || s.addr.channel != channel || s.cut {
+                continue;
+            }
+            if st.radio(radio).delivered() {
+                st.send_up(at, k, BROADCAST_LINK, pkt.to_bytes());
+                got += 1;
+            }
+        }
+        got
     }
 
     /// Cuts (or restores) the radio link to `addr`: nothing gets through while cut (what

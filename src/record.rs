@@ -24,7 +24,7 @@ use serde::Serialize;
 /// Version of the recording's message layout (in the MCAP profile's metadata).
 pub const SCHEMA_VERSION: &str = "6";
 
-/// The versions this build reads: 6 adds the `reconnected` safety event kind to 5, and
+/// The versions this build reads: 6 adds the `reconnected` and `rebooted` safety event kinds to 5, and
 /// nothing else, so a version-5 file reads as it was written.
 pub const READS: [&str; 2] = ["5", "6"];
 

@@ -302,12 +302,12 @@ async fn a_link_back_within_the_watchdogs_window_is_reconnected_and_landed() {
 
 #[tokio::test(start_paused = true)]
 async fn a_link_back_after_the_watchdog_says_the_drone_is_locked() {
-    // cf2 out of reach for 2.5 s: its watchdog has cut the motors (it fell) by the time its
+    // cf2 out of reach for 2.3 s: its watchdog has cut the motors (it fell) by the time its
     // link is back; the station finds it locked instead of calling it lost.
     let (s, w) = flight(mission(PAPER), |w, mut p, _| async move {
         law_time(&mut p, 16.0).await;
         w.cut(&addr(2), true).unwrap();
-        tokio::time::sleep(Duration::from_millis(2500)).await;
+        tokio::time::sleep(Duration::from_millis(2300)).await;
         w.cut(&addr(2), false).unwrap();
     })
     .await;
@@ -325,6 +325,37 @@ async fn a_link_back_after_the_watchdog_says_the_drone_is_locked() {
     );
     assert_eq!(s.final_state["cf2"], FinalState::Locked);
     assert_eq!(s.final_state["cf1"], FinalState::Landed);
+    assert!(z(&w, 2) < 0.05, "it fell");
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_link_back_to_a_restarted_firmware_says_the_drone_fell() {
+    // cf2 restarts while out of reach (its motors stop: it falls); once its link is back the
+    // station sees its clock went back, sets its parameters again, and calls it out.
+    let (s, w) = flight(mission(PAPER), |w, mut p, _| async move {
+        law_time(&mut p, 16.0).await;
+        w.cut(&addr(2), true).unwrap();
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        w.with_mut(&addr(2), |v| v.firmware_mut().restart())
+            .unwrap();
+        tokio::time::sleep(Duration::from_millis(1000)).await;
+        w.cut(&addr(2), false).unwrap();
+    })
+    .await;
+    assert_eq!(
+        events(&s, EventKind::Rebooted, Some("cf2")),
+        1,
+        "{:?}",
+        s.safety_events
+    );
+    assert_eq!(s.final_state["cf2"], FinalState::Crashed);
+    assert_eq!(s.final_state["cf1"], FinalState::Landed);
+    let controller = w
+        .with(&addr(2), |v| {
+            v.firmware().params().f("stabilizer.controller")
+        })
+        .unwrap();
+    assert_eq!(controller, 2.0, "set again after the restart (Mellinger)");
     assert!(z(&w, 2) < 0.05, "it fell");
 }
 

@@ -224,19 +224,47 @@ pub async fn apply_params(
     mission: &Mission,
     opts: &FlightOptions,
 ) -> Result<(), FlightError> {
+    let params = Params::of(mission, opts);
     for f in flyers {
-        set_param(f, "stabilizer.estimator", 2u8).await?;
-        set_param(f, "stabilizer.controller", opts.output.controller()).await?;
-        let p = f.spec.initial_position;
-        set_param(f, "kalman.initialX", p.x as f32).await?;
-        set_param(f, "kalman.initialY", p.y as f32).await?;
-        set_param(f, "kalman.initialZ", p.z as f32).await?;
-        for (name, value) in &mission.station.params {
-            write_param(f, name, ParamValue::Lossy(*value)).await?;
-        }
-        set_param(f, "kalman.resetEstimation", 1u8).await?;
+        params.apply(&f.spec, &f.cf()).await?;
     }
     Ok(())
+}
+
+/// What every drone's firmware is set to before take-off (and again after it restarted).
+#[derive(Debug, Clone)]
+pub struct Params {
+    controller: u8,
+    station: Vec<(String, f64)>,
+}
+
+impl Params {
+    /// The parameters of `mission` flown with `opts`.
+    pub fn of(mission: &Mission, opts: &FlightOptions) -> Params {
+        Params {
+            controller: opts.output.controller(),
+            station: mission.station.params.clone(),
+        }
+    }
+
+    /// Sets them on `cf`, the drone of `spec`: the estimator, the controller, the Kalman
+    /// filter's initial position and a reset there, and the mission's own.
+    pub async fn apply(&self, spec: &MissionCrazyflie, cf: &Crazyflie) -> Result<(), FlightError> {
+        let w = Writer {
+            drone: &spec.name,
+            cf,
+        };
+        w.set("stabilizer.estimator", 2u8).await?;
+        w.set("stabilizer.controller", self.controller).await?;
+        let p = spec.initial_position;
+        w.set("kalman.initialX", p.x as f32).await?;
+        w.set("kalman.initialY", p.y as f32).await?;
+        w.set("kalman.initialZ", p.z as f32).await?;
+        for (name, value) in &self.station {
+            w.write(name, ParamValue::Lossy(*value)).await?;
+        }
+        w.set("kalman.resetEstimation", 1u8).await
+    }
 }
 
 /// How a parameter is written: in its own type, or converted from a number.
@@ -245,30 +273,38 @@ enum ParamValue {
     Lossy(f64),
 }
 
-async fn set_param(f: &Flyer, name: &str, value: impl Into<Value>) -> Result<(), FlightError> {
-    write_param(f, name, ParamValue::Typed(value.into())).await
+/// Writes one drone's parameters.
+struct Writer<'a> {
+    drone: &'a str,
+    cf: &'a Crazyflie,
 }
 
-/// Writes a parameter, refusing read-only ones up front (the firmware would never answer,
-/// and crazyflie-lib would wait for ever) and giving up after 2 s.
-async fn write_param(f: &Flyer, name: &str, value: ParamValue) -> Result<(), FlightError> {
-    let err = |detail: String| FlightError::Param {
-        name: f.spec.name.clone(),
-        param: name.to_string(),
-        detail,
-    };
-    let cf = f.cf();
-    if !cf.param.is_writable(name).map_err(|e| err(e.to_string()))? {
-        return Err(err("read-only".into()));
+impl Writer<'_> {
+    async fn set(&self, name: &str, value: impl Into<Value>) -> Result<(), FlightError> {
+        self.write(name, ParamValue::Typed(value.into())).await
     }
-    let write = async {
-        match value {
-            ParamValue::Typed(v) => cf.param.set(name, v).await,
-            ParamValue::Lossy(x) => cf.param.set_lossy(name, x).await,
+
+    /// Writes a parameter, refusing read-only ones up front (the firmware would never
+    /// answer, and crazyflie-lib would wait for ever) and giving up after 2 s.
+    async fn write(&self, name: &str, value: ParamValue) -> Result<(), FlightError> {
+        let err = |detail: String| FlightError::Param {
+            name: self.drone.to_string(),
+            param: name.to_string(),
+            detail,
+        };
+        let cf = self.cf;
+        if !cf.param.is_writable(name).map_err(|e| err(e.to_string()))? {
+            return Err(err("read-only".into()));
         }
-    };
-    match timeout(Duration::from_secs(2), write).await {
-        Ok(r) => r.map_err(|e| err(e.to_string())),
-        Err(_) => Err(err("no answer within 2 s".into())),
+        let write = async {
+            match value {
+                ParamValue::Typed(v) => cf.param.set(name, v).await,
+                ParamValue::Lossy(x) => cf.param.set_lossy(name, x).await,
+            }
+        };
+        match timeout(Duration::from_secs(2), write).await {
+            Ok(r) => r.map_err(|e| err(e.to_string())),
+            Err(_) => Err(err("no answer within 2 s".into())),
+        }
     }
 }

@@ -48,13 +48,13 @@ pub async fn carry_out(
                 }
                 r
             }
-            Action::Stop => cf.high_level_commander.stop(None).await,
+            Action::Stop => stop(f).await,
             Action::EmergencyStop => {
                 airborne.landed(k);
                 cf.supervisor.send_emergency_stop().await
             }
             // Not a send: the flight's reconnector carries it out.
-            Action::Reconnect => Ok(()),
+            Action::Reconnect { .. } => Ok(()),
         };
         r.err().map(|e| (k, e.to_string()))
     });
@@ -69,13 +69,65 @@ pub const ESTOP_BROADCASTS: usize = 5;
 /// One round of emergency stops by broadcast, on every radio and channel of the flight (the
 /// unicast ones go as well, by [`carry_out`]): supervisor port 9, channel 1, `[0x03]`, the
 /// header's link bits set as cflib sets them.
-pub async fn broadcast_estop(b: &mut Broadcast) {
+async fn broadcast_estop(b: &mut Broadcast) {
     let packet = Packet::from(vec![(9 << 4) | 0x0C | 1, 0x03]);
     for _ in 0..ESTOP_BROADCASTS {
         for e in b.send(&packet).await {
             warn!("emergency-stop broadcast failed: {e}");
         }
     }
+}
+
+/// The emergency-stop broadcasts, sent by a task of their own: a broadcast waits its turn on
+/// the shared radio behind the links' transactions, and must neither hold the flight's loop
+/// nor, should the radio layer panic, cost the unicast stops (sent first, by the loop).
+pub struct Broadcaster {
+    tx: Option<tokio::sync::mpsc::UnboundedSender<()>>,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl Broadcaster {
+    /// Starts the task over `b`.
+    pub fn start(mut b: Broadcast) -> Broadcaster {
+        let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
+        let task = tokio::spawn(async move {
+            while rx.recv().await.is_some() {
+                broadcast_estop(&mut b).await;
+            }
+        });
+        Broadcaster { tx: Some(tx), task }
+    }
+
+    /// Queues one round of emergency-stop broadcasts.
+    pub fn estop(&self) {
+        if let Some(tx) = &self.tx {
+            let _ = tx.send(());
+        }
+    }
+
+    /// Waits until every round queued has gone out (at most 2 s).
+    pub async fn finish(mut self) {
+        self.tx = None;
+        match tokio::time::timeout(Duration::from_secs(2), &mut self.task).await {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => warn!("the emergency-stop broadcasts failed: {e}"),
+            Err(_) => {
+                warn!("the emergency-stop broadcasts did not finish within 2 s");
+                self.task.abort();
+            }
+        }
+    }
+}
+
+/// Stops the motors (high-level stop), an agent first handed back from the low-level
+/// setpoints: the firmware refuses the high-level commander's setpoints while theirs hold
+/// the priority.
+async fn stop(f: &Flyer) -> Result<(), crazyflie_lib::Error> {
+    let cf = f.cf();
+    if f.spec.agent {
+        cf.commander.notify_setpoint_stop(0).await?;
+    }
+    cf.high_level_commander.stop(None).await
 }
 
 /// Hands the drone back to the high-level commander and lands it where it is.
@@ -236,11 +288,7 @@ pub async fn land_after_failure(flyers: &[Flyer], up: Vec<usize>, mission: &Miss
     let keepalive = mission.safety.estop_keepalive.then(|| keepalive(flyers));
     sleep(Duration::from_secs_f64(mission.land.duration + 0.5)).await;
     drop(keepalive);
-    join_all(
-        up.iter()
-            .map(|f| async { f.cf().high_level_commander.stop(None).await }),
-    )
-    .await;
+    join_all(up.iter().map(|f| stop(f))).await;
 }
 
 /// Waits until every link has carried what was sent before (a land, an emergency stop): a

@@ -20,6 +20,8 @@ pub enum EventKind {
     LinkLost,
     /// A lost link was connected again (the drone is then landed).
     Reconnected,
+    /// A lost link came back to a firmware that had restarted (a drone in the air fell).
+    Rebooted,
     /// A drone's supervisor said locked: out, an obstacle where it was.
     Locked,
     /// A drone's supervisor said crashed: out, an obstacle where it was.
@@ -42,12 +44,13 @@ pub enum EventKind {
 
 impl EventKind {
     /// Every kind.
-    pub const ALL: [EventKind; 14] = [
+    pub const ALL: [EventKind; 15] = [
         EventKind::NotConnected,
         EventKind::Geofence,
         EventKind::StalePosition,
         EventKind::LinkLost,
         EventKind::Reconnected,
+        EventKind::Rebooted,
         EventKind::Locked,
         EventKind::Crashed,
         EventKind::Tumbled,
@@ -67,6 +70,7 @@ impl EventKind {
             EventKind::StalePosition => "stale_position",
             EventKind::LinkLost => "link_lost",
             EventKind::Reconnected => "reconnected",
+            EventKind::Rebooted => "rebooted",
             EventKind::Locked => "locked",
             EventKind::Crashed => "crashed",
             EventKind::Tumbled => "tumbled",
@@ -88,6 +92,7 @@ impl EventKind {
                 | EventKind::Geofence
                 | EventKind::StalePosition
                 | EventKind::LinkLost
+                | EventKind::Rebooted
                 | EventKind::Locked
                 | EventKind::Crashed
                 | EventKind::Tumbled

@@ -16,10 +16,10 @@ use serde::Serialize;
 use tokio::time::{Instant, MissedTickBehavior, timeout};
 use tracing::{info, warn};
 
-use super::connect::{Flyer, apply_params, connect_all};
+use super::connect::{Flyer, Params, apply_params, connect_all};
 use super::effects::{
-    Every250ms, Unsent, broadcast_estop, carry_out, dead_links, drain, keepalive,
-    land_after_failure, pinger, send_setpoints,
+    Broadcaster, Every250ms, Unsent, carry_out, dead_links, drain, keepalive, land_after_failure,
+    pinger, send_setpoints,
 };
 use super::events::{EventKind, FinalState, FlightOutcome, SafetyEvent};
 use super::guard::{Airborne, Failure, guarded};
@@ -32,7 +32,7 @@ use super::reconnect::Reconnector;
 use super::records::FlightRecord;
 use super::steer::{OutputStage, Steer};
 use super::toc_cache::TocStore;
-use super::transport::{Broadcast, Transport, TransportError};
+use super::transport::{Transport, TransportError};
 use crate::law::LawError;
 use crate::metrics::FlightMetrics;
 use crate::mission::{Crazyflie as MissionCrazyflie, Mission};
@@ -309,6 +309,10 @@ async fn fly_connected(
     note_missing(mission, missing, &mut summary)?;
     apply_params(flyers, mission, opts).await?;
     let (source, health) = start_logs(flyers, mission, opts).await?;
+    // Set up before anything is armed: a failure here leaves nothing to undo.
+    let broadcast = transport
+        .broadcast(flyers.iter().map(|f| &f.spec.uri))
+        .await?;
     let armed = preflight(flyers, &health, &source, mission.safety.geofence, opts).await?;
     info!("pre-flight checks passed");
     let cx = Context {
@@ -319,11 +323,9 @@ async fn fly_connected(
         health: &health,
         airborne,
     };
-    let broadcast = transport
-        .broadcast(flyers.iter().map(|f| &f.spec.uri))
-        .await?;
-    let again = Reconnector::new(transport, tocs, source.clone(), health.clone());
-    let mut flight = Flight::new(cx, record, again, broadcast);
+    let logs = (source.clone(), health.clone());
+    let again = Reconnector::new(transport, tocs, logs, Params::of(mission, opts));
+    let mut flight = Flight::new(cx, record, again, Broadcaster::start(broadcast));
     flight.run(&mut summary).await?;
     if !flight.machine.took_off() {
         disarm(flyers, &armed).await;
@@ -416,6 +418,10 @@ async fn start_logs(
     Ok((source, health))
 }
 
+/// How much sooner than the machine's window a reconnection gives up, s: its success then
+/// reaches the machine while it still waits.
+const RECONNECT_MARGIN_S: f64 = 0.25;
+
 /// A sample's age at `now`, s: from when it was taken (its source's timestamp on the
 /// station's clock), not from when it arrived.
 fn age(now: Instant, s: &Sample) -> f64 {
@@ -464,7 +470,9 @@ struct Flight<'a> {
     /// Flyers whose link came back since the last tick.
     back: Vec<bool>,
     /// To every drone at once (the emergency stop).
-    broadcast: Broadcast,
+    broadcast: Option<Broadcaster>,
+    /// Flyers whose link came back to a restarted firmware since the last tick.
+    rebooted: Vec<bool>,
     keepalive: Option<Every250ms>,
     pinger: Option<Every250ms>,
     law_time: f64,
@@ -475,7 +483,7 @@ impl<'a> Flight<'a> {
         cx: Context<'a>,
         record: FlightRecord,
         again: Reconnector,
-        broadcast: Broadcast,
+        broadcast: Broadcaster,
     ) -> Flight<'a> {
         let Context {
             mission,
@@ -526,7 +534,8 @@ impl<'a> Flight<'a> {
             samples: vec![None; mission.object_names().len()],
             again,
             back: vec![false; flyers.len()],
-            broadcast,
+            broadcast: Some(broadcast),
+            rebooted: vec![false; flyers.len()],
             keepalive: None,
             pinger: None,
             law_time: 0.0,
@@ -555,6 +564,10 @@ impl<'a> Flight<'a> {
             next = tick + 1;
             self.tick(tick, summary).await?;
         }
+        self.late_returns().await;
+        if let Some(b) = self.broadcast.take() {
+            b.finish().await;
+        }
         self.record.positions(self.cx.source, &self.names);
         self.record.events(&summary.safety_events);
         Ok(())
@@ -570,16 +583,13 @@ impl<'a> Flight<'a> {
             self.entered(phase);
         }
         for &(k, a) in &plan.actions {
-            if a == Action::Reconnect {
-                self.again.start(k, self.cx.flyers[k].spec.clone());
+            if let Action::Reconnect { ticks } = a {
+                // Handed back before the machine gives up waiting, never just after.
+                let dt = 1.0 / self.cx.mission.rate_hz;
+                let window = (ticks as f64 * dt - RECONNECT_MARGIN_S).max(0.0);
+                let window = Duration::from_secs_f64(window);
+                self.again.start(k, self.cx.flyers[k].spec.clone(), window);
             }
-        }
-        if plan
-            .actions
-            .iter()
-            .any(|(_, a)| *a == Action::EmergencyStop)
-        {
-            broadcast_estop(&mut self.broadcast).await;
         }
         let failed = carry_out(
             self.cx.flyers,
@@ -588,6 +598,14 @@ impl<'a> Flight<'a> {
             self.cx.airborne,
         )
         .await;
+        if plan
+            .actions
+            .iter()
+            .any(|(_, a)| *a == Action::EmergencyStop)
+            && let Some(b) = &self.broadcast
+        {
+            b.estop();
+        }
         for (k, e) in failed {
             self.failed[k].get_or_insert(e);
         }
@@ -612,13 +630,15 @@ impl<'a> Flight<'a> {
     /// What is known of every flyer now: its newest sample and its age, its link (dead, or
     /// a send that failed), its supervisor and battery.
     async fn observe(&mut self) -> Vec<Observed> {
-        for (k, linked) in self.again.back() {
-            let old = self.cx.flyers[k].replace(linked);
+        for b in self.again.back() {
+            let k = b.k;
+            let old = self.cx.flyers[k].replace(b.linked);
             // The old link is dead; its crazyflie-lib tasks are ended in the background.
             tokio::spawn(async move { old.cf.disconnect().await });
             self.dead[k] = false;
             self.failed[k] = None;
             self.back[k] = true;
+            self.rebooted[k] = b.rebooted;
         }
         for (k, reason) in dead_links(self.cx.flyers, &mut self.dead).await {
             self.failed[k].get_or_insert(reason);
@@ -641,9 +661,29 @@ impl<'a> Flight<'a> {
                     supervisor: h.map(|h| h.info),
                     vbat: h.map(|h| h.vbat),
                     reconnected: std::mem::take(&mut self.back[k]),
+                    rebooted: std::mem::take(&mut self.rebooted[k]),
                 }
             })
             .collect()
+    }
+
+    /// A link back after the machine stopped waiting for it (it should not be: the
+    /// reconnector's window ends first): a drone lost in the air is landed all the same.
+    async fn late_returns(&mut self) {
+        let finals = self.machine.final_states();
+        let mut up = Vec::new();
+        for b in self.again.back() {
+            let f = &self.cx.flyers[b.k];
+            let old = f.replace(b.linked);
+            tokio::spawn(async move { old.cf.disconnect().await });
+            if finals[b.k] == FinalState::Lost && f.spec.flown {
+                warn!(drone = %f.spec.name, "its link came back late: landing it");
+                up.push(b.k);
+            }
+        }
+        if !up.is_empty() {
+            land_after_failure(self.cx.flyers, up, self.cx.mission).await;
+        }
     }
 
     fn entered(&mut self, phase: Phase) {

@@ -8,15 +8,17 @@
 //! The rules, in every phase from take-off on:
 //! - a dead link (no acknowledgement, or a send that failed) puts the drone out: `lost`, its
 //!   last position an obstacle; with `on_link_lost = "land-all"` everyone lands; the link is
-//!   reconnected if it can be within [`RECONNECT_S`], and a drone that was in the air is then
-//!   landed (one seen on the floor has its motors stopped), an obstacle drone tracked again;
+//!   reconnected if it can be within [`RECONNECT_S`] ([`HOVER_RECONNECT_S`] for a drone the
+//!   high-level commander holds in the air), and a drone that was in the air is then landed
+//!   (one seen on the floor has its motors stopped; one whose firmware restarted fell, and is
+//!   out), an obstacle drone tracked again;
 //! - a supervisor that says locked, crashed or tumbled puts the drone out the same way;
 //! - a position sample older than `max_sample_age` lands that drone (the tick after a late
 //!   tick is judged, not the late one: the readers had no turn while the station stalled);
 //! - leaving the geofence lands that drone (or everyone), said once per drone;
 //! - a battery below `land_battery` for a second lands that drone;
 //! - the operator's land lands everyone, the emergency stop stops every motor (three ticks
-//!   in a row);
+//!   in a row, and every tenth tick for two seconds more while a drone in the air is lost);
 //! - a drone is sent one land, and the motors are stopped when its landing time is over.
 
 use nalgebra::Vector3;
@@ -119,6 +121,9 @@ pub struct Timing {
     pub settle: u64,
     /// Ticks a lost link is tried again for ([`RECONNECT_S`]).
     pub reconnect: u64,
+    /// Ticks a lost link is tried again for while the high-level commander holds the drone
+    /// in the air ([`HOVER_RECONNECT_S`]).
+    pub hover_reconnect: u64,
 }
 
 impl Timing {
@@ -134,6 +139,7 @@ impl Timing {
             land: ((land + 0.5) * rate_hz).ceil() as u64,
             settle: (1.5 * rate_hz).ceil() as u64,
             reconnect: (RECONNECT_S * rate_hz).ceil() as u64,
+            hover_reconnect: (HOVER_RECONNECT_S * rate_hz).ceil() as u64,
         }
     }
 }
@@ -164,6 +170,8 @@ pub struct Observed {
     /// Its link was reconnected since the last tick (its logs set up again, a sample and a
     /// health reading of the new link in).
     pub reconnected: bool,
+    /// The link reconnected is to a firmware that restarted meanwhile (its clock went back).
+    pub rebooted: bool,
 }
 
 /// Something to send to one drone.
@@ -178,8 +186,11 @@ pub enum Action {
     Stop,
     /// Emergency stop: motors off, the firmware locked until rebooted.
     EmergencyStop,
-    /// Its link died: connect to it again, for up to [`RECONNECT_S`].
-    Reconnect,
+    /// Its link died: connect to it again, for up to `ticks` station ticks.
+    Reconnect {
+        /// How long to try.
+        ticks: u64,
+    },
 }
 
 /// A law tick.
@@ -216,8 +227,9 @@ enum State {
     Landing { until: u64 },
     /// Landed, motors stopped.
     Down,
-    /// Its link died at tick `since`; `up`: it may have been in the air.
-    Lost { up: bool, since: u64 },
+    /// Its link died at tick `since`; `up`: it may have been in the air; it is tried again
+    /// until tick `until`.
+    Lost { up: bool, since: u64, until: u64 },
     /// Its supervisor put it out (locked, or crashed: true).
     Out { crashed: bool },
     /// Emergency-stopped.
@@ -230,7 +242,7 @@ enum Stage {
     TakeOff { end: u64 },
     Law { start: u64 },
     Landing { end: u64 },
-    Stopping { left: u32 },
+    Stopping { round: u32, start: u64 },
     Done,
 }
 
@@ -239,6 +251,19 @@ enum Stage {
 /// motors 2 s after its last setpoint: a link back within the first second saves the drone
 /// (it is landed); one back later still tells where it is and what its supervisor says.
 pub const RECONNECT_S: f64 = 2.0;
+
+/// How long a lost link is tried again, s, while the high-level commander holds the drone in
+/// the air (taking off, or an obstacle drone hovering): its planner feeds the commander, so no
+/// watchdog cuts the motors and it hovers on until its battery runs low. Beyond this it is
+/// left to `estop_keepalive`.
+pub const HOVER_RECONNECT_S: f64 = 10.0;
+
+/// Ticks between emergency-stop rounds after the first three, while a drone in the air is
+/// lost (its link may come back, or a broadcast may reach it).
+const ESTOP_EVERY: u64 = 10;
+
+/// How long the emergency stop is repeated for a lost drone in the air, s.
+const ESTOP_LOST_S: f64 = 2.0;
 
 /// Emergency stops sent to every drone, one per tick.
 const ESTOP_REPEATS: u32 = 3;
@@ -372,8 +397,8 @@ impl Machine {
                 self.start(tick, operator, &mut plan);
                 return plan;
             }
-            Stage::Stopping { left } => {
-                self.stop_all(left, &mut plan);
+            Stage::Stopping { round, start } => {
+                self.stop_all(tick, round, start, &mut plan);
                 return plan;
             }
             _ => {}
@@ -439,18 +464,34 @@ impl Machine {
             }
         }
         plan.entered = Some(Phase::EmergencyStop);
-        self.stop_all(ESTOP_REPEATS, plan);
+        self.stop_all(tick, 0, tick, plan);
     }
 
-    /// One round of emergency stops to every drone (a lost one too: its link may be back).
-    fn stop_all(&mut self, left: u32, plan: &mut Plan) {
-        plan.actions
-            .extend((0..self.crafts.len()).map(|k| (k, Action::EmergencyStop)));
-        self.stage = if left > 1 {
-            Stage::Stopping { left: left - 1 }
-        } else {
+    /// A round of emergency stops: to every drone (a lost one too: its link may be back) on
+    /// the first [`ESTOP_REPEATS`] ticks; then, while a drone that may be in the air is lost,
+    /// to those every [`ESTOP_EVERY`] ticks for [`ESTOP_LOST_S`] (the effect runner also
+    /// broadcasts each round, which reaches a drone whose link is down but in reach again).
+    fn stop_all(&mut self, tick: u64, round: u32, start: u64, plan: &mut Plan) {
+        let lost: Vec<usize> = (0..self.crafts.len())
+            .filter(|&k| matches!(self.state[k], State::Lost { up: true, .. }))
+            .collect();
+        let long = (ESTOP_LOST_S / self.timing.dt).round() as u64;
+        if round < ESTOP_REPEATS {
+            plan.actions
+                .extend((0..self.crafts.len()).map(|k| (k, Action::EmergencyStop)));
+        } else if tick.saturating_sub(start).is_multiple_of(ESTOP_EVERY) {
+            plan.actions
+                .extend(lost.iter().map(|&k| (k, Action::EmergencyStop)));
+        }
+        let over = round + 1 >= ESTOP_REPEATS && (lost.is_empty() || tick >= start + long);
+        self.stage = if over {
             plan.entered = Some(Phase::Done);
             Stage::Done
+        } else {
+            Stage::Stopping {
+                round: round + 1,
+                start,
+            }
         };
     }
 
@@ -473,23 +514,19 @@ impl Machine {
         late: bool,
         plan: &mut Plan,
     ) -> Option<LandAll> {
+        if seen.reconnected {
+            self.back(tick, k, seen, plan);
+        }
         if self.state[k] == State::Ground
             && let Some(reason) = &seen.link_dead
         {
             // A drone that does not fly (an obstacle the mission keeps on the ground): its
             // position is an obstacle's, so its loss is said too.
             let detail = format!("link lost ({reason}): its last position stays an obstacle");
-            self.state[k] = State::Lost {
-                up: false,
-                since: tick,
-            };
+            self.lose(tick, k, false, plan);
             plan.events
                 .push(self.event(tick, Some(k), EventKind::LinkLost, detail));
-            plan.actions.push((k, Action::Reconnect));
             return None;
-        }
-        if seen.reconnected {
-            self.back(tick, k, seen.supervisor, plan);
         }
         if !self.may_be_up(k) {
             return None;
@@ -551,7 +588,8 @@ impl Machine {
         seen: &Observed,
         plan: &mut Plan,
     ) -> Option<Option<LandAll>> {
-        let land_all = |why| (self.safety.on_link_lost == LinkLostAction::LandAll).then_some(why);
+        let all = self.safety.on_link_lost == LinkLostAction::LandAll;
+        let land_all = |why| all.then_some(why);
         let (kind, detail, why) = if let Some(reason) = &seen.link_dead {
             let while_landing = if matches!(self.state[k], State::Landing { .. }) {
                 " while landing"
@@ -559,11 +597,7 @@ impl Machine {
                 ""
             };
             let detail = format!("link lost{while_landing} ({reason}): reconnecting");
-            self.state[k] = State::Lost {
-                up: true,
-                since: tick,
-            };
-            plan.actions.push((k, Action::Reconnect));
+            self.lose(tick, k, true, plan);
             (EventKind::LinkLost, detail, land_all(LandAll::LinkLost))
         } else {
             let info = seen.supervisor?;
@@ -582,12 +616,28 @@ impl Machine {
     /// Craft `k`'s lost link is back: a drone that may be in the air is landed (or, seen on
     /// the floor, has its motors stopped), an obstacle drone on the ground is tracked again.
     /// A supervisor that says locked, crashed or tumbled is judged as in the air (it is out).
-    fn back(&mut self, tick: u64, k: usize, supervisor: Option<u16>, plan: &mut Plan) {
-        let State::Lost { up, since } = self.state[k] else {
+    /// A firmware that restarted meanwhile cut its motors: a drone that was up fell, and is
+    /// out.
+    fn back(&mut self, tick: u64, k: usize, seen: &Observed, plan: &mut Plan) {
+        let State::Lost { up, since, .. } = self.state[k] else {
             return;
         };
         let after = tick.saturating_sub(since) as f64 * self.timing.dt;
-        let faulted = supervisor.is_some_and(|i| FAULT_BITS.iter().any(|f| i & f.0 != 0));
+        let faulted = (seen.supervisor).is_some_and(|i| FAULT_BITS.iter().any(|f| i & f.0 != 0));
+        if seen.rebooted {
+            let detail = if up {
+                self.state[k] = State::Out { crashed: true };
+                format!("link back after {after:.1} s to a restarted firmware: it fell, out")
+            } else {
+                self.state[k] = State::Ground;
+                format!(
+                    "link back after {after:.1} s to a restarted firmware: its parameters set again, tracked again"
+                )
+            };
+            plan.events
+                .push(self.event(tick, Some(k), EventKind::Rebooted, detail));
+            return;
+        }
         let detail = if !up {
             self.state[k] = State::Ground;
             format!("link back after {after:.1} s: tracked again")
@@ -605,6 +655,25 @@ impl Machine {
         };
         plan.events
             .push(self.event(tick, Some(k), EventKind::Reconnected, detail));
+    }
+
+    /// Craft `k`'s link died: it is out, and tried again, for longer while the high-level
+    /// commander holds it in the air (taking off, an obstacle drone hovering: it hovers on).
+    fn lose(&mut self, tick: u64, k: usize, up: bool, plan: &mut Plan) {
+        let held = up
+            && self.state[k] == State::Up
+            && (matches!(self.stage, Stage::TakeOff { .. }) || self.crafts[k].agent.is_none());
+        let ticks = if held {
+            self.timing.hover_reconnect
+        } else {
+            self.timing.reconnect
+        };
+        self.state[k] = State::Lost {
+            up,
+            since: tick,
+            until: tick + ticks,
+        };
+        plan.actions.push((k, Action::Reconnect { ticks }));
     }
 
     /// Craft `k` at `p` outside the geofence (said once): it lands, or everyone does
@@ -720,7 +789,7 @@ impl Machine {
             && !self.state.iter().any(|s| match *s {
                 State::Landing { .. } => true,
                 // A lost drone that may be up: its link may yet come back, to land it.
-                State::Lost { up, since } => up && tick < since + self.timing.reconnect,
+                State::Lost { up, until, .. } => up && tick < until,
                 _ => false,
             })
         {
@@ -803,7 +872,13 @@ mod tests {
         land: 20,
         settle: 150,
         reconnect: 200,
+        hover_reconnect: 1000,
     };
+
+    /// The reconnect action of a drone lost in the law phase, and of one the high-level
+    /// commander holds up.
+    const AGAIN: Action = Action::Reconnect { ticks: 200 };
+    const AGAIN_HELD: Action = Action::Reconnect { ticks: 1000 };
 
     fn crafts() -> Vec<Craft> {
         let c = |name: &str, agent, flown| Craft {
@@ -837,6 +912,7 @@ mod tests {
             supervisor: Some(0b1_1000),
             vbat: Some(3.9),
             reconnected: false,
+            rebooted: false,
         }
     }
 
@@ -1018,11 +1094,7 @@ mod tests {
         r.seen[1].link_dead = Some("no ack".into());
         let p = r.step(Operator::Fly).clone();
         assert_eq!(p.events[0].kind, EventKind::LinkLost);
-        assert_eq!(
-            p.actions,
-            [(1, Action::Reconnect)],
-            "nothing else can reach it"
-        );
+        assert_eq!(p.actions, [(1, AGAIN)], "nothing else can reach it");
         assert_eq!(
             p.law.unwrap().status,
             [DroneStatus::Flying, DroneStatus::Lost]
@@ -1048,7 +1120,7 @@ mod tests {
         assert_eq!(p.entered, Some(Phase::Landing));
         assert_eq!(
             p.actions,
-            [(2, Action::Reconnect), (0, Action::Land), (1, Action::Land)]
+            [(2, AGAIN_HELD), (0, Action::Land), (1, Action::Land)]
         );
     }
 
@@ -1094,7 +1166,7 @@ mod tests {
         r.until(Phase::Done);
         assert_eq!(r.count(1, Action::Land), 1, "landed once");
         assert_eq!(r.count(1, Action::Stop), 1);
-        assert_eq!(r.count(1, Action::Reconnect), 1);
+        assert_eq!(r.count(1, AGAIN), 1);
         assert_eq!(r.m.final_states(), [FinalState::Landed; 3]);
     }
 
@@ -1124,6 +1196,88 @@ mod tests {
             .collect();
         assert_eq!(kinds, [EventKind::Reconnected, EventKind::Locked]);
         assert_eq!(r.m.final_states()[1], FinalState::Locked);
+    }
+
+    #[test]
+    fn a_link_back_to_a_restarted_firmware_puts_the_drone_out() {
+        let mut r = lost_and_back(80, 0.0);
+        r.seen[1].rebooted = true;
+        let p = r.step(Operator::Fly).clone();
+        assert_eq!(p.events[0].kind, EventKind::Rebooted);
+        assert!(p.actions.is_empty(), "{:?}", p.actions);
+        assert_eq!(r.m.final_states()[1], FinalState::Crashed, "it fell");
+    }
+
+    #[test]
+    fn a_drone_lost_during_take_off_is_tried_again_for_longer() {
+        let mut r = Run::new(safety());
+        r.step(Operator::Fly);
+        r.seen[0].link_dead = Some("no ack".into());
+        let p = r.step(Operator::Fly).clone();
+        assert_eq!(
+            p.actions,
+            [(0, AGAIN_HELD)],
+            "the high-level commander holds it up"
+        );
+        // Everyone else lands early; the end waits for a's longer window.
+        r.seen[0] = Observed {
+            sample: None,
+            ..fine(1.0)
+        };
+        let lost = r.tick;
+        r.step(Operator::Land);
+        r.seen[1] = fine(0.0);
+        r.seen[2] = fine(0.0);
+        r.until(Phase::Done);
+        assert!(r.tick >= lost + TIMING.hover_reconnect, "{} {lost}", r.tick);
+    }
+
+    #[test]
+    fn an_obstacle_back_and_dead_again_in_one_tick_is_lost_again() {
+        let mut cs = crafts();
+        cs[2].flown = false;
+        let mut m = Machine::new(cs, 2, safety(), TIMING);
+        let mut seen = vec![fine(0.0); 3];
+        m.step(0, Operator::Fly, &seen);
+        seen[2].link_dead = Some("no ack".into());
+        m.step(1, Operator::Fly, &seen);
+        seen[2].reconnected = true;
+        seen[2].link_dead = Some("no ack again".into());
+        let p = m.step(2, Operator::Fly, &seen);
+        let kinds: Vec<_> = p.events.iter().map(|e| e.kind).collect();
+        assert_eq!(kinds, [EventKind::Reconnected, EventKind::LinkLost]);
+        assert_eq!(p.actions, [(2, AGAIN)]);
+        assert_eq!(m.final_states()[2], FinalState::Lost);
+    }
+
+    #[test]
+    fn the_emergency_stop_goes_on_for_a_lost_drone_in_the_air() {
+        let mut r = Run::new(safety());
+        r.until(Phase::Law);
+        r.seen[1].link_dead = Some("no ack".into());
+        r.step(Operator::Fly);
+        let start = r.tick;
+        r.step(Operator::EmergencyStop);
+        r.until(Phase::Done);
+        let rounds: Vec<Vec<usize>> = r.plans[start as usize..]
+            .iter()
+            .map(|p| {
+                (p.actions.iter())
+                    .filter(|a| a.1 == Action::EmergencyStop)
+                    .map(|a| a.0)
+                    .collect()
+            })
+            .filter(|v: &Vec<usize>| !v.is_empty())
+            .collect();
+        assert_eq!(&rounds[..3], [vec![0, 1, 2], vec![0, 1, 2], vec![0, 1, 2]]);
+        assert!(rounds[3..].iter().all(|v| v == &[1]), "{rounds:?}");
+        assert_eq!(rounds.len(), 3 + 20, "every 10th tick for 2 s: {rounds:?}");
+        // Without a lost drone: three rounds, then done.
+        let mut r = Run::new(safety());
+        r.until(Phase::Law);
+        r.step(Operator::EmergencyStop);
+        r.step(Operator::Fly);
+        assert_eq!(r.step(Operator::Fly).entered, Some(Phase::Done));
     }
 
     #[test]
@@ -1216,11 +1370,7 @@ mod tests {
         assert_eq!(p.entered, Some(Phase::Landing));
         assert_eq!(
             p.actions,
-            [
-                (0, Action::Reconnect),
-                (1, Action::Reconnect),
-                (2, Action::Land)
-            ],
+            [(0, AGAIN), (1, AGAIN), (2, Action::Land)],
             "the obstacle drone lands"
         );
         assert!(r.kinds().contains(&EventKind::EarlyLanding));
@@ -1258,7 +1408,7 @@ mod tests {
         let p = m.step(1, Operator::Fly, &lost);
         assert_eq!(p.events[0].kind, EventKind::LinkLost, "its loss is said");
         assert_eq!(p.events[0].drone.as_deref(), Some("o"));
-        assert_eq!(p.actions, [(2, Action::Reconnect)]);
+        assert_eq!(p.actions, [(2, AGAIN)]);
         let back = |mut s: Vec<Observed>| {
             s[2].reconnected = true;
             s

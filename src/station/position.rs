@@ -64,6 +64,14 @@ impl ClockMap {
     }
 }
 
+/// Whether a source stamping `after` (24-bit ms) after it stamped `before` restarted: its
+/// clock went back (by less than half a wrap: more is the wrap itself, 4.66 h on).
+pub fn restarted(before: u32, after: u32) -> bool {
+    const WRAP: u32 = 1 << 24;
+    let (b, a) = (before & (WRAP - 1), after & (WRAP - 1));
+    a < b && b - a < WRAP / 2
+}
+
 /// A positioning system: the latest sample of every tracked object.
 pub trait PositionSource: Send + Sync {
     /// The latest sample of object `k` (the mission's object order), if any has arrived.
@@ -277,6 +285,14 @@ mod tests {
             worst = worst.max((station + 0.002 - t).abs());
         }
         assert!(worst < 0.01, "the age stays within 10 ms: {worst}");
+    }
+
+    #[test]
+    fn a_clock_that_went_back_restarted_but_a_wrap_did_not() {
+        assert!(restarted(600_000, 1_200), "rebooted ten minutes in");
+        assert!(!restarted(600_000, 600_010));
+        assert!(!restarted((1 << 24) - 5, 3), "the 24-bit wrap");
+        assert!(restarted(1 << 23, 10), "just under half a wrap back");
     }
 
     #[test]

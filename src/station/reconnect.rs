@@ -2,8 +2,11 @@
 //! opened anew, crazyflie-lib connects over it (its TOCs from the cache), the position and
 //! health logs are set up again (the firmware drops its log blocks once its radio has been
 //! quiet for a second, and crazyflie-lib resets logging on connect anyway), and the drone is
-//! handed back once a sample and a health reading of the new link are in. Attempts are
-//! repeated until [`RECONNECT_S`] is over. What to do with a drone that is back is the
+//! handed back once a sample and a health reading of the new link are in. A link is only
+//! opened to a drone that answers a probe ([`Transport::answers`]: one packet, so a drone
+//! out of reach costs its dongle's other links almost nothing); probes and attempts go on
+//! for as long as the machine asked. A drone whose firmware restarted meanwhile (its clock
+//! went back) has its parameters set again. What to do with a drone that is back is the
 //! machine's decision ([`super::machine`]), not this module's.
 
 use std::sync::Arc;
@@ -14,21 +17,29 @@ use tokio::task::JoinSet;
 use tokio::time::{Instant, sleep, timeout};
 use tracing::{info, warn};
 
-use super::connect::{Linked, link_up};
+use super::connect::{Linked, Params, link_up};
 use super::flight::FlightError;
 use super::health::Health;
-use super::machine::RECONNECT_S;
-use super::position::{OnboardEstimate, PositionSource};
+use super::position::{OnboardEstimate, PositionSource, restarted};
 use super::toc_cache::TocStore;
 use super::transport::Transport;
 use crate::mission::Crazyflie as MissionCrazyflie;
 
-/// Longest single attempt, s: a link to a drone out of reach opens (crazyflie-link does not
-/// wait for an acknowledgement to open) and then times out after a second.
+/// Longest single attempt, once the drone answered a probe.
 const ATTEMPT: Duration = Duration::from_millis(1000);
 
-/// Pause between attempts.
-const PAUSE: Duration = Duration::from_millis(100);
+/// Pause between probes, and after a failed attempt.
+const PAUSE: Duration = Duration::from_millis(50);
+
+/// A drone whose link is back.
+pub struct Back {
+    /// Which flyer.
+    pub k: usize,
+    /// Its new connection.
+    pub linked: Linked,
+    /// Its firmware restarted while it was out of reach (its parameters were set again).
+    pub rebooted: bool,
+}
 
 /// What a reconnection needs: how to open links, and the logs to set up again.
 pub struct Reconnector {
@@ -36,19 +47,20 @@ pub struct Reconnector {
     tocs: TocStore,
     estimate: OnboardEstimate,
     health: Health,
+    params: Params,
     tasks: JoinSet<()>,
-    tx: mpsc::UnboundedSender<(usize, Linked)>,
-    rx: mpsc::UnboundedReceiver<(usize, Linked)>,
+    tx: mpsc::UnboundedSender<Back>,
+    rx: mpsc::UnboundedReceiver<Back>,
 }
 
 impl Reconnector {
     /// A reconnector over `transport` (TOCs from `tocs`), setting up `estimate` and `health`
-    /// on the links it brings back.
+    /// on the links it brings back, and `params` on a firmware that restarted.
     pub fn new(
         transport: Arc<Transport>,
         tocs: TocStore,
-        estimate: OnboardEstimate,
-        health: Health,
+        (estimate, health): (OnboardEstimate, Health),
+        params: Params,
     ) -> Reconnector {
         let (tx, rx) = mpsc::unbounded_channel();
         Reconnector {
@@ -56,29 +68,31 @@ impl Reconnector {
             tocs,
             estimate,
             health,
+            params,
             tasks: JoinSet::new(),
             tx,
             rx,
         }
     }
 
-    /// Starts reconnecting flyer `k` (of `spec`) for up to [`RECONNECT_S`].
-    pub fn start(&mut self, k: usize, spec: MissionCrazyflie) {
+    /// Starts reconnecting flyer `k` (of `spec`) for up to `window`.
+    pub fn start(&mut self, k: usize, spec: MissionCrazyflie, window: Duration) {
         let (transport, tocs) = (self.transport.clone(), self.tocs.clone());
         let (estimate, health, tx) = (self.estimate.clone(), self.health.clone(), self.tx.clone());
+        let params = self.params.clone();
         let span = tracing::info_span!("reconnect", drone = %spec.name);
         let task = async move {
-            let window = Duration::from_secs_f64(RECONNECT_S);
             let logs = Logs {
                 estimate: &estimate,
                 health: &health,
+                params: &params,
             };
-            match again(k, &spec, &transport, &tocs, logs, window).await {
-                Some(linked) => {
-                    info!("reconnected");
-                    let _ = tx.send((k, linked));
+            match again(k, &spec, (&transport, &tocs), logs, window).await {
+                Some(back) => {
+                    info!(rebooted = back.rebooted, "reconnected");
+                    let _ = tx.send(back);
                 }
-                None => warn!("not reconnected within {RECONNECT_S} s"),
+                None => warn!("not reconnected within {:.1} s", window.as_secs_f64()),
             }
         };
         self.tasks
@@ -86,7 +100,7 @@ impl Reconnector {
     }
 
     /// The flyers whose link is back since the last call, with their new connection.
-    pub fn back(&mut self) -> Vec<(usize, Linked)> {
+    pub fn back(&mut self) -> Vec<Back> {
         let mut out = Vec::new();
         while let Ok(b) = self.rx.try_recv() {
             out.push(b);
@@ -95,48 +109,51 @@ impl Reconnector {
     }
 }
 
-/// The logs a new link must carry.
+/// What a new link must carry: the logs, and the parameters after a restart.
 #[derive(Clone, Copy)]
 struct Logs<'a> {
     estimate: &'a OnboardEstimate,
     health: &'a Health,
+    params: &'a Params,
 }
 
-/// Attempts to bring flyer `k` back until `window` is over.
+/// Probes flyer `k` and, once it answers, attempts to bring it back, until `window` is over.
 async fn again(
     k: usize,
     spec: &MissionCrazyflie,
-    transport: &Transport,
-    tocs: &TocStore,
+    (transport, tocs): (&Transport, &TocStore),
     logs: Logs<'_>,
     window: Duration,
-) -> Option<Linked> {
+) -> Option<Back> {
     let deadline = Instant::now() + window;
     loop {
         let left = deadline.saturating_duration_since(Instant::now());
         if left.is_zero() {
             return None;
         }
-        let wait = left.min(ATTEMPT);
-        match timeout(wait, attempt(k, spec, transport, tocs, logs, wait)).await {
-            Ok(Ok(linked)) => return Some(linked),
-            Ok(Err(e)) => info!("attempt failed: {e}"),
-            Err(_) => info!("attempt timed out"),
+        if transport.answers(&spec.uri).await {
+            let wait = left.min(ATTEMPT);
+            match timeout(wait, attempt(k, spec, (transport, tocs), logs, wait)).await {
+                Ok(Ok(back)) => return Some(back),
+                Ok(Err(e)) => info!("attempt failed: {e}"),
+                Err(_) => info!("attempt timed out"),
+            }
         }
         sleep(PAUSE.min(deadline.saturating_duration_since(Instant::now()))).await;
     }
 }
 
-/// One attempt: the link, crazyflie-lib, the logs, and the first reading of each.
+/// One attempt: the link, crazyflie-lib, the logs, and the first reading of each; the
+/// parameters again if the firmware restarted.
 async fn attempt(
     k: usize,
     spec: &MissionCrazyflie,
-    transport: &Transport,
-    tocs: &TocStore,
+    (transport, tocs): (&Transport, &TocStore),
     logs: Logs<'_>,
     wait: Duration,
-) -> Result<Linked, FlightError> {
+) -> Result<Back, FlightError> {
     let linked = link_up(spec, transport, tocs, wait).await?;
+    let before = logs.estimate.latest(spec.object).map(|s| s.source_ms);
     let since = Instant::now();
     logs.estimate
         .attach(spec.object, &spec.name, &linked.cf)
@@ -146,9 +163,20 @@ async fn attempt(
         let fresh = logs
             .estimate
             .latest(spec.object)
-            .is_some_and(|s| s.received >= since);
-        if fresh && logs.health.get(k).is_some() {
-            return Ok(linked);
+            .filter(|s| s.received >= since);
+        if let Some(s) = fresh
+            && logs.health.get(k).is_some()
+        {
+            let rebooted = before.is_some_and(|b| restarted(b, s.source_ms));
+            if rebooted {
+                warn!("its firmware restarted while out of reach: setting its parameters again");
+                logs.params.apply(spec, &linked.cf).await?;
+            }
+            return Ok(Back {
+                k,
+                linked,
+                rebooted,
+            });
         }
         sleep(Duration::from_millis(10)).await;
     }

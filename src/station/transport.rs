@@ -244,6 +244,44 @@ impl Transport {
     }
 }
 
+/// crazyflie-link's safelink handshake: the drone echoes it and resets its safelink counters.
+const SAFELINK_HANDSHAKE: [u8; 3] = [0xFF, 0x05, 0x01];
+
+impl Transport {
+    /// Whether the drone at `uri` answers now, cheaply: one packet, not a link. Over a
+    /// Crazyradio, the safelink handshake, which must be echoed: crazyflie-link opens a link
+    /// even when the handshake goes unanswered (10 tries), and then talks without safelink to
+    /// a drone whose radio still runs it from the last link, which drops every other packet;
+    /// so a link is only opened to a drone that answered (its counters then reset). In the
+    /// simulator, whether the vehicle is in reach. `udp://` has no such packet: true (the
+    /// link's own watchdog tells).
+    pub async fn answers(&self, uri: &LinkUri) -> bool {
+        match uri {
+            LinkUri::Sim(a) => self.world.as_ref().is_some_and(|w| w.in_reach(&a.to_sim())),
+            LinkUri::Udp { .. } => true,
+            LinkUri::Radio(a) => {
+                let Some(ctx) = self.radio.get() else {
+                    return false;
+                };
+                let Ok(mut radio) = ctx.get_radio(a.dongle as usize).await else {
+                    return false;
+                };
+                let Ok(channel) = crazyflie_link::crazyradio::Channel::from_number(a.channel)
+                else {
+                    return false;
+                };
+                match radio
+                    .send_packet_async(channel, a.address, SAFELINK_HANDSHAKE.to_vec())
+                    .await
+                {
+                    Ok((ack, payload)) => ack.received && payload == SAFELINK_HANDSHAKE,
+                    Err(_) => false,
+                }
+            }
+        }
+    }
+}
+
 /// How long a UDP peer may stay silent while the station sends before the link is dead, s
 /// (crazyflie-link's radio timeout: 1 s without an acknowledgement).
 pub const UDP_TIMEOUT: Duration = Duration::from_secs(1);

@@ -221,17 +221,21 @@ impl Firmware {
         self.motors = pwm;
     }
 
+    /// The firmware restarts now (a brown-out, a watchdog reset): what [`Firmware::reboot`]
+    /// does after an assert, for fault campaigns.
+    pub fn restart(&mut self) {
+        self.reboot();
+    }
+
     /// A malformed packet made the firmware assert: it restarts, losing all state but the
-    /// battery (and the body, which keeps falling or standing).
+    /// battery (and the body, which keeps falling or standing). Its clock starts again at
+    /// zero, as the firmware's tick count does.
     fn reboot(&mut self) {
         let battery = self.battery.clone();
         let reboots = self.reboots + 1;
-        let now = self.now_ms;
         *self = Firmware::new(self.cfg.clone());
         self.battery = battery;
         self.reboots = reboots;
-        self.kalman_reset_ms = now;
-        self.now_ms = now;
     }
 
     fn reply(&mut self, p: Packet) {

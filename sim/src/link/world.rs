@@ -390,6 +390,14 @@ impl World {
         })
     }
 
+    /// Whether the vehicle at `addr` is there and in reach (not cut): what a probe packet,
+    /// acknowledged or not, tells.
+    pub fn in_reach(&self, addr: &SimAddress) -> bool {
+        let st = self.shared.lock();
+        st.find(addr)
+            .is_some_and(|k| !st.slots[k].cut && !st.shutdown)
+    }
+
     /// Broadcasts `pkt` from radio `radio` on `channel`, as to the Crazyflies' broadcast
     /// address: no acknowledgement, no retry, no reply; every vehicle on that radio and
     /// channel that is in reach (not cut) gets it, each lost on its own with the radio's

@@ -248,15 +248,24 @@ impl Params {
     }
 
     /// Sets them on `cf`, the drone of `spec`: the estimator, the controller, the Kalman
-    /// filter's initial position and a reset there, and the mission's own.
+    /// filter's initial position (its start) and a reset there, and the mission's own.
     pub async fn apply(&self, spec: &MissionCrazyflie, cf: &Crazyflie) -> Result<(), FlightError> {
+        self.apply_at(spec, cf, spec.initial_position).await
+    }
+
+    /// [`Params::apply`], the Kalman filter started at `p` instead of the drone's start.
+    pub async fn apply_at(
+        &self,
+        spec: &MissionCrazyflie,
+        cf: &Crazyflie,
+        p: nalgebra::Vector3<f64>,
+    ) -> Result<(), FlightError> {
         let w = Writer {
             drone: &spec.name,
             cf,
         };
         w.set("stabilizer.estimator", 2u8).await?;
         w.set("stabilizer.controller", self.controller).await?;
-        let p = spec.initial_position;
         w.set("kalman.initialX", p.x as f32).await?;
         w.set("kalman.initialY", p.y as f32).await?;
         w.set("kalman.initialZ", p.z as f32).await?;

@@ -668,7 +668,8 @@ impl<'a> Flight<'a> {
     }
 
     /// A link back after the machine stopped waiting for it (it should not be: the
-    /// reconnector's window ends first): a drone lost in the air is landed all the same.
+    /// reconnector's window ends first): a drone lost in the air is landed all the same, or
+    /// stopped after an emergency stop (one whose firmware restarted is on the floor).
     async fn late_returns(&mut self) {
         let finals = self.machine.final_states();
         let mut up = Vec::new();
@@ -676,12 +677,18 @@ impl<'a> Flight<'a> {
             let f = &self.cx.flyers[b.k];
             let old = f.replace(b.linked);
             tokio::spawn(async move { old.cf.disconnect().await });
-            if finals[b.k] == FinalState::Lost && f.spec.flown {
-                warn!(drone = %f.spec.name, "its link came back late: landing it");
+            if finals[b.k] == FinalState::Lost && f.spec.flown && !b.rebooted {
+                warn!(drone = %f.spec.name, "its link came back late");
                 up.push(b.k);
             }
         }
-        if !up.is_empty() {
+        if up.is_empty() {
+            return;
+        }
+        if self.machine.emergency_stopped() {
+            let stops: Vec<_> = up.iter().map(|&k| (k, Action::EmergencyStop)).collect();
+            carry_out(self.cx.flyers, &stops, self.cx.mission, self.cx.airborne).await;
+        } else {
             land_after_failure(self.cx.flyers, up, self.cx.mission).await;
         }
     }

@@ -357,6 +357,11 @@ impl Machine {
         }
     }
 
+    /// Whether the emergency stop was sent.
+    pub fn emergency_stopped(&self) -> bool {
+        self.state.contains(&State::Stopped)
+    }
+
     /// Whether anything was sent a take-off.
     pub fn took_off(&self) -> bool {
         self.state.iter().any(|s| *s != State::Ground)
@@ -398,6 +403,7 @@ impl Machine {
                 return plan;
             }
             Stage::Stopping { round, start } => {
+                self.back_while_stopping(tick, seen, &mut plan);
                 self.stop_all(tick, round, start, &mut plan);
                 return plan;
             }
@@ -467,15 +473,48 @@ impl Machine {
         self.stop_all(tick, 0, tick, plan);
     }
 
+    /// A link back while the emergency stop goes out: said, and that drone sent its stop.
+    fn back_while_stopping(&mut self, tick: u64, seen: &[Observed], plan: &mut Plan) {
+        for (k, o) in seen.iter().enumerate() {
+            let State::Lost { up, since, .. } = self.state[k] else {
+                continue;
+            };
+            if !o.reconnected {
+                continue;
+            }
+            let after = tick.saturating_sub(since) as f64 * self.timing.dt;
+            let (kind, word) = if o.rebooted {
+                (EventKind::Rebooted, "to a restarted firmware ")
+            } else {
+                (EventKind::Reconnected, "")
+            };
+            let detail =
+                format!("link back after {after:.1} s {word}during the emergency stop: stopped");
+            plan.events.push(self.event(tick, Some(k), kind, detail));
+            self.state[k] = if up { State::Stopped } else { State::Ground };
+            if up && !o.rebooted {
+                plan.actions.push((k, Action::EmergencyStop));
+            }
+        }
+    }
+
     /// A round of emergency stops: to every drone (a lost one too: its link may be back) on
     /// the first [`ESTOP_REPEATS`] ticks; then, while a drone that may be in the air is lost,
-    /// to those every [`ESTOP_EVERY`] ticks for [`ESTOP_LOST_S`] (the effect runner also
-    /// broadcasts each round, which reaches a drone whose link is down but in reach again).
+    /// to those every [`ESTOP_EVERY`] ticks, for [`ESTOP_LOST_S`] or as long as its link is
+    /// tried again, whichever is longer (the effect runner also broadcasts each round, which
+    /// reaches a drone whose link is down but in reach again).
     fn stop_all(&mut self, tick: u64, round: u32, start: u64, plan: &mut Plan) {
-        let lost: Vec<usize> = (0..self.crafts.len())
-            .filter(|&k| matches!(self.state[k], State::Lost { up: true, .. }))
-            .collect();
-        let long = (ESTOP_LOST_S / self.timing.dt).round() as u64;
+        let mut lost = Vec::new();
+        let mut long = start + (ESTOP_LOST_S / self.timing.dt).round() as u64;
+        for k in 0..self.crafts.len() {
+            if let State::Lost {
+                up: true, until, ..
+            } = self.state[k]
+            {
+                lost.push(k);
+                long = long.max(until);
+            }
+        }
         if round < ESTOP_REPEATS {
             plan.actions
                 .extend((0..self.crafts.len()).map(|k| (k, Action::EmergencyStop)));
@@ -483,7 +522,7 @@ impl Machine {
             plan.actions
                 .extend(lost.iter().map(|&k| (k, Action::EmergencyStop)));
         }
-        let over = round + 1 >= ESTOP_REPEATS && (lost.is_empty() || tick >= start + long);
+        let over = round + 1 >= ESTOP_REPEATS && (lost.is_empty() || tick >= long);
         self.stage = if over {
             plan.entered = Some(Phase::Done);
             Stage::Done
@@ -1272,6 +1311,34 @@ mod tests {
         assert_eq!(&rounds[..3], [vec![0, 1, 2], vec![0, 1, 2], vec![0, 1, 2]]);
         assert!(rounds[3..].iter().all(|v| v == &[1]), "{rounds:?}");
         assert_eq!(rounds.len(), 3 + 20, "every 10th tick for 2 s: {rounds:?}");
+        // A drone the high-level commander holds up, lost: stopped as long as it is tried
+        // again; back meanwhile, it is said, stopped, and locked.
+        let mut r = Run::new(safety());
+        r.step(Operator::Fly);
+        r.seen[2].link_dead = Some("no ack".into());
+        r.step(Operator::Fly);
+        let start = r.tick;
+        r.step(Operator::EmergencyStop);
+        for _ in 0..500 {
+            r.step(Operator::Fly);
+        }
+        assert_eq!(
+            r.m.phase(),
+            Phase::EmergencyStop,
+            "still stopping the lost one"
+        );
+        r.seen[2].reconnected = true;
+        let p = r.step(Operator::Fly).clone();
+        assert_eq!(p.events[0].kind, EventKind::Reconnected);
+        assert!(p.actions.contains(&(2, Action::EmergencyStop)));
+        r.seen[2].reconnected = false;
+        r.until(Phase::Done);
+        assert!(
+            r.tick < start + 520,
+            "done once nothing is lost: {}",
+            r.tick - start
+        );
+        assert_eq!(r.m.final_states()[2], FinalState::Locked);
         // Without a lost drone: three rounds, then done.
         let mut r = Run::new(safety());
         r.until(Phase::Law);

@@ -25,9 +25,6 @@ use super::toc_cache::TocStore;
 use super::transport::Transport;
 use crate::mission::Crazyflie as MissionCrazyflie;
 
-/// Longest single attempt, once the drone answered a probe.
-const ATTEMPT: Duration = Duration::from_millis(1000);
-
 /// Pause between probes, and after a failed attempt.
 const PAUSE: Duration = Duration::from_millis(50);
 
@@ -118,6 +115,8 @@ struct Logs<'a> {
 }
 
 /// Probes flyer `k` and, once it answers, attempts to bring it back, until `window` is over.
+/// Whether its firmware restarted is judged against its last sample before the loss, taken
+/// once: a failed attempt may already have put a sample of the new firmware in its place.
 async fn again(
     k: usize,
     spec: &MissionCrazyflie,
@@ -126,15 +125,27 @@ async fn again(
     window: Duration,
 ) -> Option<Back> {
     let deadline = Instant::now() + window;
+    let before = logs.estimate.latest(spec.object);
     loop {
         let left = deadline.saturating_duration_since(Instant::now());
         if left.is_zero() {
             return None;
         }
+        // An attempt has the rest of the window: a drone that stops answering again ends it
+        // sooner, its link declared dead (no acknowledgement for a second).
         if transport.answers(&spec.uri).await {
-            let wait = left.min(ATTEMPT);
-            match timeout(wait, attempt(k, spec, (transport, tocs), logs, wait)).await {
-                Ok(Ok(back)) => return Some(back),
+            match timeout(left, attempt(k, spec, (transport, tocs), logs, left)).await {
+                Ok(Ok((linked, after))) => {
+                    let rebooted = before.is_some_and(|b| restarted(b.source_ms, after));
+                    if rebooted {
+                        set_again(spec, &linked, logs.params, before).await;
+                    }
+                    return Some(Back {
+                        k,
+                        linked,
+                        rebooted,
+                    });
+                }
                 Ok(Err(e)) => info!("attempt failed: {e}"),
                 Err(_) => info!("attempt timed out"),
             }
@@ -143,17 +154,38 @@ async fn again(
     }
 }
 
-/// One attempt: the link, crazyflie-lib, the logs, and the first reading of each; the
-/// parameters again if the firmware restarted.
+/// Time allowed to set a restarted firmware's parameters again (each write waits up to 2 s).
+const PARAMS_TIME: Duration = Duration::from_secs(5);
+
+/// A restarted firmware's parameters, set again, its Kalman filter started where the drone
+/// was last seen (on the floor: a drone that was up fell).
+async fn set_again(
+    spec: &MissionCrazyflie,
+    linked: &Linked,
+    params: &Params,
+    before: Option<super::position::Sample>,
+) {
+    warn!("its firmware restarted while out of reach: setting its parameters again");
+    let at = before.map_or(spec.initial_position, |s| {
+        nalgebra::Vector3::new(s.p.x, s.p.y, spec.initial_position.z)
+    });
+    match timeout(PARAMS_TIME, params.apply_at(spec, &linked.cf, at)).await {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => warn!("cannot set its parameters again: {e}"),
+        Err(_) => warn!("its parameters not set again within {PARAMS_TIME:?}"),
+    }
+}
+
+/// One attempt: the link, crazyflie-lib, the logs, and the first reading of each. Returns the
+/// connection and the firmware timestamp of its first sample.
 async fn attempt(
     k: usize,
     spec: &MissionCrazyflie,
     (transport, tocs): (&Transport, &TocStore),
     logs: Logs<'_>,
     wait: Duration,
-) -> Result<Back, FlightError> {
+) -> Result<(Linked, u32), FlightError> {
     let linked = link_up(spec, transport, tocs, wait).await?;
-    let before = logs.estimate.latest(spec.object).map(|s| s.source_ms);
     let since = Instant::now();
     logs.estimate
         .attach(spec.object, &spec.name, &linked.cf)
@@ -167,16 +199,7 @@ async fn attempt(
         if let Some(s) = fresh
             && logs.health.get(k).is_some()
         {
-            let rebooted = before.is_some_and(|b| restarted(b, s.source_ms));
-            if rebooted {
-                warn!("its firmware restarted while out of reach: setting its parameters again");
-                logs.params.apply(spec, &linked.cf).await?;
-            }
-            return Ok(Back {
-                k,
-                linked,
-                rebooted,
-            });
+            return Ok((linked, s.source_ms));
         }
         sleep(Duration::from_millis(10)).await;
     }

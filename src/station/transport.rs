@@ -254,7 +254,10 @@ impl Transport {
     /// a drone whose radio still runs it from the last link, which drops every other packet;
     /// so a link is only opened to a drone that answered (its counters then reset). In the
     /// simulator, whether the vehicle is in reach. `udp://` has no such packet: true (the
-    /// link's own watchdog tells).
+    /// link's own watchdog tells). (The nRF answers a handshake through its service packet
+    /// and leaves the next one unechoed: crazyflie-link's first try after a probe goes
+    /// unanswered, its second is echoed. A probe whose ack was lost reads as no answer, and
+    /// is made again.)
     pub async fn answers(&self, uri: &LinkUri) -> bool {
         match uri {
             LinkUri::Sim(a) => self.world.as_ref().is_some_and(|w| w.in_reach(&a.to_sim())),

@@ -14,6 +14,16 @@
 //! so a step costs a few dozen flops, and rows far from binding never move. A row that the box
 //! cannot satisfy ends with its slack in one step, since the box is no multiplier of its own.
 //! Exact at the fixed point (the KKT conditions). Pure: no clock, no allocation once warm.
+//!
+//! Crowded scenes (dozens of rows binding at once, nearly dependent: a ring of agents
+//! squeezing) make coordinate ascent crawl. After [`POLISH_AFTER`] sweeps without
+//! convergence, a dual active-set polish takes the rows the ascent holds (and those still
+//! violated) as equalities and the coordinates it finds at the box as fixed, solves that
+//! problem exactly (a dense Cholesky factorisation over the binding rows), steps towards its
+//! multipliers as far as they stay >= 0 (a row whose multiplier reaches zero leaves), adds
+//! the rows still violated after a full step, and repeats until nothing changes; the result
+//! is kept only if it meets every KKT condition, else the ascent goes on from where it was.
+//! Deterministic: the same rows give the same bits.
 
 use nalgebra::Vector3;
 
@@ -67,6 +77,8 @@ pub struct Settings {
     pub tolerance: f64,
     /// Most sweeps over the rows.
     pub max_sweeps: usize,
+    /// Whether the active-set polish is tried after [`POLISH_AFTER`] sweeps.
+    pub polish: bool,
 }
 
 impl Default for Settings {
@@ -75,15 +87,51 @@ impl Default for Settings {
             rho: 1e4,
             tolerance: 1e-7,
             max_sweeps: 2000,
+            polish: true,
         }
     }
 }
+
+/// Coordinate-ascent sweeps before the active-set polish is tried.
+pub const POLISH_AFTER: usize = 64;
+
+/// Most active-set iterations of one polish.
+const POLISH_ITERATIONS: usize = 24;
+
+/// Most binding rows the polish takes on (its system grows as their square).
+const POLISH_ROWS: usize = 600;
+
+/// How far from zero the dual's derivative may be at the polish's solution, relative to
+/// 1 + |b| (m/s^2).
+const KKT_TOLERANCE: f64 = 1e-9;
 
 /// Reusable buffers.
 #[derive(Debug, Clone, Default)]
 pub struct Solver {
     lambda: Vec<f64>,
     z: Vec<Vector3<f64>>,
+    polish: Polish,
+}
+
+/// The active-set polish's buffers.
+#[derive(Debug, Clone, Default)]
+struct Polish {
+    /// The solve's starting point.
+    x0: Vec<Vector3<f64>>,
+    lambda: Vec<f64>,
+    /// The equality problem's multipliers.
+    trial: Vec<f64>,
+    z: Vec<Vector3<f64>>,
+    x: Vec<Vector3<f64>>,
+    /// The coordinates at the box in the last equality problem.
+    clipped_solved: Vec<[bool; 3]>,
+    /// Each row's index among the binding ones (usize::MAX: not binding).
+    slot: Vec<usize>,
+    binding: Vec<usize>,
+    /// Which coordinates sit at the box (per variable, per axis).
+    clipped: Vec<[bool; 3]>,
+    /// The binding rows touching each variable.
+    touching: Vec<Vec<usize>>,
 }
 
 /// The box a solve holds.
@@ -122,6 +170,8 @@ impl Solver {
         self.lambda.resize(rows.len(), 0.0);
         self.z.clear();
         self.z.extend_from_slice(x);
+        self.polish.x0.clear();
+        self.polish.x0.extend_from_slice(x);
         for (v, xv) in x.iter_mut().enumerate() {
             *xv = bounds.clip(v, &self.z[v]);
         }
@@ -153,6 +203,9 @@ impl Solver {
                 full = true;
             } else {
                 full = sweep % 8 == 0;
+            }
+            if settings.polish && sweep == POLISH_AFTER && self.polish(rows, x, bounds, inv_rho) {
+                return (Convergence::Converged, sweep);
             }
         }
         (Convergence::SweepLimit, settings.max_sweeps)
@@ -222,9 +275,208 @@ impl Solver {
         t
     }
 
+    /// The active-set polish from the ascent's multipliers: on success the multipliers, `z`
+    /// and `x` are the exact solution's; on failure nothing is changed.
+    fn polish(
+        &mut self,
+        rows: &[Row],
+        x: &mut [Vector3<f64>],
+        bounds: &Bounds<'_>,
+        inv_rho: f64,
+    ) -> bool {
+        let p = &mut self.polish;
+        p.lambda.clear();
+        p.lambda.extend_from_slice(&self.lambda);
+        // Binding to start with: the rows the ascent holds, and those still violated.
+        p.primal(rows, bounds);
+        p.binding.clear();
+        for (k, row) in rows.iter().enumerate() {
+            if p.lambda[k] > 0.0
+                || p.derivative(row, k, inv_rho) > KKT_TOLERANCE * (1.0 + row.b.abs())
+            {
+                p.binding.push(k);
+            }
+        }
+        let mut solved = false;
+        for _ in 0..POLISH_ITERATIONS {
+            if p.binding.len() > POLISH_ROWS || !p.newton(rows, inv_rho) {
+                return false;
+            }
+            // A dual active-set step: towards the equality problem's multipliers as far as
+            // they stay >= 0; a row whose multiplier reaches zero leaves the binding set.
+            let mut t: f64 = 1.0;
+            for &k in &p.binding {
+                let (now, next) = (p.lambda[k], p.trial[k]);
+                if next < 0.0 {
+                    t = t.min(now / (now - next));
+                }
+            }
+            for k in 0..rows.len() {
+                p.lambda[k] += t * (p.trial[k] - p.lambda[k]);
+            }
+            let full = t >= 1.0;
+            let lambda = &mut p.lambda;
+            p.binding.retain(|&k| {
+                let keep = full || p.trial[k] >= 0.0 || lambda[k] > 1e-14;
+                if !keep {
+                    lambda[k] = 0.0;
+                }
+                keep
+            });
+            p.primal(rows, bounds);
+            if !full {
+                continue;
+            }
+            // Every multiplier >= 0: the rows still violated join, or it is solved.
+            let before = p.binding.len();
+            for (k, row) in rows.iter().enumerate() {
+                if p.slot[k] == usize::MAX
+                    && p.derivative(row, k, inv_rho) > KKT_TOLERANCE * (1.0 + row.b.abs())
+                {
+                    p.binding.push(k);
+                }
+            }
+            if p.binding.len() == before && p.clipped == p.clipped_solved {
+                solved = true;
+                break;
+            }
+            p.binding.sort_unstable();
+        }
+        if !solved {
+            return false;
+        }
+        // Kept only if it is the solution: every multiplier >= 0, every row's derivative
+        // <= 0, zero where the multiplier is positive, the box consistent with z.
+        if p.lambda.iter().any(|&l| l.is_nan() || l < -1e-12) {
+            return false;
+        }
+        for l in &mut p.lambda {
+            *l = l.max(0.0);
+        }
+        p.primal(rows, bounds);
+        for (k, row) in rows.iter().enumerate() {
+            let g = p.derivative(row, k, inv_rho);
+            let scale = KKT_TOLERANCE * (1.0 + row.b.abs());
+            if g.is_nan() || g > scale || (p.lambda[k] > 0.0 && g < -scale) {
+                return false;
+            }
+        }
+        self.lambda.clone_from(&p.lambda);
+        self.z.clone_from(&p.z);
+        x.copy_from_slice(&p.x);
+        true
+    }
+
     /// The multipliers of the last solve's rows (positive: the row binds).
     pub fn multipliers(&self) -> &[f64] {
         &self.lambda
+    }
+}
+
+impl Polish {
+    /// The dual's derivative along row `k` at the current multipliers (> 0: violated).
+    fn derivative(&self, row: &Row, k: usize, inv_rho: f64) -> f64 {
+        row.b - row.lhs(&self.x) - self.lambda[k] * inv_rho
+    }
+
+    /// z = x0 + C^T lambda, x = clip(z), and which coordinates the box holds.
+    fn primal(&mut self, rows: &[Row], bounds: &Bounds<'_>) {
+        self.z.clear();
+        self.z.extend_from_slice(&self.x0);
+        for (k, row) in rows.iter().enumerate() {
+            let l = self.lambda[k];
+            if l != 0.0 {
+                for b in row.used() {
+                    self.z[b.var] += b.coeff * l;
+                }
+            }
+        }
+        self.x.clear();
+        self.clipped.clear();
+        for (v, z) in self.z.iter().enumerate() {
+            self.x.push(bounds.clip(v, z));
+            let held = bounds.boxed[v];
+            self.clipped.push(std::array::from_fn(|a| {
+                held && (z[a] <= bounds.lo[a] || z[a] >= bounds.hi[a])
+            }));
+        }
+    }
+
+    /// One Newton step: the binding rows held as equalities, the clipped coordinates at the
+    /// box, solved for the binding rows' multipliers (the others zero). False if the system
+    /// cannot be factorised.
+    fn newton(&mut self, rows: &[Row], inv_rho: f64) -> bool {
+        let m = self.binding.len();
+        self.clipped_solved.clone_from(&self.clipped);
+        self.slot.clear();
+        self.slot.resize(rows.len(), usize::MAX);
+        for (i, &k) in self.binding.iter().enumerate() {
+            self.slot[k] = i;
+        }
+        self.touching.resize_with(self.x0.len(), Vec::new);
+        for t in &mut self.touching {
+            t.clear();
+        }
+        for &k in &self.binding {
+            for b in rows[k].used() {
+                self.touching[b.var].push(k);
+            }
+        }
+        // M = C_F C_F^T + I / rho over the binding rows (F: the free coordinates); the
+        // right-hand side, b less what x0 (free) and the box (clipped) give.
+        let mut mat = nalgebra::DMatrix::<f64>::zeros(m, m);
+        let mut rhs = nalgebra::DVector::<f64>::zeros(m);
+        for (i, &k) in self.binding.iter().enumerate() {
+            mat[(i, i)] += inv_rho;
+            let mut r = rows[k].b;
+            for b in rows[k].used() {
+                for a in 0..3 {
+                    let fixed = if self.clipped[b.var][a] {
+                        self.x[b.var][a]
+                    } else {
+                        self.x0[b.var][a]
+                    };
+                    r -= b.coeff[a] * fixed;
+                }
+            }
+            rhs[i] = r;
+        }
+        for (v, list) in self.touching.iter_mut().enumerate() {
+            // (A row with both blocks on one variable is listed twice in a row: once.)
+            list.dedup();
+            let clipped = self.clipped[v];
+            let coeff = |k: usize| {
+                let c: Vector3<f64> = (rows[k].used().iter())
+                    .filter(|b| b.var == v)
+                    .map(|b| b.coeff)
+                    .sum();
+                Vector3::from_fn(|a, _| if clipped[a] { 0.0 } else { c[a] })
+            };
+            for (n, &k) in list.iter().enumerate() {
+                let ck = coeff(k);
+                let i = self.slot[k];
+                mat[(i, i)] += ck.norm_squared();
+                for &l in &list[n + 1..] {
+                    let d = ck.dot(&coeff(l));
+                    let j = self.slot[l];
+                    mat[(i, j)] += d;
+                    mat[(j, i)] += d;
+                }
+            }
+        }
+        let Some(chol) = mat.cholesky() else {
+            return false;
+        };
+        let sol = chol.solve(&rhs);
+        if !sol.iter().all(|s| s.is_finite()) {
+            return false;
+        }
+        self.trial.clear();
+        self.trial.resize(rows.len(), 0.0);
+        for (i, &k) in self.binding.iter().enumerate() {
+            self.trial[k] = sol[i];
+        }
+        true
     }
 }
 
@@ -310,5 +562,64 @@ mod tests {
             &Settings::default(),
         );
         assert!((x[0].x - 1.0).abs() < 1e-3 && (x[1].x + 1.0).abs() < 1e-3);
+    }
+
+    /// A crowd: `n` agents on a ring, each pair of neighbours up to `reach` apart kept from
+    /// closing (rows on u_i - u_j along their direction), every agent pushed to the centre.
+    fn crowd(n: usize, reach: usize, push: f64) -> (Vec<Row>, Vec<Vector3<f64>>) {
+        let at = |k: usize| {
+            let a = std::f64::consts::TAU * k as f64 / n as f64;
+            Vector3::new(a.cos(), a.sin(), 0.1 * (3.0 * a).sin())
+        };
+        let mut rows = Vec::new();
+        for i in 0..n {
+            for d in 1..=reach {
+                let j = (i + d) % n;
+                let dir = (at(i) - at(j)).normalize();
+                rows.push(Row {
+                    blocks: [
+                        Block { var: i, coeff: dir },
+                        Block {
+                            var: j,
+                            coeff: -dir,
+                        },
+                    ],
+                    pair: true,
+                    b: 0.5 / d as f64,
+                });
+            }
+        }
+        let x0 = (0..n).map(|k| -at(k) * push).collect();
+        (rows, x0)
+    }
+
+    #[test]
+    fn the_polish_finds_what_the_ascent_finds_given_time() {
+        for (n, reach, push, w) in [(12, 2, 3.0, 10.0), (40, 4, 4.0, 4.2), (50, 6, 6.0, 4.2)] {
+            let (rows, x0) = crowd(n, reach, push);
+            let boxed = vec![true; n];
+            let b = bounds(&boxed, w);
+            let slow = Settings {
+                polish: false,
+                max_sweeps: 200_000,
+                tolerance: 1e-12,
+                ..Settings::default()
+            };
+            let mut plain = x0.clone();
+            let (c, _) = Solver::default().solve(&rows, &mut plain, &b, &slow);
+            assert_eq!(c, Convergence::Converged, "n {n}");
+            let mut fast = x0.clone();
+            let (c, sweeps) = Solver::default().solve(&rows, &mut fast, &b, &Settings::default());
+            assert_eq!(c, Convergence::Converged, "n {n}");
+            let diff = plain
+                .iter()
+                .zip(&fast)
+                .map(|(a, b)| (a - b).amax())
+                .fold(0.0, f64::max);
+            assert!(diff < 1e-6, "n {n}: {diff} after {sweeps} sweeps");
+            if n == 12 {
+                assert_eq!(sweeps, POLISH_AFTER, "the polish solved it");
+            }
+        }
     }
 }

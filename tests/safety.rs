@@ -98,6 +98,14 @@ async fn law_time(p: &mut watch::Receiver<Progress>, t: f64) {
     }
 }
 
+/// Drone `k` out of reach for `ms` (its radio link cut), from law time `t`.
+async fn cut_for(w: &World, p: &mut watch::Receiver<Progress>, k: u8, t: f64, ms: u64) {
+    law_time(p, t).await;
+    w.cut(&addr(k), true).unwrap();
+    tokio::time::sleep(Duration::from_millis(ms)).await;
+    w.cut(&addr(k), false).unwrap();
+}
+
 fn z(w: &World, k: u8) -> f64 {
     w.body(&addr(k)).unwrap().p.z
 }
@@ -201,10 +209,7 @@ async fn stale_positions_make_that_drone_hold_and_land() {
     let relanded = Arc::new(std::sync::atomic::AtomicUsize::new(0));
     let seen = relanded.clone();
     let (s, w) = flight(mission(PAPER), |w, mut p, _| async move {
-        law_time(&mut p, 5.0).await;
-        w.cut(&addr(3), true).unwrap();
-        tokio::time::sleep(Duration::from_millis(600)).await;
-        w.cut(&addr(3), false).unwrap();
+        cut_for(&w, &mut p, 3, 5.0, 600).await;
         law_time(&mut p, 10.0).await;
         while p.borrow().law_time < 20.0 {
             let state = w.with(&addr(3), |v| v.firmware().planner_state()).unwrap();
@@ -272,10 +277,7 @@ async fn a_link_back_within_the_watchdogs_window_is_reconnected_and_landed() {
     // station connects again as soon as it answers, before the firmware's 2 s watchdog cuts
     // the motors, and lands it. The others fly on.
     let (s, w) = flight(mission(PAPER), |w, mut p, _| async move {
-        law_time(&mut p, 16.0).await;
-        w.cut(&addr(2), true).unwrap();
-        tokio::time::sleep(Duration::from_millis(1300)).await;
-        w.cut(&addr(2), false).unwrap();
+        cut_for(&w, &mut p, 2, 16.0, 1300).await;
     })
     .await;
     assert_eq!(
@@ -305,10 +307,7 @@ async fn a_link_back_after_the_watchdog_says_the_drone_is_locked() {
     // cf2 out of reach for 2.3 s: its watchdog has cut the motors (it fell) by the time its
     // link is back; the station finds it locked instead of calling it lost.
     let (s, w) = flight(mission(PAPER), |w, mut p, _| async move {
-        law_time(&mut p, 16.0).await;
-        w.cut(&addr(2), true).unwrap();
-        tokio::time::sleep(Duration::from_millis(2300)).await;
-        w.cut(&addr(2), false).unwrap();
+        cut_for(&w, &mut p, 2, 16.0, 2300).await;
     })
     .await;
     assert_eq!(

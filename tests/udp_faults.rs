@@ -1,5 +1,5 @@
 //! Faults over `udp://` against `cfbridge sim-server` in another process, in real time: the
-//! whole server killed mid-flight, and the server stalled (SIGSTOP, SIGCONT) for 4 s and for
+//! whole server killed mid-flight, and the server stalled (SIGSTOP, SIGCONT) for 6 s and for
 //! 1.4 s. UDP has no acknowledgement: a link is dead when its peer stays silent for a second
 //! while the station sends. Killed or stalled for longer than the reconnect window, each
 //! flight ends within seconds of the fault, every drone's link reported lost (the obstacle
@@ -16,6 +16,14 @@ use std::time::Duration;
 mod common;
 
 const PAPER: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/config/paper.toml");
+
+/// One fault flight at a time: each is two real-time processes of the debug build, and a
+/// reconnection's score of round trips must not starve behind another flight on 2 cores.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn alone() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner())
+}
 
 /// The paper mission with each Crazyflie at its endpoint of `server`.
 fn mission(server: &common::SimServer, tag: &str) -> (PathBuf, PathBuf) {
@@ -113,6 +121,7 @@ fn assert_every_link_lost(code: Option<i32>, s: &serde_json::Value, stderr: &str
 
 #[test]
 fn killing_the_sim_server_mid_flight_loses_every_link_and_says_so() {
+    let _alone = alone();
     let server = common::SimServer::start(PAPER);
     let (path, dir) = mission(&server, "kill");
     let (child, stderr) = fly_until_the_law_phase(&path, &dir);
@@ -124,12 +133,14 @@ fn killing_the_sim_server_mid_flight_loses_every_link_and_says_so() {
 }
 
 #[test]
-fn a_four_second_stall_of_the_sim_server_loses_every_link_and_says_so() {
+fn a_six_second_stall_of_the_sim_server_loses_every_link_and_says_so() {
+    let _alone = alone();
     let server = common::SimServer::start(PAPER);
     let (path, dir) = mission(&server, "stall");
     let (child, stderr) = fly_until_the_law_phase(&path, &dir);
     std::thread::sleep(Duration::from_secs(2));
-    stop_for(server.pid(), Duration::from_secs(4));
+    // Longer than the reconnect window (3 s from the link declared dead, 1 s in).
+    stop_for(server.pid(), Duration::from_secs(6));
     let (code, s, stderr) = finish(child, stderr);
     assert_every_link_lost(code, &s, &stderr);
     drop(server);
@@ -138,6 +149,7 @@ fn a_four_second_stall_of_the_sim_server_loses_every_link_and_says_so() {
 
 #[test]
 fn a_short_stall_of_the_sim_server_is_reconnected_and_every_drone_lands() {
+    let _alone = alone();
     let server = common::SimServer::start(PAPER);
     let (path, dir) = mission(&server, "short-stall");
     let (child, stderr) = fly_until_the_law_phase(&path, &dir);
@@ -163,6 +175,7 @@ fn a_short_stall_of_the_sim_server_is_reconnected_and_every_drone_lands() {
 
 #[test]
 fn a_short_stall_of_the_station_lands_nothing() {
+    let _alone = alone();
     // The station itself stops for 0.3 s (a loaded laptop): the datagrams that came
     // meanwhile wait in its sockets. Its links are alive and its samples fresh once read:
     // the mission goes on.
@@ -186,6 +199,7 @@ fn a_short_stall_of_the_station_lands_nothing() {
 
 #[test]
 fn a_grounded_obstacle_drones_lost_link_is_said() {
+    let _alone = alone();
     // The obstacle drone stays on the ground (`fly = false`) at an endpoint of a second
     // sim-server, killed 2 s into the law phase: nothing is sent to it but pings, and its
     // link is found dead all the same. The agents fly on.

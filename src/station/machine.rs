@@ -248,9 +248,10 @@ enum Stage {
 
 /// How long a lost link is tried again, s, from when it was declared dead. The link is
 /// declared dead after crazyflie-link's 1 s without an acknowledgement; the firmware cuts its
-/// motors 2 s after its last setpoint: a link back within the first second saves the drone
-/// (it is landed); one back later still tells where it is and what its supervisor says.
-pub const RECONNECT_S: f64 = 2.0;
+/// motors 2 s after its last setpoint: a link back within about the first second saves the
+/// drone (it is landed); one back later still tells where it is and what its supervisor says,
+/// and a connect slowed by a busy radio or machine (a score of round trips) has its time.
+pub const RECONNECT_S: f64 = 3.0;
 
 /// How long a lost link is tried again, s, while the high-level commander holds the drone in
 /// the air (taking off, or an obstacle drone hovering): its planner feeds the commander, so no

@@ -119,43 +119,49 @@ fn assert_every_link_lost(code: Option<i32>, s: &serde_json::Value, stderr: &str
     assert!(s["ticks"].as_u64().unwrap() < 2801, "ended early: {s}");
 }
 
-#[test]
-fn killing_the_sim_server_mid_flight_loses_every_link_and_says_so() {
+/// The paper mission flown over `udp://` against a sim-server, `fault` done to the server
+/// (it may end it) or the station 2 s into the law phase: the exit status, summary, stderr.
+fn fly_through(
+    tag: &str,
+    fault: impl FnOnce(common::SimServer, &Child) -> Option<common::SimServer>,
+) -> (Option<i32>, serde_json::Value, String) {
     let _alone = alone();
     let server = common::SimServer::start(PAPER);
-    let (path, dir) = mission(&server, "kill");
+    let (path, dir) = mission(&server, tag);
     let (child, stderr) = fly_until_the_law_phase(&path, &dir);
     std::thread::sleep(Duration::from_secs(2));
-    drop(server); // SIGKILL
-    let (code, s, stderr) = finish(child, stderr);
-    assert_every_link_lost(code, &s, &stderr);
+    let server = fault(server, &child);
+    let out = finish(child, stderr);
+    drop(server);
     let _ = std::fs::remove_dir_all(dir);
+    out
+}
+
+#[test]
+fn killing_the_sim_server_mid_flight_loses_every_link_and_says_so() {
+    let (code, s, stderr) = fly_through("kill", |server, _| {
+        drop(server); // SIGKILL
+        None
+    });
+    assert_every_link_lost(code, &s, &stderr);
 }
 
 #[test]
 fn a_six_second_stall_of_the_sim_server_loses_every_link_and_says_so() {
-    let _alone = alone();
-    let server = common::SimServer::start(PAPER);
-    let (path, dir) = mission(&server, "stall");
-    let (child, stderr) = fly_until_the_law_phase(&path, &dir);
-    std::thread::sleep(Duration::from_secs(2));
     // Longer than the reconnect window (3 s from the link declared dead, 1 s in).
-    stop_for(server.pid(), Duration::from_secs(6));
-    let (code, s, stderr) = finish(child, stderr);
+    let (code, s, stderr) = fly_through("stall", |server, _| {
+        stop_for(server.pid(), Duration::from_secs(6));
+        Some(server)
+    });
     assert_every_link_lost(code, &s, &stderr);
-    drop(server);
-    let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]
 fn a_short_stall_of_the_sim_server_is_reconnected_and_every_drone_lands() {
-    let _alone = alone();
-    let server = common::SimServer::start(PAPER);
-    let (path, dir) = mission(&server, "short-stall");
-    let (child, stderr) = fly_until_the_law_phase(&path, &dir);
-    std::thread::sleep(Duration::from_secs(2));
-    stop_for(server.pid(), Duration::from_millis(1400));
-    let (code, s, stderr) = finish(child, stderr);
+    let (code, s, stderr) = fly_through("short-stall", |server, _| {
+        stop_for(server.pid(), Duration::from_millis(1400));
+        Some(server)
+    });
     assert_eq!(code, Some(4), "{s}\n{stderr}");
     let said = |kind: &str, name: &str| {
         s["safety_events"]
@@ -169,22 +175,17 @@ fn a_short_stall_of_the_sim_server_is_reconnected_and_every_drone_lands() {
         assert!(said("reconnected", name), "{name}: {s}\n{stderr}");
         assert_eq!(s["final_state"][name], "landed", "{name}: {s}\n{stderr}");
     }
-    drop(server);
-    let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]
 fn a_short_stall_of_the_station_lands_nothing() {
-    let _alone = alone();
     // The station itself stops for 0.3 s (a loaded laptop): the datagrams that came
     // meanwhile wait in its sockets. Its links are alive and its samples fresh once read:
     // the mission goes on.
-    let server = common::SimServer::start(PAPER);
-    let (path, dir) = mission(&server, "station-stall");
-    let (child, stderr) = fly_until_the_law_phase(&path, &dir);
-    std::thread::sleep(Duration::from_secs(2));
-    stop_for(child.id(), Duration::from_millis(300));
-    let (code, s, stderr) = finish(child, stderr);
+    let (code, s, stderr) = fly_through("station-stall", |server, station| {
+        stop_for(station.id(), Duration::from_millis(300));
+        Some(server)
+    });
     assert_eq!(s["safety_events"], serde_json::json!([]), "{stderr}");
     assert_eq!(code, Some(0), "{s}\n{stderr}");
     // The ticks of the stall were skipped, not made up for; the law phase went on to its end.
@@ -193,8 +194,6 @@ fn a_short_stall_of_the_station_lands_nothing() {
     for name in ["cf1", "cf2", "cf3", "cf4", "ob"] {
         assert_eq!(s["final_state"][name], "landed", "{name}: {s}");
     }
-    drop(server);
-    let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]

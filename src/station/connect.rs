@@ -68,9 +68,11 @@ impl Flyer {
         self.cell.get().link
     }
 
-    /// Puts `new` in place of its connection (a lost link reconnected); returns the old one.
-    pub fn replace(&self, new: Linked) -> Linked {
-        self.cell.replace(new)
+    /// Puts `new` in place of its connection (a lost link reconnected); the old link is
+    /// dead, its crazyflie-lib tasks are ended in the background.
+    pub fn reconnected(&self, new: Linked) {
+        let old = self.cell.replace(new);
+        tokio::spawn(async move { old.cf.disconnect().await });
     }
 
     /// Its connection, shared (for tasks that outlive a reconnection).

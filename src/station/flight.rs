@@ -632,9 +632,7 @@ impl<'a> Flight<'a> {
     async fn observe(&mut self) -> Vec<Observed> {
         for b in self.again.back() {
             let k = b.k;
-            let old = self.cx.flyers[k].replace(b.linked);
-            // The old link is dead; its crazyflie-lib tasks are ended in the background.
-            tokio::spawn(async move { old.cf.disconnect().await });
+            self.cx.flyers[k].reconnected(b.linked);
             self.dead[k] = false;
             self.failed[k] = None;
             self.back[k] = true;
@@ -675,8 +673,7 @@ impl<'a> Flight<'a> {
         let mut up = Vec::new();
         for b in self.again.back() {
             let f = &self.cx.flyers[b.k];
-            let old = f.replace(b.linked);
-            tokio::spawn(async move { old.cf.disconnect().await });
+            f.reconnected(b.linked);
             if finals[b.k] == FinalState::Lost && f.spec.flown && !b.rebooted {
                 warn!(drone = %f.spec.name, "its link came back late");
                 up.push(b.k);

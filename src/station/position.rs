@@ -27,6 +27,9 @@ pub struct Sample {
     pub taken: Instant,
 }
 
+/// The firmware's log timestamps wrap at 24 bits of milliseconds (4.66 h).
+const STAMP_WRAP: u32 = 1 << 24;
+
 /// Maps a source's millisecond timestamps (24 bits, wrapping every 4.66 h) onto the ground
 /// station's clock, pure: the offset is the smallest (receive time - timestamp) seen, the
 /// sample that came through fastest, allowed to grow by [`ClockMap::DRIFT`] per second so
@@ -46,9 +49,9 @@ impl ClockMap {
     /// A sample stamped `ms` by its source arrived at `received` s (station clock): when it
     /// was taken, on the station's clock, s. Never after `received`.
     pub fn map(&mut self, ms: u32, received: f64) -> f64 {
-        const WRAP: u64 = 1 << 24;
-        let ms = ms & (WRAP as u32 - 1);
-        if self.offset.is_some() && ms < self.last_ms && self.last_ms - ms > (WRAP / 2) as u32 {
+        const WRAP: u64 = STAMP_WRAP as u64;
+        let ms = ms & (STAMP_WRAP - 1);
+        if self.offset.is_some() && ms < self.last_ms && self.last_ms - ms > STAMP_WRAP / 2 {
             self.wraps += 1;
         }
         self.last_ms = ms;
@@ -67,9 +70,8 @@ impl ClockMap {
 /// Whether a source stamping `after` (24-bit ms) after it stamped `before` restarted: its
 /// clock went back (by less than half a wrap: more is the wrap itself, 4.66 h on).
 pub fn restarted(before: u32, after: u32) -> bool {
-    const WRAP: u32 = 1 << 24;
-    let (b, a) = (before & (WRAP - 1), after & (WRAP - 1));
-    a < b && b - a < WRAP / 2
+    let (b, a) = (before & (STAMP_WRAP - 1), after & (STAMP_WRAP - 1));
+    a < b && b - a < STAMP_WRAP / 2
 }
 
 /// A positioning system: the latest sample of every tracked object.

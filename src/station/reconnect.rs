@@ -20,7 +20,7 @@ use tracing::{info, warn};
 use super::connect::{Linked, Params, link_up};
 use super::flight::FlightError;
 use super::health::Health;
-use super::position::{OnboardEstimate, PositionSource, restarted};
+use super::position::{OnboardEstimate, PositionSource, Sample, restarted};
 use super::toc_cache::TocStore;
 use super::transport::Transport;
 use crate::mission::Crazyflie as MissionCrazyflie;
@@ -38,13 +38,20 @@ pub struct Back {
     pub rebooted: bool,
 }
 
-/// What a reconnection needs: how to open links, and the logs to set up again.
-pub struct Reconnector {
+/// What a reconnection needs: how to open links, the logs to set up again, and the
+/// parameters for a firmware that restarted. Cloned into each attempt's task.
+#[derive(Clone)]
+struct Means {
     transport: Arc<Transport>,
     tocs: TocStore,
     estimate: OnboardEstimate,
     health: Health,
     params: Params,
+}
+
+/// Lost links being connected again, each in a task of its own.
+pub struct Reconnector {
+    means: Means,
     tasks: JoinSet<()>,
     tx: mpsc::UnboundedSender<Back>,
     rx: mpsc::UnboundedReceiver<Back>,
@@ -61,11 +68,13 @@ impl Reconnector {
     ) -> Reconnector {
         let (tx, rx) = mpsc::unbounded_channel();
         Reconnector {
-            transport,
-            tocs,
-            estimate,
-            health,
-            params,
+            means: Means {
+                transport,
+                tocs,
+                estimate,
+                health,
+                params,
+            },
             tasks: JoinSet::new(),
             tx,
             rx,
@@ -74,17 +83,15 @@ impl Reconnector {
 
     /// Starts reconnecting flyer `k` (of `spec`) for up to `window`.
     pub fn start(&mut self, k: usize, spec: MissionCrazyflie, window: Duration) {
-        let (transport, tocs) = (self.transport.clone(), self.tocs.clone());
-        let (estimate, health, tx) = (self.estimate.clone(), self.health.clone(), self.tx.clone());
-        let params = self.params.clone();
         let span = tracing::info_span!("reconnect", drone = %spec.name);
+        let target = Target {
+            k,
+            spec,
+            means: self.means.clone(),
+        };
+        let tx = self.tx.clone();
         let task = async move {
-            let logs = Logs {
-                estimate: &estimate,
-                health: &health,
-                params: &params,
-            };
-            match again(k, &spec, (&transport, &tocs), logs, window).await {
+            match target.again(window).await {
                 Some(back) => {
                     info!(rebooted = back.rebooted, "reconnected");
                     let _ = tx.send(back);
@@ -106,101 +113,87 @@ impl Reconnector {
     }
 }
 
-/// What a new link must carry: the logs, and the parameters after a restart.
-#[derive(Clone, Copy)]
-struct Logs<'a> {
-    estimate: &'a OnboardEstimate,
-    health: &'a Health,
-    params: &'a Params,
-}
-
-/// Probes flyer `k` and, once it answers, attempts to bring it back, until `window` is over.
-/// Whether its firmware restarted is judged against its last sample before the loss, taken
-/// once: a failed attempt may already have put a sample of the new firmware in its place.
-async fn again(
-    k: usize,
-    spec: &MissionCrazyflie,
-    (transport, tocs): (&Transport, &TocStore),
-    logs: Logs<'_>,
-    window: Duration,
-) -> Option<Back> {
-    let deadline = Instant::now() + window;
-    let before = logs.estimate.latest(spec.object);
-    loop {
-        let left = deadline.saturating_duration_since(Instant::now());
-        if left.is_zero() {
-            return None;
-        }
-        // An attempt has the rest of the window: a drone that stops answering again ends it
-        // sooner, its link declared dead (no acknowledgement for a second).
-        if transport.answers(&spec.uri).await {
-            match timeout(left, attempt(k, spec, (transport, tocs), logs, left)).await {
-                Ok(Ok((linked, after))) => {
-                    let rebooted = before.is_some_and(|b| restarted(b.source_ms, after));
-                    if rebooted {
-                        set_again(spec, &linked, logs.params, before).await;
-                    }
-                    return Some(Back {
-                        k,
-                        linked,
-                        rebooted,
-                    });
-                }
-                Ok(Err(e)) => info!("attempt failed: {e}"),
-                Err(_) => info!("attempt timed out"),
-            }
-        }
-        sleep(PAUSE.min(deadline.saturating_duration_since(Instant::now()))).await;
-    }
-}
-
 /// Time allowed to set a restarted firmware's parameters again (each write waits up to 2 s).
 const PARAMS_TIME: Duration = Duration::from_secs(5);
 
-/// A restarted firmware's parameters, set again, its Kalman filter started where the drone
-/// was last seen (on the floor: a drone that was up fell).
-async fn set_again(
-    spec: &MissionCrazyflie,
-    linked: &Linked,
-    params: &Params,
-    before: Option<super::position::Sample>,
-) {
-    warn!("its firmware restarted while out of reach: setting its parameters again");
-    let at = before.map_or(spec.initial_position, |s| {
-        nalgebra::Vector3::new(s.p.x, s.p.y, spec.initial_position.z)
-    });
-    match timeout(PARAMS_TIME, params.apply_at(spec, &linked.cf, at)).await {
-        Ok(Ok(())) => {}
-        Ok(Err(e)) => warn!("cannot set its parameters again: {e}"),
-        Err(_) => warn!("its parameters not set again within {PARAMS_TIME:?}"),
-    }
+/// One drone to bring back: flyer `k`, of `spec`.
+struct Target {
+    k: usize,
+    spec: MissionCrazyflie,
+    means: Means,
 }
 
-/// One attempt: the link, crazyflie-lib, the logs, and the first reading of each. Returns the
-/// connection and the firmware timestamp of its first sample.
-async fn attempt(
-    k: usize,
-    spec: &MissionCrazyflie,
-    (transport, tocs): (&Transport, &TocStore),
-    logs: Logs<'_>,
-    wait: Duration,
-) -> Result<(Linked, u32), FlightError> {
-    let linked = link_up(spec, transport, tocs, wait).await?;
-    let since = Instant::now();
-    logs.estimate
-        .attach(spec.object, &spec.name, &linked.cf)
-        .await?;
-    logs.health.attach(k, &spec.name, &linked.cf).await?;
-    loop {
-        let fresh = logs
-            .estimate
-            .latest(spec.object)
-            .filter(|s| s.received >= since);
-        if let Some(s) = fresh
-            && logs.health.get(k).is_some()
-        {
-            return Ok((linked, s.source_ms));
+impl Target {
+    /// Probes the drone and, once it answers, attempts to bring it back, until `window` is
+    /// over. Whether its firmware restarted is judged against its last sample before the
+    /// loss, taken once: a failed attempt may already have put a sample of the new firmware
+    /// in its place.
+    async fn again(&self, window: Duration) -> Option<Back> {
+        let deadline = Instant::now() + window;
+        let before = self.means.estimate.latest(self.spec.object);
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return None;
+            }
+            // An attempt has the rest of the window: a drone that stops answering again ends
+            // it sooner, its link declared dead (no acknowledgement for a second).
+            if self.means.transport.answers(&self.spec.uri).await {
+                match timeout(left, self.attempt(left)).await {
+                    Ok(Ok((linked, after))) => {
+                        let rebooted = before.is_some_and(|b| restarted(b.source_ms, after));
+                        if rebooted {
+                            self.set_again(&linked, before).await;
+                        }
+                        return Some(Back {
+                            k: self.k,
+                            linked,
+                            rebooted,
+                        });
+                    }
+                    Ok(Err(e)) => info!("attempt failed: {e}"),
+                    Err(_) => info!("attempt timed out"),
+                }
+            }
+            sleep(PAUSE.min(deadline.saturating_duration_since(Instant::now()))).await;
         }
-        sleep(Duration::from_millis(10)).await;
+    }
+
+    /// A restarted firmware's parameters, set again, its Kalman filter started where the
+    /// drone was last seen (on the floor: a drone that was up fell).
+    async fn set_again(&self, linked: &Linked, before: Option<Sample>) {
+        warn!("its firmware restarted while out of reach: setting its parameters again");
+        let start = self.spec.initial_position;
+        let at = before.map_or(start, |s| nalgebra::Vector3::new(s.p.x, s.p.y, start.z));
+        let apply = self.means.params.apply_at(&self.spec, &linked.cf, at);
+        match timeout(PARAMS_TIME, apply).await {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => warn!("cannot set its parameters again: {e}"),
+            Err(_) => warn!("its parameters not set again within {PARAMS_TIME:?}"),
+        }
+    }
+
+    /// One attempt: the link, crazyflie-lib, the logs, and the first reading of each.
+    /// Returns the connection and the firmware timestamp of its first sample.
+    async fn attempt(&self, wait: Duration) -> Result<(Linked, u32), FlightError> {
+        let (spec, m) = (&self.spec, &self.means);
+        let linked = link_up(spec, &m.transport, &m.tocs, wait).await?;
+        let since = Instant::now();
+        m.estimate
+            .attach(spec.object, &spec.name, &linked.cf)
+            .await?;
+        m.health.attach(self.k, &spec.name, &linked.cf).await?;
+        loop {
+            let fresh = m
+                .estimate
+                .latest(spec.object)
+                .filter(|s| s.received >= since);
+            if let Some(s) = fresh
+                && m.health.get(self.k).is_some()
+            {
+                return Ok((linked, s.source_ms));
+            }
+            sleep(Duration::from_millis(10)).await;
+        }
     }
 }

@@ -25,14 +25,7 @@ fn filter_step(c: &mut Criterion) {
     let (mut filter, mut out) = (Filter::new(Separation::default()), Outcome::default());
     group.bench_function("hover_grid/50", |b| {
         b.iter(|| {
-            let scene = Scene {
-                agents: &grid,
-                controlled: &controlled,
-                obstacles: &[],
-                u_law: &u,
-                goals: &goals,
-                fence: None,
-            };
+            let scene = Scene::agents_only(&grid, &controlled, &u, &goals);
             filter.apply(&scene, &mut out)
         })
     });
@@ -43,14 +36,7 @@ fn filter_step(c: &mut Criterion) {
         let densest = scenes
             .iter()
             .max_by_key(|(states, u_law, goals)| {
-                let scene = Scene {
-                    agents: states,
-                    controlled: &controlled,
-                    obstacles: &[],
-                    u_law,
-                    goals,
-                    fence: None,
-                };
+                let scene = Scene::agents_only(states, &controlled, u_law, goals);
                 filter.apply(&scene, &mut out);
                 out.active.len()
             })
@@ -58,14 +44,7 @@ fn filter_step(c: &mut Criterion) {
         let (states, u_law, goals) = densest;
         group.bench_with_input(BenchmarkId::new("densest_crossing", n), &n, |b, _| {
             b.iter(|| {
-                let scene = Scene {
-                    agents: states,
-                    controlled: &controlled,
-                    obstacles: &[],
-                    u_law,
-                    goals,
-                    fence: None,
-                };
+                let scene = Scene::agents_only(states, &controlled, u_law, goals);
                 filter.apply(&scene, &mut out)
             })
         });

@@ -646,14 +646,7 @@ pub fn crossing_scenes(n: usize, seconds: f64) -> Vec<CrossingScene> {
             .collect();
         scenes.push((states.clone(), u_law.clone(), goals.clone()));
         filter.apply(
-            &Scene {
-                agents: &states,
-                controlled: &controlled,
-                obstacles: &[],
-                u_law: &u_law,
-                goals: &goals,
-                fence: None,
-            },
+            &Scene::agents_only(&states, &controlled, &u_law, &goals),
             &mut out,
         );
         for (s, u) in states.iter_mut().zip(&out.u) {
@@ -680,14 +673,7 @@ pub fn filter_bench(sizes: &[usize]) -> FilterBench {
         let times: Vec<f64> = scenes
             .iter()
             .map(|(states, u_law, goals)| {
-                let scene = Scene {
-                    agents: states,
-                    controlled: &controlled,
-                    obstacles: &[],
-                    u_law,
-                    goals,
-                    fence: None,
-                };
+                let scene = Scene::agents_only(states, &controlled, u_law, goals);
                 // The best of three runs of the same scene: the scene's cost, not the
                 // machine's other work.
                 (0..3)

@@ -835,6 +835,7 @@ mod tests {
             ticks,
             messages: 0,
             truncated: None,
+            filter_revision: crate::separation::REVISION.to_string(),
         }
     }
 

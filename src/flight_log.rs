@@ -87,6 +87,8 @@ pub struct FlightLog {
     pub messages: usize,
     /// Set when the file ends early: what stopped the reading.
     pub truncated: Option<String>,
+    /// The separation filter's revision it was flown with ("1" before format 7).
+    pub filter_revision: String,
 }
 
 #[derive(Deserialize)]
@@ -209,7 +211,7 @@ impl FlightLog {
                 path: path.to_path_buf(),
                 detail: "no /mission message".into(),
             })?;
-        let mission = recorded_mission(path, mission_index, mission_json)?;
+        let (mission, filter_revision) = recorded_mission(path, mission_index, mission_json)?;
         // Law time runs from 0 to the end of the reference, one tick after the other.
         let end = mission.law.reference().duration() + 2.0 / mission.rate_hz;
         let mut ticks: Vec<LoggedTick> = Vec::with_capacity(read.items.len());
@@ -240,6 +242,7 @@ impl FlightLog {
             ticks,
             messages: read.total,
             truncated: read.truncated,
+            filter_revision,
         })
     }
 

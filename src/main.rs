@@ -847,6 +847,13 @@ fn run(cli: Cli) -> Result<ExitCode> {
         }
         Command::Replay { flight, .. } => {
             let r = cfbridge::replay::replay(&flight)?;
+            if let Some(revision) = &r.filter_unchecked {
+                errln!(
+                    "{}: flown with revision {revision} of the separation filter, this build runs revision {}: the law's commands are compared, the filtered ones are not",
+                    flight.display(),
+                    cfbridge::separation::REVISION
+                );
+            }
             if let Some(why) = &r.truncated {
                 errln!(
                     "{}: the recording ends early ({why}): replayed the {} complete ticks",
@@ -861,6 +868,13 @@ fn run(cli: Cli) -> Result<ExitCode> {
                         r.ticks
                     );
                     Ok(ExitCode::from(EXIT_INCOMPLETE))
+                }
+                None if r.filter_unchecked.is_some() => {
+                    outln!(
+                        "replayed {} ticks: every law command bit-exact (the filtered ones not compared)",
+                        r.ticks
+                    );
+                    Ok(ExitCode::SUCCESS)
                 }
                 None => {
                     outln!("replayed {} ticks: every command bit-exact", r.ticks);

@@ -22,11 +22,12 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 
 /// Version of the recording's message layout (in the MCAP profile's metadata).
-pub const SCHEMA_VERSION: &str = "6";
+pub const SCHEMA_VERSION: &str = "7";
 
 /// The versions this build reads: 6 adds the `reconnected` and `rebooted` safety event kinds to 5, and
-/// nothing else, so a version-5 file reads as it was written.
-pub const READS: [&str; 2] = ["5", "6"];
+/// nothing else, so a version-5 file reads as it was written; 7 adds `filter_revision` to
+/// `/mission` (a file without it was flown with revision 1 of the separation filter).
+pub const READS: [&str; 3] = ["5", "6", "7"];
 
 /// Why a recording failed.
 #[derive(Debug, thiserror::Error)]
@@ -134,6 +135,7 @@ fn topic_schema(topic: &str) -> Option<serde_json::Value> {
             "name": name(),
             "file": {"type": "string", "description": "the mission file's path, as given"},
             "text": {"type": "string", "description": "the mission file, as read"},
+            "filter_revision": {"type": "string", "description": "the separation filter's revision (replay compares the filtered commands only under the same one)"},
         }),
         "/phase" => json!({
             "phase": {"enum": ["Takeoff", "Law", "Landing", "Done", "EmergencyStop"]},

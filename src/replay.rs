@@ -521,6 +521,9 @@ fn read_indexed<T: Send>(
 #[derive(Debug, Deserialize)]
 struct MissionMsg {
     text: String,
+    /// Absent before format 7: revision 1.
+    #[serde(default)]
+    filter_revision: Option<String>,
 }
 
 /// What a replay found.
@@ -532,25 +535,29 @@ pub struct ReplayOutcome {
     pub mismatch: Option<(usize, f64, String, &'static str, String, String)>,
     /// Set when the file ended early.
     pub truncated: Option<String>,
+    /// The recording's separation filter revision, when it is not this build's: the law's
+    /// commands were compared, the filtered ones not.
+    pub filter_unchecked: Option<String>,
 }
 
 /// The mission a recording was flown with: its /mission message (number `index` of the
-/// file, `data`), parsed and validated.
+/// file, `data`), parsed and validated, and the separation filter's revision it was flown with.
 pub(crate) fn recorded_mission(
     path: &Path,
     index: usize,
     data: &[u8],
-) -> Result<Mission, ReplayError> {
+) -> Result<(Mission, String), ReplayError> {
     let m: MissionMsg = serde_json::from_slice(data).map_err(|e| ReplayError::BadMessage {
         path: path.to_path_buf(),
         index,
         topic: "/mission".into(),
         detail: e.to_string(),
     })?;
-    Mission::parse(&m.text, path).map_err(|e| ReplayError::Mission {
+    let mission = Mission::parse(&m.text, path).map_err(|e| ReplayError::Mission {
         path: path.to_path_buf(),
         detail: e.to_string(),
-    })
+    })?;
+    Ok((mission, m.filter_revision.unwrap_or_else(|| "1".into())))
 }
 
 /// Replays the recording at `path`.
@@ -559,6 +566,9 @@ pub fn replay(path: &Path) -> Result<ReplayOutcome, ReplayError> {
     let law = &log.mission.law;
     let (mut ws, mut out) = (Workspace::new(), Vec::<Command>::new());
     let mut stage = Stage::new(log.mission.separation, log.mission.safety.geofence);
+    let filter_unchecked =
+        (log.filter_revision != crate::separation::REVISION).then(|| log.filter_revision.clone());
+    let fields_compared = if filter_unchecked.is_some() { 3 } else { 4 };
     for (ticks, tick) in log.ticks.iter().enumerate() {
         law.inputs_active(
             &Snapshot {
@@ -597,7 +607,7 @@ pub fn replay(path: &Path) -> Result<ReplayOutcome, ReplayError> {
                     filtered.u[i].iter().copied().collect(),
                 ),
             ];
-            for (field, recorded, replayed) in fields {
+            for (field, recorded, replayed) in fields.into_iter().take(fields_compared) {
                 let same = recorded
                     .iter()
                     .zip(&replayed)
@@ -614,6 +624,7 @@ pub fn replay(path: &Path) -> Result<ReplayOutcome, ReplayError> {
                             format!("{replayed:?}"),
                         )),
                         truncated: log.truncated,
+                        filter_unchecked,
                     });
                 }
             }
@@ -623,6 +634,7 @@ pub fn replay(path: &Path) -> Result<ReplayOutcome, ReplayError> {
         ticks: log.ticks.len(),
         mismatch: None,
         truncated: log.truncated,
+        filter_unchecked,
     })
 }
 
@@ -737,7 +749,7 @@ mod tests {
         assert!(
             text.contains("/phase")
                 && text.contains("version 99")
-                && text.contains(&format!("versions 5, {SCHEMA_VERSION}")),
+                && text.contains(&format!("versions 5, 6, {SCHEMA_VERSION}")),
             "{text}"
         );
     }

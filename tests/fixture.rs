@@ -1,17 +1,19 @@
-//! The committed fixture recording (`tests/fixtures/short-v6.mcap`: `cfbridge sim
+//! The committed fixture recording (`tests/fixtures/short-v7.mcap`: `cfbridge sim
 //! tests/fixtures/short.toml`, seed 0, two seconds of the paper's law phase) is of the current
 //! recording format, every message matches its schema, it replays bit-exact and reports.
 //! When the format version changes, record it again under the new version's name:
 //! `cargo run --release -- sim tests/fixtures/short.toml --record tests/fixtures/short-vN.mcap`.
 //! The fixture of each older version this build still reads (`record::READS`) stays, and
-//! still replays bit-exact.
+//! still replays bit-exact: the law's commands always; the filtered ones when it was flown
+//! with this build's separation filter revision (the older ones say which they were flown
+//! with, and are not compared).
 
 #[path = "common/recording.rs"]
 mod recording;
 
 use std::path::Path;
 
-const FIXTURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/short-v6.mcap");
+const FIXTURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/short-v7.mcap");
 
 #[test]
 fn the_fixture_is_of_the_current_format_and_replays_bit_exact() {
@@ -33,6 +35,7 @@ fn the_fixture_is_of_the_current_format_and_replays_bit_exact() {
     }
     let r = cfbridge::replay::replay(Path::new(FIXTURE)).unwrap();
     assert_eq!(r.mismatch, None);
+    assert_eq!(r.filter_unchecked, None, "flown with this build's filter");
     assert_eq!(r.truncated, None);
     assert_eq!(r.ticks, 201, "law ticks 0..=200 at 100 Hz");
     let report = cfbridge::report::report(Path::new(FIXTURE)).unwrap();
@@ -64,6 +67,8 @@ fn every_older_format_this_build_reads_still_replays_bit_exact() {
         assert!(Path::new(&path).exists(), "a fixture of version {v}");
         let r = cfbridge::replay::replay(Path::new(&path)).unwrap();
         assert_eq!(r.mismatch, None, "version {v}");
+        let revision = (v != cfbridge::record::SCHEMA_VERSION).then(|| "1".to_string());
+        assert_eq!(r.filter_unchecked, revision, "version {v}");
         assert_eq!(r.truncated, None, "version {v}");
         assert_eq!(r.ticks, 201, "version {v}");
     }

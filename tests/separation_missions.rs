@@ -1,8 +1,9 @@
 //! The separation filter end to end, through the binary against the simulator in virtual
 //! time: the paper's mission keeps every pair and the obstacle min_distance apart (less 2 cm)
-//! in every output mode and with both physics, and reaches the formation no later than 15 %
-//! after the paper's law alone; the antipodal swap of 10 agents reaches every spot in both
-//! forms of the filter, with both physics.
+//! in every output mode, with both physics and both forms of the filter, and reaches the
+//! formation no later than 15 % (centralised) or 25 % (decentralised) after the paper's law
+//! alone; the antipodal swaps of 10 and of 50 agents reach every spot in both forms of the
+//! filter, with both physics.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -52,55 +53,74 @@ fn num(v: &serde_json::Value, k: &str) -> f64 {
 }
 
 #[test]
-fn the_paper_mission_keeps_min_distance_in_every_mode_and_physics() {
+fn the_paper_mission_keeps_min_distance_in_every_mode_physics_and_form() {
     let dir = scratch("separation-paper");
-    let on = Path::new(CONFIG).join("paper.toml");
     let off = with_mode("paper.toml", "off", &dir);
+    let forms = [
+        (Path::new(CONFIG).join("paper.toml"), "centralised", 1.15),
+        (
+            with_mode("paper.toml", "decentralised", &dir),
+            "decentralised",
+            1.25,
+        ),
+    ];
     for physics in ["quadrotor", "point-mass"] {
         for mode in ["full-state", "velocity", "attitude"] {
             let args = ["--physics", physics, "--mode", mode];
-            let (a, b) = (sim(&on, &args), sim(&off, &args));
-            let d = num(&a["separation"], "min_distance");
-            let what = format!("{physics}, {mode}: filtered {a}\nlaw alone {b}");
-            assert_eq!(a["separation"]["mode"], "centralised");
-            assert!(num(&a, "min_pair_distance_m") >= d - 0.02, "{what}");
-            assert!(num(&a, "min_obstacle_distance_m") >= d - 0.02, "{what}");
-            // Velocity setpoints on the point mass never settle within 5 cm, with or without
-            // the filter (a gap of that pairing, not of the filter): no time to compare.
-            // The filter slows the formation by at most a fifth (quadrotor, velocity: 7.8 s
-            // against 6.68 s, with sample ages from the firmware's timestamps).
-            if let Some(tb) = b["formation_time_s"].as_f64() {
-                let ta = num(&a, "formation_time_s");
+            let b = sim(&off, &args);
+            for (on, form, slower) in &forms {
+                let a = sim(on, &args);
+                let d = num(&a["separation"], "min_distance");
+                let what = format!("{physics}, {mode}, {form}: filtered {a}\nlaw alone {b}");
+                assert_eq!(a["separation"]["mode"], *form);
+                assert!(num(&a, "min_pair_distance_m") >= d - 0.02, "{what}");
+                assert!(num(&a, "min_obstacle_distance_m") >= d - 0.02, "{what}");
+                let (ta, tb) = (num(&a, "formation_time_s"), num(&b, "formation_time_s"));
                 assert!(
-                    ta <= 1.2 * tb,
+                    ta <= slower * tb,
                     "{what}: formation at {ta} s, {tb} s without the filter"
                 );
-            } else {
-                assert_eq!((physics, mode), ("point-mass", "velocity"), "{what}");
             }
             // The law alone lets two agents touch: the filter is what keeps them apart.
-            if (physics, mode) != ("point-mass", "velocity") {
-                assert!(num(&b, "min_pair_distance_m") < 0.1, "{what}");
-            }
+            assert!(
+                num(&b, "min_pair_distance_m") < 0.1,
+                "{physics}, {mode}: {b}"
+            );
         }
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// `swap` (a mission in config/) flown in both forms of the filter with `physics`: every
+/// agent at its spot, every pair min_distance apart less 2 cm, no safety event.
+fn swap_in_both_forms(swap: &str, physics: &str) {
+    let dir = scratch(&format!("separation-{swap}-{physics}"));
+    for mode in ["centralised", "decentralised"] {
+        let mission = with_mode(swap, mode, &dir);
+        let s = sim(&mission, &["--physics", physics]);
+        let what = format!("{swap}, {physics}, {mode}: {s}");
+        let d = num(&s["separation"], "min_distance");
+        assert!(num(&s, "min_pair_distance_m") >= d - 0.02, "{what}");
+        assert!(num(&s, "final_formation_error_m") < 0.05, "{what}");
+        assert!(s["formation_time_s"].is_number(), "{what}");
+        assert_eq!(s["safety_events"], serde_json::json!([]), "{what}");
     }
     let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]
 fn ten_agents_swap_through_the_centre_in_both_forms() {
-    let dir = scratch("separation-swap10");
     for physics in ["quadrotor", "point-mass"] {
-        for mode in ["centralised", "decentralised"] {
-            let mission = with_mode("swap10.toml", mode, &dir);
-            let s = sim(&mission, &["--physics", physics]);
-            let what = format!("{physics}, {mode}: {s}");
-            let d = num(&s["separation"], "min_distance");
-            assert!(num(&s, "min_pair_distance_m") >= d - 0.02, "{what}");
-            assert!(num(&s, "final_formation_error_m") < 0.05, "{what}");
-            assert!(s["formation_time_s"].is_number(), "{what}");
-            assert_eq!(s["safety_events"], serde_json::json!([]), "{what}");
-        }
+        swap_in_both_forms("swap10.toml", physics);
     }
-    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn fifty_quadrotors_swap_through_the_centre_in_both_forms() {
+    swap_in_both_forms("swap50.toml", "quadrotor");
+}
+
+#[test]
+fn fifty_point_masses_swap_through_the_centre_in_both_forms() {
+    swap_in_both_forms("swap50.toml", "point-mass");
 }

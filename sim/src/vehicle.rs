@@ -252,9 +252,16 @@ impl Vehicle {
     }
 }
 
+/// The firmware's velocity loop seen from outside, 1/s: the acceleration per m/s of velocity
+/// error (its PID's 25 degrees of tilt per m/s of error, g * 25 pi / 180 = 4.3 m/s^2 per m/s
+/// for small errors; the ground station's velocity mode counts on 4). Not modelled: its
+/// 20-degree tilt limit (about 3.6 m/s^2 a horizontal axis) and the attitude lag; the
+/// quadrotor model has both.
+pub const VELOCITY_LOOP_GAIN: f64 = 4.0;
+
 /// The point mass executes the setpoint: a new position setpoint puts it exactly at its
 /// position and velocity, and it then moves under the setpoint's acceleration until the next;
-/// velocities exactly; attitude and thrust through the paper's model; motors off as a fall.
+/// velocities through the velocity loop ([`VELOCITY_LOOP_GAIN`]), a height exactly; attitude and thrust through the paper's model; motors off as a fall.
 /// Returns nominal motor commands (36 000 each while it flies) so that the firmware sees it
 /// flying.
 fn point_mass_step(b: &mut BodyState, sp: &Setpoint, fresh: bool, mass: f64, dt: f64) -> [u16; 4] {
@@ -292,16 +299,15 @@ fn point_mass_step(b: &mut BodyState, sp: &Setpoint, fresh: bool, mass: f64, dt:
             } else {
                 v
             };
-            let v = match z {
-                Some(z) => {
-                    b.p.z = z;
-                    Vector3::new(v.x, v.y, 0.0)
-                }
-                None => v,
-            };
-            b.a = (v - b.v) / dt;
-            b.v = v;
-            b.p += v * dt;
+            // The firmware's velocity loop, as a first-order lag: without it a velocity
+            // setpoint of v + u / gain would be an acceleration of u / (gain dt).
+            let a = (v - b.v) * VELOCITY_LOOP_GAIN;
+            b.p += b.v * dt + a * (0.5 * dt * dt);
+            b.v += a * dt;
+            b.a = a;
+            if let Some(z) = z {
+                (b.p.z, b.v.z, b.a.z) = (z, 0.0, 0.0);
+            }
             b.q = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw + yaw_rate.to_radians() * dt);
             return hover;
         }

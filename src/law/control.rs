@@ -376,6 +376,11 @@ impl FormationLaw {
         self.reference.at(t).p + self.shape.eval(&self.offsets[i], t).p
     }
 
+    /// How fast drone `i`'s spot moves at law-phase time `t`: r'(t) + f_v,i(t), m/s.
+    pub fn spot_velocity(&self, i: usize, t: f64) -> Vector3<f64> {
+        self.reference.at(t).v + self.shape.eval(&self.offsets[i], t).v
+    }
+
     /// The inputs of every drone for `snap`, neighbours found with the spatial grid.
     pub fn inputs(
         &self,

@@ -1,6 +1,6 @@
 //! The constraints of the filter: the braking-distance barrier of every pair of objects and
-//! of every agent against the geofence's faces, the speed barrier of every agent, and the
-//! right-hand tie-breaker. Pure geometry.
+//! of every agent against the geofence's faces, the speed barrier of every agent, how much
+//! each row weighs, and the right-hand tie-breaker. Pure geometry.
 //!
 //! For a pair at scaled offset q = S (p_i - p_j) (S = diag(1, 1, 1/z_scale)), relative
 //! velocity w, distance d = |q|, closing rate d' = q.w/d, and a relative braking acceleration
@@ -13,13 +13,31 @@
 //! is non-negative exactly when braking at alpha stops the approach before d = D. Asking
 //! h' >= -kappa h, with h' = alpha d' / sqrt(2 alpha (d - D)) + (|w|^2 - d'^2)/d + n.S(u_i - u_j),
 //! gives a linear row in u_i - u_j. Inside D the row asks for a critically damped way out.
+//! A row never asks more than the box can give (a barrier already broken near its boundary
+//! would ask without bound): at most, the hardest braking there is along it.
+//!
+//! Two things make the rows hold together in a crowd, where one pair's braking is another's
+//! squeeze:
+//! - the rate kappa falls with crowding ([`crowd_kappa`]): among many neighbours each pair may
+//!   spend its margin more slowly, which keeps room for the others' rows;
+//! - a row weighs more the nearer its barrier is to zero ([`urgency`]): when no command
+//!   satisfies every row, the slack goes to the rows furthest from a collision.
 
 use nalgebra::Vector3;
 
 use super::solver::{Block, Row};
 
-/// Rate of the barrier's class-K function, 1/s: how fast h may fall towards zero.
+/// Rate of the barrier's class-K function, 1/s: how fast h may fall towards zero (for a pair
+/// with few neighbours; see [`crowd_kappa`]).
 pub const KAPPA: f64 = 4.0;
+/// Crowding is counted within this many times the separation distance (centre to centre).
+pub const CROWD_RADIUS: f64 = 2.0;
+/// Neighbours (within [`CROWD_RADIUS`]) an object may have before its pairs' rate falls.
+pub const CROWD_FREE: f64 = 2.0;
+/// [`urgency`]: the barrier value (m/s) at which a row weighs half of its most.
+pub const URGENT_H: f64 = 0.1;
+/// [`urgency`]: barrier values (m/s) above this all weigh 1.
+pub const URGENCY_SPAN: f64 = 2.0;
 /// Rate of the speed barrier, 1/s.
 pub const KAPPA_SPEED: f64 = 4.0;
 /// Inside the separation distance: the way out, stiffness (1/s^2) and damping (1/s).
@@ -66,8 +84,11 @@ pub struct Geometry {
 pub struct PairBarrier {
     /// Row coefficient of u_i (u_j's is its negative): S n.
     pub c: Vector3<f64>,
-    /// Right-hand side of `c . (u_i - u_j) >= b`.
+    /// Right-hand side of `c . (u_i - u_j) >= b`: the barrier's demand, capped at what the
+    /// box can give.
     pub b: f64,
+    /// The barrier's demand before the cap (the slack is reported against it).
+    pub demand: f64,
     /// The barrier's value h, m/s (negative inside the distance).
     pub h: f64,
     /// Unit direction from j to i, scaled space.
@@ -79,9 +100,9 @@ impl Geometry {
         super::scaled(v, self.z_scale)
     }
 
-    /// The barrier of the pair (a, b), or None when no command inside the box could violate
-    /// it (or the pair's numbers are not finite).
-    pub fn pair(&self, a: &Object, b: &Object) -> Option<PairBarrier> {
+    /// The barrier of the pair (a, b) at rate `kappa`, or None when no command inside the box
+    /// could violate it (or the pair's numbers are not finite).
+    pub fn pair(&self, a: &Object, b: &Object, kappa: f64) -> Option<PairBarrier> {
         let controlled = a.var.is_some() as u8 + b.var.is_some() as u8;
         if controlled == 0 {
             return None;
@@ -100,7 +121,10 @@ impl Geometry {
         let (h, rhs) = if gap > 1e-4 {
             let s = (2.0 * alpha * gap).sqrt();
             let h = s + closing;
-            (h, -KAPPA * h - alpha * closing / s - tangential)
+            // The crowd's rate on either side of zero: restoring a broken barrier (h < 0) at
+            // the full rate in a crowd asked for corner-to-corner commands that a quadrotor
+            // cannot follow, and pairs then came 6 to 14 cm apart on the 50-agent swap.
+            (h, -kappa * h - alpha * closing / s - tangential)
         } else {
             (
                 gap + closing,
@@ -109,15 +133,22 @@ impl Geometry {
         };
         let c = self.scale(&n);
         let reach: f64 = c.abs().dot(&self.box_abs) * controlled as f64;
-        (rhs > -reach).then_some(PairBarrier { c, b: rhs, h, n })
+        (rhs > -reach).then_some(PairBarrier {
+            c,
+            b: rhs.min(reach),
+            demand: rhs,
+            h,
+            n,
+        })
     }
 
     /// The row that keeps agent `var` (at `p`, moving at `v`, both predicted) at least
     /// `inset` inside the fence face `axis` = `bound` (`upper`: p <= bound, else p >= bound):
     /// the braking barrier of a fixed plane, `h = sqrt(2 a (g - inset)) + g'` with g the
     /// distance to the face and `a` the agent's braking acceleration, and inside the inset
-    /// the same critically damped way back as a pair. None when no command inside the box
-    /// could violate it.
+    /// the same critically damped way back as a pair; weighted by its [`urgency`]. The row,
+    /// its weight and its demand before the cap; None when no command inside the box could
+    /// violate it.
     #[allow(clippy::too_many_arguments)]
     pub fn fence(
         &self,
@@ -129,19 +160,24 @@ impl Geometry {
         upper: bool,
         inset: f64,
         braking: f64,
-    ) -> Option<Row> {
+    ) -> Option<(Row, f64, f64)> {
         let sign = if upper { -1.0 } else { 1.0 };
         let gap = sign * (p[axis] - bound) - inset;
         let rate = sign * v[axis];
-        let b = if gap > 1e-4 {
+        let (h, b) = if gap > 1e-4 {
             let s = (2.0 * braking * gap).sqrt();
-            -KAPPA * (s + rate) - braking * rate / s
+            (s + rate, -KAPPA * (s + rate) - braking * rate / s)
         } else {
-            RECOVER_K * -gap - RECOVER_D * rate
+            (gap + rate, RECOVER_K * -gap - RECOVER_D * rate)
         };
+        let reach = self.box_abs[axis];
+        if !(b.is_finite() && b > -reach) {
+            return None;
+        }
+        let w = urgency(h);
         let mut c = Vector3::zeros();
-        c[axis] = sign;
-        (b.is_finite() && b > -self.box_abs[axis]).then_some(single(var, c, b))
+        c[axis] = sign * w;
+        Some((single(var, c, b.min(reach) * w), w, b))
     }
 
     /// The speed row of an agent at velocity `v` under the limit `max_speed`, or None when no
@@ -154,6 +190,23 @@ impl Geometry {
     }
 }
 
+/// The rate of a pair whose objects have `a` and `b` neighbours within [`CROWD_RADIUS`]
+/// (each counting the other): [`KAPPA`] while they average at most [`CROWD_FREE`], falling
+/// as 1/crowding beyond. (Fifty agents meeting at one point hold their separation at about a
+/// quarter of the rate that lets four agents cross without slowing.)
+pub fn crowd_kappa(a: usize, b: usize) -> f64 {
+    let crowding = (a + b) as f64 / (2.0 * CROWD_FREE);
+    KAPPA / crowding.max(1.0)
+}
+
+/// How much a row with barrier value `h` (m/s) weighs against the others, from 1 (h at or
+/// above [`URGENCY_SPAN`]) to 21 (h at or below zero). A row scaled by w keeps its half-space
+/// and costs w^2 per unit of slack, so that where no command satisfies every row, the
+/// rows nearest a collision are kept first.
+pub fn urgency(h: f64) -> f64 {
+    (URGENT_H + URGENCY_SPAN) / (URGENT_H + h.clamp(0.0, URGENCY_SPAN))
+}
+
 /// A row on one agent.
 pub fn single(var: usize, coeff: Vector3<f64>, b: f64) -> Row {
     let block = Block { var, coeff };
@@ -164,10 +217,16 @@ pub fn single(var: usize, coeff: Vector3<f64>, b: f64) -> Row {
     }
 }
 
-/// The rows of one pair barrier between `a` and `b`: one row on both agents (`shared`
-/// false), or each controlled agent's own share (`shared` true: half each between two agents,
-/// all of it against an object that goes its way).
+/// The rows of one pair barrier between `a` and `b`, weighted by its [`urgency`]: one row on
+/// both agents (`shared` false), or each controlled agent's own share (`shared` true: half
+/// each between two agents, all of it against an object that goes its way).
 pub fn rows(a: &Object, b: &Object, barrier: &PairBarrier, shared: bool, out: &mut Vec<Row>) {
+    let w = urgency(barrier.h);
+    let barrier = &PairBarrier {
+        c: barrier.c * w,
+        b: barrier.b * w,
+        ..*barrier
+    };
     match (a.var, b.var, shared) {
         (Some(i), Some(j), false) => out.push(Row {
             blocks: [
@@ -258,7 +317,7 @@ mod tests {
     fn far_apart_at_rest_no_row() {
         assert!(
             geo()
-                .pair(&obj(0.0, 0.0, Some(0)), &obj(5.0, 0.0, Some(1)))
+                .pair(&obj(0.0, 0.0, Some(0)), &obj(5.0, 0.0, Some(1)), KAPPA)
                 .is_none()
         );
     }
@@ -268,7 +327,7 @@ mod tests {
         // 0.5 m apart, closing at 2 m/s: braking at 4 m/s^2 stops in 0.5 m: h < 0.
         let a = obj(0.0, 1.0, Some(0));
         let b = obj(0.5, -1.0, Some(1));
-        let bar = geo().pair(&a, &b).expect("a row");
+        let bar = geo().pair(&a, &b, KAPPA).expect("a row");
         assert!(bar.h < 0.0);
         // n points from b to a (-x); the row asks u_a - u_b to push a back along -x.
         assert!(bar.c.x < 0.0 && bar.b > 0.0);
@@ -278,7 +337,37 @@ mod tests {
         assert!(out[0].pair);
         rows(&a, &b, &bar, true, &mut out);
         assert_eq!(out.len(), 3);
-        assert_eq!(out[1].b, 0.5 * bar.b);
+        assert!((out[1].b - 0.5 * bar.b * urgency(bar.h)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_broken_barrier_asks_for_the_hardest_braking_and_no_more() {
+        // 1 mm outside the distance, closing at 2 m/s: the barrier's derivative is huge.
+        let d = geo().distance;
+        let (a, b) = (obj(0.0, 1.0, Some(0)), obj(d + 0.001, -1.0, Some(1)));
+        let bar = geo().pair(&a, &b, KAPPA).expect("a row");
+        let reach = bar.c.abs().dot(&geo().box_abs) * 2.0;
+        assert_eq!(bar.b, reach);
+        assert!(bar.demand > 10.0 * reach, "{}", bar.demand);
+        assert!(bar.h < 0.0);
+    }
+
+    #[test]
+    fn rows_weigh_more_as_their_barrier_nears_zero() {
+        assert_eq!(urgency(URGENCY_SPAN), 1.0);
+        assert_eq!(urgency(10.0), 1.0);
+        assert_eq!(urgency(0.0), urgency(-3.0));
+        assert!((urgency(0.0) - (URGENT_H + URGENCY_SPAN) / URGENT_H).abs() < 1e-12);
+        assert!(urgency(0.1) < urgency(0.05) && urgency(1.0) < urgency(0.1));
+        // A weighted row keeps its half-space.
+        let (a, b) = (obj(0.0, 1.0, Some(0)), obj(0.6, -1.0, Some(1)));
+        let bar = geo().pair(&a, &b, KAPPA).expect("a row");
+        let mut out = Vec::new();
+        rows(&a, &b, &bar, false, &mut out);
+        let w = urgency(bar.h);
+        assert!(w > 1.0);
+        assert!((out[0].blocks[0].coeff - bar.c * w).norm() < 1e-12);
+        assert!((out[0].b - bar.b * w).abs() < 1e-12);
     }
 
     #[test]
@@ -297,7 +386,7 @@ mod tests {
             ..a
         };
         // 0.5 m vertically counts as 0.25 m: inside 0.3 m.
-        let bar = g.pair(&a, &b).expect("a row");
+        let bar = g.pair(&a, &b, KAPPA).expect("a row");
         assert!(bar.h < 0.0);
         assert!((bar.c.z + 0.5).abs() < 1e-12);
     }
@@ -335,18 +424,18 @@ mod tests {
         assert!(g.fence(0, &p, &v, 2, 0.0, false, 0.1, 2.0).is_none());
         // 0.3 m above the floor, falling at 2 m/s: braking at 2 m/s^2 needs 1 m: push up.
         let (p, v) = at(0.3, -2.0);
-        let row = g.fence(0, &p, &v, 2, 0.0, false, 0.1, 2.0).expect("a row");
-        assert_eq!(row.blocks[0].coeff, Vector3::z());
-        assert!(row.b > 2.0, "{}", row.b);
+        let (row, w, _) = g.fence(0, &p, &v, 2, 0.0, false, 0.1, 2.0).expect("a row");
+        assert_eq!(row.blocks[0].coeff, Vector3::z() * w);
+        assert!(row.b / w > 2.0, "{}", row.b);
         // The ceiling: the same, mirrored.
         let (p, v) = at(2.2, 2.0);
-        let up = g.fence(0, &p, &v, 2, 2.5, true, 0.1, 2.0).expect("a row");
-        assert_eq!(up.blocks[0].coeff, -Vector3::z());
-        assert!(up.b > 2.0);
+        let (up, w, _) = g.fence(0, &p, &v, 2, 2.5, true, 0.1, 2.0).expect("a row");
+        assert_eq!(up.blocks[0].coeff, -Vector3::z() * w);
+        assert!(up.b / w > 2.0);
         // Outside the inset, at rest: back in, critically damped.
         let (p, v) = at(0.05, 0.0);
-        let back = g.fence(0, &p, &v, 2, 0.0, false, 0.1, 2.0).expect("a row");
-        assert!((back.b - RECOVER_K * 0.05).abs() < 1e-12);
+        let (back, w, _) = g.fence(0, &p, &v, 2, 0.0, false, 0.1, 2.0).expect("a row");
+        assert!((back.b / w - RECOVER_K * 0.05).abs() < 1e-12);
     }
 
     #[test]

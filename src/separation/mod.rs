@@ -8,7 +8,9 @@
 //!    every agent near a face of the geofence or the floor (its centre is kept
 //!    `min_distance / 2` inside, as from another airframe), every fast agent a speed row; rows that no command inside
 //!    the box could violate are pruned;
-//! 3. agents in conflict get the right-hand tie-breaker added to the law's command;
+//! 3. agents in conflict get the right-hand tie-breaker added to the law's command, and agents
+//!    whose formation term the law gates off (Gamma < 1: a neighbour inside d_c) the
+//!    dead-zone pull towards their spot;
 //! 4. if the (tie-broken) command satisfies every row it is sent as is: with nothing near, the
 //!    law's command to the bit. Otherwise the least-squares problem is solved
 //!    ([`solver`]), every row soft with a heavy slack, the box hard: `centralised` as one
@@ -39,6 +41,19 @@ use solver::{Bounds, Convergence, Row, Settings, Solver};
 /// (`station::output::AccelLimits::default`), so that the output stage never clips a
 /// filtered command.
 pub const COMMAND_BOX: Vector3<f64> = Vector3::new(4.2, 4.2, 5.0);
+
+/// The filter's revision, recorded with every flight (`/mission`): `replay` compares the
+/// filtered commands of a recording of the same revision only (the law's, always). 1: up to
+/// recording format 6; 2: the crowd's rate, the urgency weights, the cap on a row's demand,
+/// the dead-zone pull.
+pub const REVISION: &str = "2";
+
+/// The dead-zone pull's stiffness, 1/s^2 ([`Filter::apply`], step 3).
+pub const DEAD_ZONE_PULL: f64 = 1.0;
+/// The dead-zone pull's damping, 1/s.
+pub const DEAD_ZONE_DAMPING: f64 = 2.0;
+/// The dead-zone pull's reach, m: farther spots pull as hard as one this far.
+pub const DEAD_ZONE_REACH: f64 = 1.0;
 
 /// The largest `max_acceleration` the filter can count on: the box holds at least this much
 /// in every direction.
@@ -84,9 +99,35 @@ pub struct Scene<'a> {
     pub u_law: &'a [Vector3<f64>],
     /// Every agent's formation spot at this tick (where the tie-breaker steers around).
     pub goals: &'a [Vector3<f64>],
+    /// How fast every agent's spot moves, m/s (empty: at rest).
+    pub goal_v: &'a [Vector3<f64>],
+    /// Every agent's Gamma from the law: how much of its formation term is left (empty: 1).
+    pub gamma: &'a [f64],
     /// The geofence's lowest and highest corners, when the mission has one. (The floor,
     /// z = 0, is kept whether or not.)
     pub fence: Option<(Vector3<f64>, Vector3<f64>)>,
+}
+
+impl<'a> Scene<'a> {
+    /// Agents alone: no obstacle, no geofence, every spot at rest, nothing gated off by the
+    /// law (Gamma 1).
+    pub fn agents_only(
+        agents: &'a [DroneState],
+        controlled: &'a [bool],
+        u_law: &'a [Vector3<f64>],
+        goals: &'a [Vector3<f64>],
+    ) -> Scene<'a> {
+        Scene {
+            agents,
+            controlled,
+            obstacles: &[],
+            u_law,
+            goals,
+            goal_v: &[],
+            gamma: &[],
+            fence: None,
+        }
+    }
 }
 
 /// The filter's output for one tick.
@@ -98,7 +139,8 @@ pub struct Outcome {
     pub status: FilterStatus,
     /// Largest |u - u_law| over the agents, m/s^2.
     pub largest_change: f64,
-    /// Largest violation of any row by `u` (the slack used), m/s^2.
+    /// Largest violation of any row by `u` (the slack used), m/s^2: against what each barrier
+    /// asks, even where that is more than the box can give.
     pub slack: f64,
     /// Pairs of objects (agents first, then obstacles, law order) whose row binds.
     pub active: Vec<[usize; 2]>,
@@ -121,6 +163,11 @@ pub struct Filter {
     /// (geofence and speed) rows.
     rows: Vec<Row>,
     agent_rows: usize,
+    /// The weight and the demand before the cap of each of the agents' own rows (from
+    /// `agent_rows` on), to report their slack unweighted and uncapped.
+    agent_weights: Vec<(f64, f64)>,
+    /// Each object's neighbours within the crowding radius.
+    crowd: Vec<usize>,
     /// One agent's rows, for the decentralised form.
     own: Vec<Row>,
     x: Vec<Vector3<f64>>,
@@ -138,6 +185,8 @@ impl Filter {
             barriers: Vec::new(),
             rows: Vec::new(),
             agent_rows: 0,
+            agent_weights: Vec::new(),
+            crowd: Vec::new(),
             own: Vec::new(),
             x: Vec::new(),
             boxed: Vec::new(),
@@ -184,19 +233,22 @@ impl Filter {
             out.status = FilterStatus::Clear;
             return;
         }
-        let violated = self.rows.iter().any(|r| r.lhs(&self.x) < r.b);
-        if !violated {
-            out.status = FilterStatus::Kept;
+        self.dead_zone_pull(scene);
+        // Kept as it is only if it meets every row (NaN meets none).
+        let violated = self.rows.iter().any(|r| {
+            let lhs = r.lhs(&self.x);
+            lhs.is_nan() || lhs < r.b
+        });
+        out.status = if !violated {
+            FilterStatus::Kept
+        } else if shared {
+            self.solve_each(n)
         } else {
-            out.status = if shared {
-                self.solve_each(n)
-            } else {
-                self.solve_all()
-            };
-            if self.x.iter().any(|u| !u.iter().all(|c| c.is_finite())) {
-                self.brake(scene);
-                out.status = FilterStatus::Braking;
-            }
+            self.solve_all()
+        };
+        if self.x.iter().any(|u| !u.iter().all(|c| c.is_finite())) {
+            self.brake(scene);
+            out.status = FilterStatus::Braking;
         }
         self.finish(scene, out);
     }
@@ -223,13 +275,27 @@ impl Filter {
         self.objects.extend(agents.chain(obstacles));
     }
 
-    /// Every pair whose barrier some command could violate.
+    /// Every pair whose barrier some command could violate, at its crowd's rate.
     fn find_barriers(&mut self) {
         let geo = self.geometry();
+        let m = self.objects.len();
+        let radius = barrier::CROWD_RADIUS * geo.distance;
+        self.crowd.clear();
+        self.crowd.resize(m, 0);
+        for a in 0..m {
+            for b in a + 1..m {
+                let d = scaled(&(self.objects[a].p - self.objects[b].p), geo.z_scale);
+                if d.norm_squared() < radius * radius {
+                    self.crowd[a] += 1;
+                    self.crowd[b] += 1;
+                }
+            }
+        }
         self.barriers.clear();
-        for a in 0..self.objects.len() {
-            for b in a + 1..self.objects.len() {
-                if let Some(bar) = geo.pair(&self.objects[a], &self.objects[b]) {
+        for a in 0..m {
+            for b in a + 1..m {
+                let kappa = barrier::crowd_kappa(self.crowd[a], self.crowd[b]);
+                if let Some(bar) = geo.pair(&self.objects[a], &self.objects[b], kappa) {
                     self.barriers.push(([a, b], bar));
                 }
             }
@@ -244,6 +310,7 @@ impl Filter {
             barrier::rows(a, b, bar, shared, &mut self.rows);
         }
         self.agent_rows = self.rows.len();
+        self.agent_weights.clear();
         // The geofence's faces, and the floor (z = 0) where the fence goes below it or
         // there is none.
         let (mut lo, hi) = scene.fence.unwrap_or((
@@ -260,10 +327,11 @@ impl Filter {
             for axis in 0..3 {
                 for (bound, upper) in [(lo[axis], false), (hi[axis], true)] {
                     if bound.is_finite()
-                        && let Some(row) =
+                        && let Some((row, weight, demand)) =
                             geo.fence(i, &o.p, &o.v, axis, bound, upper, inset, braking)
                     {
                         self.rows.push(row);
+                        self.agent_weights.push((weight, demand));
                     }
                 }
             }
@@ -273,6 +341,7 @@ impl Filter {
                 if self.objects[i].var.is_some()
                     && let Some(row) = geo.speed(i, &s.v, max_speed)
                 {
+                    self.agent_weights.push((1.0, row.b));
                     self.rows.push(row);
                 }
             }
@@ -300,6 +369,37 @@ impl Filter {
                         alpha,
                     );
                 }
+            }
+        }
+    }
+
+    /// Where the law gates its formation term off (Gamma < 1: a neighbour inside d_c), the
+    /// part it gates off is replaced by a pull towards the spot: (1 - Gamma) times
+    /// [`DEAD_ZONE_PULL`] towards the spot (at most [`DEAD_ZONE_REACH`] away) and
+    /// [`DEAD_ZONE_DAMPING`] on the velocity relative to the spot's. Inside d_r the paper's law
+    /// is its weak repulsion alone and damps nothing; two agents the filter holds apart there
+    /// would drift, or sit, instead of going round each other to their spots.
+    /// Only agents that some row touches are pulled (the others' commands stay the law's, to
+    /// the bit), by at most [`max_braking`]; a Gamma outside [0, 1] counts as its nearest end,
+    /// a non-finite one as 1, and nothing pulls from non-finite numbers.
+    fn dead_zone_pull(&mut self, scene: &Scene<'_>) {
+        for (i, x) in self.x.iter_mut().enumerate() {
+            let gamma = scene.gamma.get(i).copied().unwrap_or(1.0);
+            let gated = if gamma.is_finite() {
+                1.0 - gamma.clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            if self.objects[i].var.is_none() || !self.boxed[i] || gated <= 0.0 {
+                continue;
+            }
+            let s = &scene.agents[i];
+            let to_spot = scene.goals[i] - s.p;
+            let to_spot = to_spot * (DEAD_ZONE_REACH / to_spot.norm().max(DEAD_ZONE_REACH));
+            let spot_v = scene.goal_v.get(i).copied().unwrap_or_else(Vector3::zeros);
+            let pull = (to_spot * DEAD_ZONE_PULL - (s.v - spot_v) * DEAD_ZONE_DAMPING) * gated;
+            if pull.iter().all(|c| c.is_finite()) {
+                *x += pull.cap_magnitude(max_braking());
             }
         }
     }
@@ -391,14 +491,14 @@ impl Filter {
             let (a, b) = (&self.objects[pair[0]], &self.objects[pair[1]]);
             let ua = a.var.map_or(Vector3::zeros(), |i| self.x[i]);
             let ub = b.var.map_or(Vector3::zeros(), |j| self.x[j]);
-            let margin = bar.c.dot(&(ua - ub)) - bar.b;
-            out.slack = out.slack.max(-margin);
-            if margin <= 1e-9 {
+            let lhs = bar.c.dot(&(ua - ub));
+            out.slack = out.slack.max(bar.demand - lhs);
+            if lhs - bar.b <= 1e-9 {
                 out.active.push(*pair);
             }
         }
-        for row in &self.rows[self.agent_rows..] {
-            out.slack = out.slack.max(row.b - row.lhs(&self.x));
+        for (row, (w, demand)) in self.rows[self.agent_rows..].iter().zip(&self.agent_weights) {
+            out.slack = out.slack.max(demand - row.lhs(&self.x) / w);
         }
     }
 }

@@ -95,8 +95,10 @@ impl Default for Settings {
 /// Coordinate-ascent sweeps before the active-set polish is tried.
 pub const POLISH_AFTER: usize = 64;
 
-/// Most active-set iterations of one polish.
-const POLISH_ITERATIONS: usize = 24;
+/// Most active-set iterations of one polish. (Crowds, with their rows' rate lowered and
+/// their weights spread by urgency, change the binding set many times over before it
+/// settles: at 24, four polishes in five failed on the 50-agent crossing.)
+const POLISH_ITERATIONS: usize = 200;
 
 /// Most binding rows the polish takes on (its system grows as their square).
 const POLISH_ROWS: usize = 600;

@@ -13,6 +13,8 @@ pub struct Stage {
     filter: Filter,
     u_law: Vec<Vector3<f64>>,
     goals: Vec<Vector3<f64>>,
+    goal_v: Vec<Vector3<f64>>,
+    gamma: Vec<f64>,
     obstacles: Vec<DroneState>,
     fence: Option<(Vector3<f64>, Vector3<f64>)>,
     out: Outcome,
@@ -26,6 +28,8 @@ impl Stage {
             filter: Filter::new(config),
             u_law: Vec::new(),
             goals: Vec::new(),
+            goal_v: Vec::new(),
+            gamma: Vec::new(),
             obstacles: Vec::new(),
             fence,
             out: Outcome::default(),
@@ -55,6 +59,11 @@ impl Stage {
         self.u_law.extend(commands.iter().map(|c| c.u));
         self.goals.clear();
         self.goals.extend((0..agents.len()).map(|i| law.spot(i, t)));
+        self.goal_v.clear();
+        self.goal_v
+            .extend((0..agents.len()).map(|i| law.spot_velocity(i, t)));
+        self.gamma.clear();
+        self.gamma.extend(commands.iter().map(|c| c.gamma));
         self.obstacles.clear();
         self.obstacles.extend(
             obstacles
@@ -69,6 +78,8 @@ impl Stage {
                 obstacles: &self.obstacles,
                 u_law: &self.u_law,
                 goals: &self.goals,
+                goal_v: &self.goal_v,
+                gamma: &self.gamma,
                 fence: self.fence,
             },
             &mut self.out,

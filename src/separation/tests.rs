@@ -28,14 +28,7 @@ fn with_scene<R>(
     f: impl FnOnce(&Scene<'_>) -> R,
 ) -> R {
     let goals = ahead(agents, u_law);
-    f(&Scene {
-        agents,
-        controlled,
-        obstacles: &[],
-        u_law,
-        goals: &goals,
-        fence: None,
-    })
+    f(&Scene::agents_only(agents, controlled, u_law, &goals))
 }
 
 fn config(mode: FilterMode) -> Separation {
@@ -57,8 +50,8 @@ fn worst_violation(f: &mut Filter, scene: &Scene<'_>, u: &[Vector3<f64>]) -> f64
         worst = worst.max(bar.b - bar.c.dot(&(ua - ub)));
     }
     // The agents' own rows (fence, floor, speed) of the last apply.
-    for row in &f.rows[f.agent_rows..] {
-        worst = worst.max(row.b - row.lhs(u));
+    for (row, (w, _)) in f.rows[f.agent_rows..].iter().zip(&f.agent_weights) {
+        worst = worst.max((row.b - row.lhs(u)) / w);
     }
     worst
 }
@@ -120,6 +113,95 @@ fn a_head_on_pair_is_slowed_and_nudged_to_its_right() {
 }
 
 #[test]
+fn where_the_law_gates_its_formation_term_off_the_agent_is_pulled_to_its_spot() {
+    // Two agents 0.35 m apart, inside each other's d_r: the law gives them (almost) nothing.
+    // Agent 0, at rest, has its spot 2 m along -y; agent 1, drifting along +y at 0.3 m/s,
+    // 3 m along +y. Neither has the other in its way (no tie-breaker).
+    let agents = [
+        state([0.0, 0.0, 1.0], [0.0, 0.0, 0.0]),
+        state([0.35, 0.0, 1.0], [0.0, 0.3, 0.0]),
+    ];
+    let goals = [Vector3::new(0.0, -2.0, 1.0), Vector3::new(0.35, 3.0, 1.0)];
+    let u_law = [Vector3::zeros(); 2];
+    let run = |gamma: &[f64]| {
+        let scene = Scene {
+            agents: &agents,
+            controlled: &[true, true],
+            obstacles: &[],
+            u_law: &u_law,
+            goals: &goals,
+            goal_v: &[],
+            gamma,
+            fence: None,
+        };
+        let mut out = Outcome::default();
+        Filter::new(config(FilterMode::Centralised)).apply(&scene, &mut out);
+        out
+    };
+    // Gamma 0: the whole pull, DEAD_ZONE_PULL towards the spot (as from DEAD_ZONE_REACH
+    // away), and agent 1's velocity damped.
+    let out = run(&[0.0, 0.0]);
+    assert_eq!(out.status, FilterStatus::Kept, "{out:?}");
+    let pull = DEAD_ZONE_PULL * DEAD_ZONE_REACH;
+    assert_eq!(out.u[0], Vector3::new(0.0, -pull, 0.0), "{out:?}");
+    assert!(
+        (out.u[1].y - (pull - DEAD_ZONE_DAMPING * 0.3)).abs() < 1e-12,
+        "{out:?}"
+    );
+    assert_eq!((out.u[1].x, out.u[1].z), (0.0, 0.0), "{out:?}");
+    // Half gated off: half of it. Gamma 1 (nothing gated): none of it.
+    let half = run(&[0.5, 0.5]);
+    assert!((half.u[0].y - 0.5 * out.u[0].y).abs() < 1e-9, "{half:?}");
+    let none = run(&[1.0, 1.0]);
+    assert_eq!(none.u[0], u_law[0]);
+    assert_eq!(none.u[1], u_law[1]);
+}
+
+#[test]
+fn a_crowded_pair_spends_its_margin_more_slowly() {
+    use barrier::{CROWD_FREE, KAPPA, crowd_kappa};
+    let free = CROWD_FREE as usize;
+    assert_eq!(crowd_kappa(1, 1), KAPPA);
+    assert_eq!(crowd_kappa(free, free), KAPPA);
+    assert_eq!(crowd_kappa(2 * free, 2 * free), KAPPA / 2.0);
+    assert_eq!(crowd_kappa(0, 4 * free), KAPPA / 2.0);
+    // In the filter: the same pair, 1 m apart and closing at 1 m/s, alone and with five
+    // bystanders 0.5 m behind and beside each of its agents, asks for more braking in the
+    // crowd.
+    let pair = [
+        state([0.0, 0.0, 1.0], [0.5, 0.0, 0.0]),
+        state([1.0, 0.0, 1.0], [-0.5, 0.0, 0.0]),
+    ];
+    let mut crowd = pair.to_vec();
+    for deg in [90.0f64, 135.0, 180.0, 225.0, 270.0] {
+        let (s, c) = deg.to_radians().sin_cos();
+        crowd.push(state([0.5 * c, 0.5 * s, 1.0], [0.0; 3]));
+        crowd.push(state([1.0 - 0.5 * c, 0.5 * s, 1.0], [0.0; 3]));
+    }
+    let rhs = |agents: &[DroneState]| {
+        let u_law = vec![Vector3::zeros(); agents.len()];
+        let goals = ahead(agents, &u_law);
+        let controlled = vec![true; agents.len()];
+        let scene = Scene::agents_only(agents, &controlled, &u_law, &goals);
+        let mut f = Filter::new(config(FilterMode::Centralised));
+        f.predict(&scene);
+        f.find_barriers();
+        f.barriers
+            .iter()
+            .find(|(p, _)| *p == [0, 1])
+            .expect("the pair's row")
+            .1
+            .b
+    };
+    assert!(
+        rhs(&crowd) > rhs(&pair) + 0.5,
+        "{} vs {}",
+        rhs(&crowd),
+        rhs(&pair)
+    );
+}
+
+#[test]
 fn an_obstacle_takes_no_share_and_a_landing_drone_is_an_obstacle() {
     let agents = [
         state([0.0, 0.0, 1.0], [1.0, 0.0, 0.0]),
@@ -157,8 +239,11 @@ fn an_unreachable_constraint_reports_its_slack_and_holds_the_box() {
         Filter::new(cfg).apply(scene, &mut out);
         assert!(out.slack > 1.0, "{out:?}");
         assert_eq!(out.active, vec![[0, 1]]);
+        // The hardest braking there is (the row asks exactly the box; the soft row's penalty
+        // leaves it about reach / (2 rho w^2) short).
         assert!(
-            (out.u[0].x + COMMAND_BOX.x).abs() < 1e-9 && (out.u[1].x - COMMAND_BOX.x).abs() < 1e-9
+            (out.u[0].x + COMMAND_BOX.x).abs() < 1e-5 && (out.u[1].x - COMMAND_BOX.x).abs() < 1e-5,
+            "{out:?}"
         );
     });
 }
@@ -201,14 +286,7 @@ fn fly(
             .map(|(s, g)| (g - s.p) * 2.0 - s.v * 3.0)
             .collect();
         f.apply(
-            &Scene {
-                agents: &states,
-                controlled: &controlled,
-                obstacles: &[],
-                u_law: &u_law,
-                goals,
-                fence: None,
-            },
+            &Scene::agents_only(&states, &controlled, &u_law, goals),
             &mut out,
         );
         for (s, u) in states.iter_mut().zip(&out.u) {
@@ -274,12 +352,15 @@ proptest! {
         decentralised in any::<bool>(),
         z_scale in 0.5f64..3.0,
         fenced in any::<bool>(),
+        gamma in prop::collection::vec(prop_oneof![-1.0f64..2.0, Just(f64::NAN), Just(f64::NEG_INFINITY)], 9),
+        spot_speed in -2.0f64..2.0,
     ) {
         let mode = if decentralised { FilterMode::Decentralised } else { FilterMode::Centralised };
         let mut f = Filter::new(Separation { z_scale, ..config(mode) });
         let goals = ahead(&agents, &u_law);
+        let goal_v = vec![Vector3::new(spot_speed, -spot_speed, 0.0); agents.len()];
         let fence = fenced.then_some((Vector3::new(-2.0, -2.0, 0.2), Vector3::new(2.0, 2.0, 2.0)));
-        let scene = Scene { agents: &agents, controlled: &controlled, obstacles: &obstacles, u_law: &u_law, goals: &goals, fence };
+        let scene = Scene { agents: &agents, controlled: &controlled, obstacles: &obstacles, u_law: &u_law, goals: &goals, goal_v: &goal_v, gamma: &gamma[..agents.len()], fence };
         let mut out = Outcome::default();
         f.apply(&scene, &mut out);
         prop_assert!(out.u.iter().all(|u| u.iter().all(|c| c.is_finite())));
@@ -293,9 +374,14 @@ proptest! {
         }
         let worst = worst_violation(&mut f, &scene, &out.u);
         prop_assert!(worst <= out.slack + 1e-6, "violation {} slack {}", worst, out.slack);
-        if out.slack > 1e-6 {
-            // Slack is only used when the box cannot satisfy a row.
-            prop_assert!(out.status != FilterStatus::Kept);
+        if out.slack > 1e-6 && out.status == FilterStatus::Kept {
+            // Slack is only used when the box cannot satisfy a row as its barrier asks: a
+            // command kept as it is then lies outside the box (it meets the row's cap there;
+            // the output stage's limits clip it).
+            let outside = out.u.iter().enumerate().any(|(i, u)| {
+                controlled[i] && (0..3).any(|a| u[a].abs() > COMMAND_BOX[a])
+            });
+            prop_assert!(outside, "kept with slack {} inside the box: {:?}", out.slack, out.u);
         }
     }
 
@@ -303,6 +389,7 @@ proptest! {
     fn with_nothing_in_range_the_command_is_the_laws_to_the_bit(
         (agents, controlled, _obstacles, u_law) in scene_strategy(),
         decentralised in any::<bool>(),
+        gamma in prop::collection::vec(0.0f64..=1.0, 9),
     ) {
         // The same agents spread 4 m apart, 2 m up and slow: no pair can come near within a
         // tick, nor the floor.
@@ -313,7 +400,9 @@ proptest! {
             .collect();
         let mode = if decentralised { FilterMode::Decentralised } else { FilterMode::Centralised };
         let goals = ahead(&spread, &u_law);
-        let scene = Scene { agents: &spread, controlled: &controlled, obstacles: &[], u_law: &u_law, goals: &goals, fence: None };
+        // Gamma as the law might give it (it sees farther than the filter's rows reach).
+        let gamma = &gamma[..spread.len()];
+        let scene = Scene { agents: &spread, controlled: &controlled, obstacles: &[], u_law: &u_law, goals: &goals, goal_v: &[], gamma, fence: None };
         let mut out = Outcome::default();
         Filter::new(config(mode)).apply(&scene, &mut out);
         prop_assert_eq!(out.status, FilterStatus::Clear);
@@ -337,6 +426,8 @@ fn alone(
         obstacles: &[],
         u_law: &[u_law],
         goals: &[goal],
+        goal_v: &[],
+        gamma: &[],
         fence,
     };
     let mut out = Outcome::default();

@@ -303,7 +303,12 @@ async fn fly_connected(
     let record = FlightRecord::new(opts.recorder.clone());
     record.write(
         "/mission",
-        &serde_json::json!({"name": mission.name, "file": mission.path.display().to_string(), "text": mission.text}),
+        &serde_json::json!({
+            "name": mission.name,
+            "file": mission.path.display().to_string(),
+            "text": mission.text,
+            "filter_revision": crate::separation::REVISION,
+        }),
     );
     let mut summary = FlightSummary::new(mission, opts, flyers.len());
     note_missing(mission, missing, &mut summary)?;

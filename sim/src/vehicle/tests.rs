@@ -294,3 +294,33 @@ mod structured_fuzz {
         assert!(v.firmware().supervisor().is_armed());
     }
 }
+
+#[test]
+fn the_point_mass_follows_a_velocity_setpoint_through_the_velocity_loop() {
+    // The ground station's velocity mode sends v + u / 4 to make the drone accelerate at u.
+    let mut b = crate::physics::BodyState::at_rest(Vector3::new(0.0, 0.0, 1.0));
+    b.v = Vector3::new(0.5, 0.0, 0.0);
+    let u = Vector3::new(1.0, -2.0, 0.5);
+    let sp = Setpoint::Velocity {
+        v: b.v + u / VELOCITY_LOOP_GAIN,
+        body: false,
+        yaw_rate: 0.0,
+        z: None,
+    };
+    point_mass_step(&mut b, &sp, true, 0.027, 0.001);
+    assert!((b.a - u).norm() < 1e-12, "{:?}", b.a);
+    // Held long enough, the velocity settles on the setpoint's.
+    for _ in 0..5000 {
+        point_mass_step(&mut b, &sp, false, 0.027, 0.001);
+    }
+    assert!((b.v - (Vector3::new(0.5, 0.0, 0.0) + u / VELOCITY_LOOP_GAIN)).norm() < 1e-6);
+    // A height to hold is held exactly, whatever the vertical velocity asked.
+    let hold = Setpoint::Velocity {
+        v: Vector3::new(0.0, 0.0, 3.0),
+        body: false,
+        yaw_rate: 0.0,
+        z: Some(0.7),
+    };
+    point_mass_step(&mut b, &hold, true, 0.027, 0.001);
+    assert_eq!((b.p.z, b.v.z), (0.7, 0.0));
+}

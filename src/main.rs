@@ -727,6 +727,49 @@ fn failed(e: anyhow::Error) -> Result<ExitCode> {
     }
 }
 
+/// `cfbridge replay FLIGHT`: the outcome said, and its exit code.
+fn replay_flight(flight: &std::path::Path) -> Result<ExitCode> {
+    let r = cfbridge::replay::replay(flight)?;
+    if let Some(revision) = &r.filter_unchecked {
+        errln!(
+            "{}: flown with revision {revision} of the separation filter, this build runs revision {}: the law's commands are compared, the filtered ones are not",
+            flight.display(),
+            cfbridge::separation::REVISION
+        );
+    }
+    if let Some(why) = &r.truncated {
+        errln!(
+            "{}: the recording ends early ({why}): replayed the {} complete ticks",
+            flight.display(),
+            r.ticks
+        );
+    }
+    let compared = if r.filter_unchecked.is_some() {
+        "every law command bit-exact (the filtered ones not compared)"
+    } else {
+        "every command bit-exact"
+    };
+    match r.mismatch {
+        None if r.truncated.is_some() || r.ticks == 0 => {
+            outln!(
+                "replayed {} ticks, {compared}, of an incomplete recording",
+                r.ticks
+            );
+            Ok(ExitCode::from(EXIT_INCOMPLETE))
+        }
+        None => {
+            outln!("replayed {} ticks: {compared}", r.ticks);
+            Ok(ExitCode::SUCCESS)
+        }
+        Some((tick, t, drone, field, rec, rep)) => {
+            outln!(
+                "first difference at tick {tick} (law time {t:.2} s), {drone} {field}: recorded {rec}, replayed {rep}"
+            );
+            Ok(ExitCode::from(1))
+        }
+    }
+}
+
 fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Check { mission, json } => {
@@ -845,49 +888,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 0
             }))
         }
-        Command::Replay { flight, .. } => {
-            let r = cfbridge::replay::replay(&flight)?;
-            if let Some(revision) = &r.filter_unchecked {
-                errln!(
-                    "{}: flown with revision {revision} of the separation filter, this build runs revision {}: the law's commands are compared, the filtered ones are not",
-                    flight.display(),
-                    cfbridge::separation::REVISION
-                );
-            }
-            if let Some(why) = &r.truncated {
-                errln!(
-                    "{}: the recording ends early ({why}): replayed the {} complete ticks",
-                    flight.display(),
-                    r.ticks
-                );
-            }
-            match r.mismatch {
-                None if r.truncated.is_some() || r.ticks == 0 => {
-                    outln!(
-                        "replayed {} ticks, every command bit-exact, of an incomplete recording",
-                        r.ticks
-                    );
-                    Ok(ExitCode::from(EXIT_INCOMPLETE))
-                }
-                None if r.filter_unchecked.is_some() => {
-                    outln!(
-                        "replayed {} ticks: every law command bit-exact (the filtered ones not compared)",
-                        r.ticks
-                    );
-                    Ok(ExitCode::SUCCESS)
-                }
-                None => {
-                    outln!("replayed {} ticks: every command bit-exact", r.ticks);
-                    Ok(ExitCode::SUCCESS)
-                }
-                Some((tick, t, drone, field, rec, rep)) => {
-                    outln!(
-                        "first difference at tick {tick} (law time {t:.2} s), {drone} {field}: recorded {rec}, replayed {rep}"
-                    );
-                    Ok(ExitCode::from(1))
-                }
-            }
-        }
+        Command::Replay { flight, .. } => replay_flight(&flight),
         Command::Report {
             flight,
             json,

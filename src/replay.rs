@@ -568,7 +568,6 @@ pub fn replay(path: &Path) -> Result<ReplayOutcome, ReplayError> {
     let mut stage = Stage::new(log.mission.separation, log.mission.safety.geofence);
     let filter_unchecked =
         (log.filter_revision != crate::separation::REVISION).then(|| log.filter_revision.clone());
-    let fields_compared = if filter_unchecked.is_some() { 3 } else { 4 };
     for (ticks, tick) in log.ticks.iter().enumerate() {
         law.inputs_active(
             &Snapshot {
@@ -607,7 +606,11 @@ pub fn replay(path: &Path) -> Result<ReplayOutcome, ReplayError> {
                     filtered.u[i].iter().copied().collect(),
                 ),
             ];
-            for (field, recorded, replayed) in fields.into_iter().take(fields_compared) {
+            // The filtered command only under the filter revision it was flown with.
+            let compared = fields
+                .into_iter()
+                .filter(|(field, ..)| *field != "u_filter" || filter_unchecked.is_none());
+            for (field, recorded, replayed) in compared {
                 let same = recorded
                     .iter()
                     .zip(&replayed)

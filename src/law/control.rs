@@ -376,9 +376,10 @@ impl FormationLaw {
         self.reference.at(t).p + self.shape.eval(&self.offsets[i], t).p
     }
 
-    /// How fast drone `i`'s spot moves at law-phase time `t`: r'(t) + f_v,i(t), m/s.
-    pub fn spot_velocity(&self, i: usize, t: f64) -> Vector3<f64> {
-        self.reference.at(t).v + self.shape.eval(&self.offsets[i], t).v
+    /// Drone `i`'s spot and how fast it moves at law-phase time `t`: (r + f_p,i, r' + f_v,i).
+    pub fn spot_state(&self, i: usize, t: f64) -> (Vector3<f64>, Vector3<f64>) {
+        let (r, f) = (self.reference.at(t), self.shape.eval(&self.offsets[i], t));
+        (r.p + f.p, r.v + f.v)
     }
 
     /// The inputs of every drone for `snap`, neighbours found with the spatial grid.

@@ -58,10 +58,12 @@ impl Stage {
         self.u_law.clear();
         self.u_law.extend(commands.iter().map(|c| c.u));
         self.goals.clear();
-        self.goals.extend((0..agents.len()).map(|i| law.spot(i, t)));
         self.goal_v.clear();
-        self.goal_v
-            .extend((0..agents.len()).map(|i| law.spot_velocity(i, t)));
+        for i in 0..agents.len() {
+            let (p, v) = law.spot_state(i, t);
+            self.goals.push(p);
+            self.goal_v.push(v);
+        }
         self.gamma.clear();
         self.gamma.extend(commands.iter().map(|c| c.gamma));
         self.obstacles.clear();

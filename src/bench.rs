@@ -601,6 +601,11 @@ pub struct FilterBench {
     pub scenes: usize,
 }
 
+/// Runs of each scene in `cfbridge bench filter`, of which the fastest counts. (On this
+/// shared 2-core machine, the best of three still carried the neighbours' work: its p50 at
+/// 50 agents came out 50 % above the best of seven, run for run.)
+pub const FILTER_RUNS: usize = 7;
+
 /// Agent counts of `cfbridge bench filter`.
 pub const FILTER_SIZES: [usize; 4] = [4, 10, 50, 100];
 
@@ -674,9 +679,9 @@ pub fn filter_bench(sizes: &[usize]) -> FilterBench {
             .iter()
             .map(|(states, u_law, goals)| {
                 let scene = Scene::agents_only(states, &controlled, u_law, goals);
-                // The best of three runs of the same scene: the scene's cost, not the
+                // The best of several runs of the same scene: the scene's cost, not the
                 // machine's other work.
-                (0..3)
+                (0..FILTER_RUNS)
                     .map(|_| {
                         let t = Instant::now();
                         filter.apply(&scene, &mut result);

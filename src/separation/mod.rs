@@ -21,6 +21,7 @@
 
 pub mod barrier;
 mod config;
+mod factor;
 pub mod solver;
 mod stage;
 mod summary;
@@ -45,8 +46,9 @@ pub const COMMAND_BOX: Vector3<f64> = Vector3::new(4.2, 4.2, 5.0);
 /// The filter's revision, recorded with every flight (`/mission`): `replay` compares the
 /// filtered commands of a recording of the same revision only (the law's, always). 1: up to
 /// recording format 6; 2: the crowd's rate, the urgency weights, the cap on a row's demand,
-/// the dead-zone pull.
-pub const REVISION: &str = "2";
+/// the dead-zone pull; 3: the solver's polish after 48 sweeps on a factor it updates a row
+/// at a time (the same problem, solved to other rounding).
+pub const REVISION: &str = "3";
 
 /// The dead-zone pull's stiffness, 1/s^2 ([`Filter::apply`], step 3).
 pub const DEAD_ZONE_PULL: f64 = 1.0;

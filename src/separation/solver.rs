@@ -10,7 +10,7 @@
 //! For multipliers lambda >= 0 the primal is x(lambda) = clip(x0 + C^T lambda), and the dual's
 //! derivative along row k, b_k - c_k . x - lambda_k / rho, falls monotonically and piecewise
 //! linearly: each coordinate step finds its zero exactly (a bracketed Newton iteration on the
-//! pieces). Every row touches at most two blocks of three variables (one agent, or a pair),
+//! pieces; most steps stay on one piece and take one evaluation). Every row touches at most two blocks of three variables (one agent, or a pair),
 //! so a step costs a few dozen flops, and rows far from binding never move. A row that the box
 //! cannot satisfy ends with its slack in one step, since the box is no multiplier of its own.
 //! Exact at the fixed point (the KKT conditions). Pure: no clock, no allocation once warm.
@@ -19,13 +19,18 @@
 //! squeezing) make coordinate ascent crawl. After [`POLISH_AFTER`] sweeps without
 //! convergence, a dual active-set polish takes the rows the ascent holds (and those still
 //! violated) as equalities and the coordinates it finds at the box as fixed, solves that
-//! problem exactly (a dense Cholesky factorisation over the binding rows), steps towards its
+//! problem exactly (a dense Cholesky factor over the binding rows, [`super::factor`], which
+//! follows the binding set a row at a time instead of being refactored), steps towards its
 //! multipliers as far as they stay >= 0 (a row whose multiplier reaches zero leaves), adds
 //! the rows still violated after a full step, and repeats until nothing changes; the result
 //! is kept only if it meets every KKT condition, else the ascent goes on from where it was.
+//! (Block principal pivoting, which flips every infeasible row at once, was tried: on the
+//! 50-agent crossing its binding set grew to 500 rows and it cycled.)
 //! Deterministic: the same rows give the same bits.
 
 use nalgebra::Vector3;
+
+use super::factor::Factor;
 
 /// One block of a row: `coeff . x[var]`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -92,8 +97,10 @@ impl Default for Settings {
     }
 }
 
-/// Coordinate-ascent sweeps before the active-set polish is tried.
-pub const POLISH_AFTER: usize = 64;
+/// Coordinate-ascent sweeps before the active-set polish is tried. (On the 50-agent
+/// crossing of `cfbridge bench filter`: from 32 sweeps the polish needs twice the
+/// iterations; 48 costs least at p99, 64 about 7 % more.)
+pub const POLISH_AFTER: usize = 48;
 
 /// Most active-set iterations of one polish. (Crowds, with their rows' rate lowered and
 /// their weights spread by urgency, change the binding set many times over before it
@@ -110,6 +117,8 @@ const KKT_TOLERANCE: f64 = 1e-9;
 /// Reusable buffers.
 #[derive(Debug, Clone, Default)]
 pub struct Solver {
+    /// The rows with a positive multiplier after the last full sweep.
+    held: Vec<usize>,
     lambda: Vec<f64>,
     z: Vec<Vector3<f64>>,
     polish: Polish,
@@ -132,8 +141,14 @@ struct Polish {
     binding: Vec<usize>,
     /// Which coordinates sit at the box (per variable, per axis).
     clipped: Vec<[bool; 3]>,
-    /// The binding rows touching each variable.
-    touching: Vec<Vec<usize>>,
+    /// The factor of the equality problem's matrix, over `factored`'s rows in order.
+    factor: Factor,
+    factored: Vec<usize>,
+    /// Whether each row is in `factored`.
+    in_factor: Vec<bool>,
+    /// The new row and the right-hand side of the equality problem.
+    col: Vec<f64>,
+    rhs: Vec<f64>,
 }
 
 /// The box a solve holds.
@@ -180,9 +195,15 @@ impl Solver {
         // Sweeps over every row alternate with sweeps over the rows that bind (positive
         // multiplier), which are the few that move; a full sweep decides convergence.
         let mut full = true;
+        self.held.clear();
         for sweep in 1..=settings.max_sweeps {
             let mut change: f64 = 0.0;
-            for (k, row) in rows.iter().enumerate() {
+            // A full sweep visits every row; the others, the rows held after the last full
+            // sweep (every other row's multiplier is zero, and stays so until visited).
+            let visit = if full { rows.len() } else { self.held.len() };
+            for n in 0..visit {
+                let k = if full { n } else { self.held[n] };
+                let row = &rows[k];
                 let lambda = self.lambda[k];
                 if !full && lambda == 0.0 {
                     continue;
@@ -197,6 +218,11 @@ impl Solver {
                         x[block.var] = next;
                     }
                 }
+            }
+            if full {
+                self.held.clear();
+                self.held
+                    .extend((0..rows.len()).filter(|&k| self.lambda[k] > 0.0));
             }
             if change <= settings.tolerance {
                 if full {
@@ -215,6 +241,7 @@ impl Solver {
 
     /// The change t of the row's multiplier that zeroes the dual's derivative
     /// f(t) = b - c . clip(z + c t) - (lambda + t) / rho, kept to lambda + t >= 0.
+    #[inline]
     fn step(&self, row: &Row, lambda: f64, inv_rho: f64, bounds: &Bounds<'_>) -> f64 {
         // f and its slope at t (f falls: slope <= -1/rho < 0).
         let eval = |t: f64| -> (f64, f64) {
@@ -239,9 +266,31 @@ impl Solver {
             }
             (f, slope)
         };
-        let (f0, s0) = eval(0.0);
-        if f0 == 0.0 {
+        // At t = 0, without the closure's general clip (the hot path of every sweep).
+        let (mut f0, mut s0) = (row.b - lambda * inv_rho, -inv_rho);
+        for block in row.used() {
+            let (z, c) = (&self.z[block.var], &block.coeff);
+            if bounds.boxed[block.var] {
+                for a in 0..3 {
+                    f0 -= c[a] * z[a].clamp(bounds.lo[a], bounds.hi[a]);
+                    if z[a] > bounds.lo[a] && z[a] < bounds.hi[a] {
+                        s0 -= c[a] * c[a];
+                    }
+                }
+            } else {
+                for a in 0..3 {
+                    f0 -= c[a] * z[a];
+                    s0 -= c[a] * c[a];
+                }
+            }
+        }
+        if f0 == 0.0 || (f0 < 0.0 && lambda == 0.0) {
             return 0.0;
+        }
+        // Most steps stay on one piece: then the Newton step from 0 is the zero itself.
+        let newton = -f0 / s0;
+        if newton >= -lambda && self.one_piece(row, newton, bounds) {
+            return newton;
         }
         // Bracket [low, high] with f(low) > 0 > f(high).
         let (mut low, mut high) = if f0 > 0.0 {
@@ -277,6 +326,23 @@ impl Solver {
         t
     }
 
+    /// Whether every coordinate of the row's blocks keeps its piece (inside the box, or
+    /// clipped at the same side) from z to z + c t.
+    #[inline]
+    fn one_piece(&self, row: &Row, t: f64, bounds: &Bounds<'_>) -> bool {
+        row.used().iter().all(|block| {
+            if !bounds.boxed[block.var] {
+                return true;
+            }
+            let z = &self.z[block.var];
+            (0..3).all(|a| {
+                let to = z[a] + block.coeff[a] * t;
+                let piece = |v: f64| (v > bounds.lo[a]) as u8 + (v >= bounds.hi[a]) as u8;
+                piece(z[a]) == piece(to) && z[a] != bounds.lo[a] && z[a] != bounds.hi[a]
+            })
+        })
+    }
+
     /// The active-set polish from the ascent's multipliers: on success the multipliers, `z`
     /// and `x` are the exact solution's; on failure nothing is changed.
     fn polish(
@@ -287,6 +353,7 @@ impl Solver {
         inv_rho: f64,
     ) -> bool {
         let p = &mut self.polish;
+        p.in_factor.clear();
         p.lambda.clear();
         p.lambda.extend_from_slice(&self.lambda);
         // Binding to start with: the rows the ascent holds, and those still violated.
@@ -313,7 +380,7 @@ impl Solver {
                     t = t.min(now / (now - next));
                 }
             }
-            for k in 0..rows.len() {
+            for &k in &p.binding {
                 p.lambda[k] += t * (p.trial[k] - p.lambda[k]);
             }
             let full = t >= 1.0;
@@ -342,7 +409,6 @@ impl Solver {
                 solved = true;
                 break;
             }
-            p.binding.sort_unstable();
         }
         if !solved {
             return false;
@@ -405,31 +471,53 @@ impl Polish {
     }
 
     /// One Newton step: the binding rows held as equalities, the clipped coordinates at the
-    /// box, solved for the binding rows' multipliers (the others zero). False if the system
-    /// cannot be factorised.
+    /// box, solved for the binding rows' multipliers (the others zero). The factor follows
+    /// the binding set (rows that left removed, rows that joined appended: `binding` is left
+    /// in the factor's order), and is rebuilt when the box's clipping changed. False if the
+    /// system cannot be factorised.
     fn newton(&mut self, rows: &[Row], inv_rho: f64) -> bool {
-        let m = self.binding.len();
-        self.clipped_solved.clone_from(&self.clipped);
+        if self.clipped != self.clipped_solved || self.in_factor.len() != rows.len() {
+            self.factor.clear();
+            self.factored.clear();
+            self.in_factor.clear();
+            self.in_factor.resize(rows.len(), false);
+            self.clipped_solved.clone_from(&self.clipped);
+        }
         self.slot.clear();
         self.slot.resize(rows.len(), usize::MAX);
         for (i, &k) in self.binding.iter().enumerate() {
             self.slot[k] = i;
         }
-        self.touching.resize_with(self.x0.len(), Vec::new);
-        for t in &mut self.touching {
-            t.clear();
-        }
-        for &k in &self.binding {
-            for b in rows[k].used() {
-                self.touching[b.var].push(k);
+        for pos in (0..self.factored.len()).rev() {
+            let k = self.factored[pos];
+            if self.slot[k] == usize::MAX {
+                self.factor.remove(pos);
+                self.factored.remove(pos);
+                self.in_factor[k] = false;
             }
         }
-        // M = C_F C_F^T + I / rho over the binding rows (F: the free coordinates); the
-        // right-hand side, b less what x0 (free) and the box (clipped) give.
-        let mut mat = nalgebra::DMatrix::<f64>::zeros(m, m);
-        let mut rhs = nalgebra::DVector::<f64>::zeros(m);
+        for &k in &self.binding {
+            if self.in_factor[k] {
+                continue;
+            }
+            // M = C_F C_F^T + I / rho over the binding rows (F: the free coordinates).
+            self.col.clear();
+            let entry = |l: usize| gram(&rows[k], &rows[l], &self.clipped);
+            self.col.extend(self.factored.iter().map(|&l| entry(l)));
+            if !self.factor.push(&self.col, entry(k) + inv_rho) {
+                self.factor.clear();
+                self.factored.clear();
+                self.in_factor.clear();
+                return false;
+            }
+            self.factored.push(k);
+            self.in_factor[k] = true;
+        }
+        self.binding.clone_from(&self.factored);
+        // The right-hand side: b less what x0 (free) and the box (clipped) give.
+        self.rhs.clear();
         for (i, &k) in self.binding.iter().enumerate() {
-            mat[(i, i)] += inv_rho;
+            self.slot[k] = i;
             let mut r = rows[k].b;
             for b in rows[k].used() {
                 for a in 0..3 {
@@ -441,45 +529,36 @@ impl Polish {
                     r -= b.coeff[a] * fixed;
                 }
             }
-            rhs[i] = r;
+            self.rhs.push(r);
         }
-        for (v, list) in self.touching.iter_mut().enumerate() {
-            // (A row with both blocks on one variable is listed twice in a row: once.)
-            list.dedup();
-            let clipped = self.clipped[v];
-            let coeff = |k: usize| {
-                let c: Vector3<f64> = (rows[k].used().iter())
-                    .filter(|b| b.var == v)
-                    .map(|b| b.coeff)
-                    .sum();
-                Vector3::from_fn(|a, _| if clipped[a] { 0.0 } else { c[a] })
-            };
-            for (n, &k) in list.iter().enumerate() {
-                let ck = coeff(k);
-                let i = self.slot[k];
-                mat[(i, i)] += ck.norm_squared();
-                for &l in &list[n + 1..] {
-                    let d = ck.dot(&coeff(l));
-                    let j = self.slot[l];
-                    mat[(i, j)] += d;
-                    mat[(j, i)] += d;
-                }
-            }
-        }
-        let Some(chol) = mat.cholesky() else {
-            return false;
-        };
-        let sol = chol.solve(&rhs);
-        if !sol.iter().all(|s| s.is_finite()) {
+        self.factor.solve(&mut self.rhs);
+        if !self.rhs.iter().all(|s| s.is_finite()) {
             return false;
         }
         self.trial.clear();
         self.trial.resize(rows.len(), 0.0);
-        for (i, &k) in self.binding.iter().enumerate() {
-            self.trial[k] = sol[i];
+        for (&k, &s) in self.binding.iter().zip(&self.rhs) {
+            self.trial[k] = s;
         }
         true
     }
+}
+
+/// One entry of C_F C_F^T: the rows' coefficients on the free coordinates, dotted.
+fn gram(k: &Row, l: &Row, clipped: &[[bool; 3]]) -> f64 {
+    let mut sum = 0.0;
+    for bk in k.used() {
+        for bl in l.used() {
+            if bk.var == bl.var {
+                for (a, held) in clipped[bk.var].iter().enumerate() {
+                    if !held {
+                        sum += bk.coeff[a] * bl.coeff[a];
+                    }
+                }
+            }
+        }
+    }
+    sum
 }
 
 #[cfg(test)]

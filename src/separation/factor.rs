@@ -2,9 +2,10 @@
 //! active-set polish: the binding set changes by a row or two per iteration, and refactoring
 //! the whole system each time costs its size cubed where an update costs its square.
 //!
-//! `M = L L^T`, `L` lower triangular, kept row by row. [`Factor::push`] borders `M` with one
-//! row and column; [`Factor::remove`] drops one and restores the trailing block by a rank-one
-//! update (Givens-style, as in LINPACK's `dchud`), which cannot fail. Pure and deterministic:
+//! `M = L L^T`, `L` lower triangular, kept column by column. [`Factor::push`] borders `M`
+//! with one row and column; [`Factor::remove`] drops one and restores the trailing block by
+//! a rank-one update (the hyperbolic-free form that divides by `cos = r / l_kk >= 1`: at the
+//! filter's 1/rho = 1e-4 as accurate as a plane rotation), which cannot fail. Pure and deterministic:
 //! the same calls give the same bits.
 
 /// The factor, with its columns' buffers kept for reuse.
@@ -127,7 +128,7 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::{DMatrix, DVector};
+    use nalgebra::{DMatrix, DVector, Vector3};
     use proptest::prelude::*;
 
     /// A positive definite matrix from `g` (n x n entries): G G^T + I / 10.
@@ -169,6 +170,36 @@ mod tests {
         );
     }
 
+    /// L L^T, rebuilt from the columns.
+    fn product(f: &Factor) -> DMatrix<f64> {
+        let n = f.cols.len();
+        let mut l = DMatrix::zeros(n, n);
+        for (d, c) in f.cols.iter().enumerate() {
+            assert_eq!(c.len(), n - d, "column {d}");
+            for (k, v) in c.iter().enumerate() {
+                l[(d + k, d)] = *v;
+            }
+        }
+        &l * l.transpose()
+    }
+
+    /// Rows as the filter's are: a pair of agents (or one), a unit direction scaled by a
+    /// weight; M = C C^T + I / rho over the rows in the factor.
+    fn filter_like(agents: usize, r: &[f64]) -> Vec<f64> {
+        let a = (r[0] * agents as f64) as usize % agents;
+        let other = (a + 1 + (r[1] * agents as f64) as usize % (agents - 1)) % agents;
+        let c = Vector3::new(r[2] - 0.5, r[3] - 0.5, r[4] - 0.5 + 1e-3);
+        let c = c.normalize() * (1.0 + 20.0 * r[5] * r[5]);
+        let mut row = vec![0.0; 3 * agents];
+        for k in 0..3 {
+            row[3 * a + k] += c[k];
+            if r[6] < 0.8 {
+                row[3 * other + k] -= c[k];
+            }
+        }
+        row
+    }
+
     proptest! {
         #[test]
         fn pushes_and_removes_solve_what_they_factor(
@@ -189,6 +220,43 @@ mod tests {
                 m = m.remove_row(i).remove_column(i);
                 prop_assert_eq!(f.len(), m.nrows());
                 solves(&f, &m, &b[..m.nrows()]);
+            }
+        }
+
+        /// Interleaved, as the polish does it: rows of the filter's shape (sparse, nearly
+        /// dependent, heavily weighted) join at the end and leave from anywhere.
+        #[test]
+        fn interleaved_joins_and_leaves_keep_the_factor_exact(
+            agents in 2usize..8,
+            ops in prop::collection::vec((any::<bool>(), prop::collection::vec(0.0f64..1.0, 7)), 1..60),
+        ) {
+            let inv_rho = 1e-4;
+            let mut rows: Vec<Vec<f64>> = Vec::new();
+            let mut f = Factor::default();
+            for (join, r) in ops {
+                if join || rows.is_empty() {
+                    let new = filter_like(agents, &r);
+                    let dot = |x: &[f64], y: &[f64]| x.iter().zip(y).map(|(a, b)| a * b).sum::<f64>();
+                    let col: Vec<f64> = rows.iter().map(|o| dot(o, &new)).collect();
+                    prop_assert!(f.push(&col, dot(&new, &new) + inv_rho));
+                    rows.push(new);
+                } else {
+                    let i = (r[0] * rows.len() as f64) as usize % rows.len();
+                    f.remove(i);
+                    rows.remove(i);
+                }
+                let n = rows.len();
+                let m = DMatrix::from_fn(n, n, |i, j| {
+                    rows[i].iter().zip(&rows[j]).map(|(a, b)| a * b).sum::<f64>()
+                        + if i == j { inv_rho } else { 0.0 }
+                });
+                let err = (product(&f) - &m).amax();
+                prop_assert!(err <= 1e-12 * m.amax().max(1.0), "L L^T off by {err}");
+                let rhs: Vec<f64> = (0..n).map(|k| (k as f64 * 0.37).sin()).collect();
+                let mut x = rhs.clone();
+                f.solve(&mut x);
+                let res = (&m * DVector::from_column_slice(&x) - DVector::from_column_slice(&rhs)).amax();
+                prop_assert!(res <= 1e-9 * (1.0 + m.amax() * x.iter().fold(0.0f64, |a, v| a.max(v.abs()))), "residual {res}");
             }
         }
     }

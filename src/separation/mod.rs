@@ -231,24 +231,28 @@ impl Filter {
         self.x.clear();
         self.x.extend_from_slice(scene.u_law);
         self.tie_break(scene);
+        let finite = |x: &[Vector3<f64>]| x.iter().all(|u| u.iter().all(|c| c.is_finite()));
         if self.rows.is_empty() {
             out.status = FilterStatus::Clear;
-            return;
-        }
-        self.dead_zone_pull(scene);
-        // Kept as it is only if it meets every row (NaN meets none).
-        let violated = self.rows.iter().any(|r| {
-            let lhs = r.lhs(&self.x);
-            lhs.is_nan() || lhs < r.b
-        });
-        out.status = if !violated {
-            FilterStatus::Kept
-        } else if shared {
-            self.solve_each(n)
+            if finite(scene.u_law) {
+                return;
+            }
         } else {
-            self.solve_all()
-        };
-        if self.x.iter().any(|u| !u.iter().all(|c| c.is_finite())) {
+            self.dead_zone_pull(scene);
+            // Kept as it is only if it meets every row (NaN meets none).
+            let violated = self.rows.iter().any(|r| {
+                let lhs = r.lhs(&self.x);
+                lhs.is_nan() || lhs < r.b
+            });
+            out.status = if !violated {
+                FilterStatus::Kept
+            } else if shared {
+                self.solve_each(n)
+            } else {
+                self.solve_all()
+            };
+        }
+        if !finite(&self.x) {
             self.brake(scene);
             out.status = FilterStatus::Braking;
         }
@@ -453,7 +457,9 @@ impl Filter {
         status
     }
 
-    /// Maximum braking along the pair directions of every agent in a row.
+    /// Maximum braking along the pair directions of every agent in a row; an agent in none
+    /// whose command is not finite (the law's, from a non-finite state) stops instead, its
+    /// velocity damped at [`barrier::RECOVER_D`] (zero if that is not finite either).
     fn brake(&mut self, scene: &Scene<'_>) {
         self.x.clear();
         self.x.extend_from_slice(scene.u_law);
@@ -466,10 +472,22 @@ impl Filter {
                 away[j] -= bar.n;
             }
         }
+        let brake = self.config.max_acceleration;
         for (i, dir) in away.iter().enumerate() {
+            if self.objects[i].var.is_none() {
+                continue;
+            }
             let len = dir.norm();
-            if self.objects[i].var.is_some() && len.is_finite() && len > 1e-9 {
-                self.x[i] = dir * (self.config.max_acceleration / len);
+            if len.is_finite() && len > 1e-9 {
+                self.x[i] = dir * (brake / len);
+            } else if !self.x[i].iter().all(|c| c.is_finite()) {
+                // No pair to brake along, and no command to keep: stop, damped.
+                let v = scene.agents[i].v;
+                self.x[i] = if v.iter().all(|c| c.is_finite()) {
+                    (-v * barrier::RECOVER_D).cap_magnitude(brake)
+                } else {
+                    Vector3::zeros()
+                };
             }
         }
     }

@@ -467,3 +467,32 @@ fn the_floor_and_the_fence_hold_an_agent_in() {
     assert!(run(Some((Vector3::repeat(-2.0), Vector3::repeat(2.0)))).x < -1.0);
     assert_eq!(run(None), on);
 }
+
+#[test]
+fn a_command_that_is_not_finite_is_never_sent() {
+    // A lone agent (no row), and one of a close pair; each with a NaN law command, moving.
+    let lone = [state([0.0, 0.0, 1.0], [1.0, 0.0, 0.0])];
+    let nan = Vector3::new(f64::NAN, 0.0, 0.0);
+    let pair = [
+        state([5.0, 0.0, 1.0], [0.0; 3]),
+        state([5.3, 0.0, 1.0], [-0.5, 0.0, 0.0]),
+        state([-5.0, 0.0, 1.0], [0.0, 1.0, 0.0]),
+    ];
+    for mode in [FilterMode::Centralised, FilterMode::Decentralised] {
+        let mut f = Filter::new(config(mode));
+        let mut out = Outcome::default();
+        with_scene(&lone, &[true], &[nan], |scene| f.apply(scene, &mut out));
+        assert_eq!(out.status, FilterStatus::Braking, "{mode:?}");
+        // Stopping: against its velocity, at most the braking acceleration.
+        assert!(out.u[0].x < 0.0 && out.u[0].norm() <= f.config().max_acceleration);
+        let u_law = [Vector3::zeros(), Vector3::zeros(), nan];
+        with_scene(&pair, &[true; 3], &u_law, |scene| f.apply(scene, &mut out));
+        assert_eq!(out.status, FilterStatus::Braking, "{mode:?}");
+        assert!(
+            out.u.iter().all(|u| u.iter().all(|c| c.is_finite())),
+            "{:?}",
+            out.u
+        );
+        assert!(out.u[2].y < 0.0, "the lone agent stops: {:?}", out.u[2]);
+    }
+}

@@ -353,7 +353,7 @@ impl Solver {
         inv_rho: f64,
     ) -> bool {
         let p = &mut self.polish;
-        p.in_factor.clear();
+        p.drop_factor();
         p.lambda.clear();
         p.lambda.extend_from_slice(&self.lambda);
         // Binding to start with: the rows the ascent holds, and those still violated.
@@ -470,6 +470,13 @@ impl Polish {
         }
     }
 
+    /// Empties the factor: the next [`Polish::newton`] builds it again.
+    fn drop_factor(&mut self) {
+        self.factor.clear();
+        self.factored.clear();
+        self.in_factor.clear();
+    }
+
     /// One Newton step: the binding rows held as equalities, the clipped coordinates at the
     /// box, solved for the binding rows' multipliers (the others zero). The factor follows
     /// the binding set (rows that left removed, rows that joined appended: `binding` is left
@@ -477,9 +484,7 @@ impl Polish {
     /// system cannot be factorised.
     fn newton(&mut self, rows: &[Row], inv_rho: f64) -> bool {
         if self.clipped != self.clipped_solved || self.in_factor.len() != rows.len() {
-            self.factor.clear();
-            self.factored.clear();
-            self.in_factor.clear();
+            self.drop_factor();
             self.in_factor.resize(rows.len(), false);
             self.clipped_solved.clone_from(&self.clipped);
         }
@@ -505,9 +510,7 @@ impl Polish {
             let entry = |l: usize| gram(&rows[k], &rows[l], &self.clipped);
             self.col.extend(self.factored.iter().map(|&l| entry(l)));
             if !self.factor.push(&self.col, entry(k) + inv_rho) {
-                self.factor.clear();
-                self.factored.clear();
-                self.in_factor.clear();
+                self.drop_factor();
                 return false;
             }
             self.factored.push(k);

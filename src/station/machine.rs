@@ -13,8 +13,8 @@
 //!   (one seen on the floor has its motors stopped; one whose firmware restarted fell, and is
 //!   out), an obstacle drone tracked again;
 //! - a supervisor that says locked, crashed or tumbled puts the drone out the same way;
-//! - a position sample older than `max_sample_age` lands that drone (the tick after a late
-//!   tick is judged, not the late one: the readers had no turn while the station stalled);
+//! - a position sample older than `max_sample_age` lands that drone (the station's own last
+//!   stall not counted: its readers had no turn meanwhile);
 //! - leaving the geofence lands that drone (or everyone), said once per drone;
 //! - a battery below `land_battery` for a second lands that drone;
 //! - the operator's land lands everyone, the emergency stop stops every motor (three ticks
@@ -320,7 +320,8 @@ pub struct Machine {
     battery_said: Vec<bool>,
     law_start: Option<u64>,
     last_tick: Option<u64>,
-    excused: bool,
+    /// The station's last stall, as the ticks it ran at before and after it.
+    stall: Option<(u64, u64)>,
     operator_landed: bool,
 }
 
@@ -341,7 +342,7 @@ impl Machine {
             battery_said: vec![false; n],
             law_start: None,
             last_tick: None,
-            excused: false,
+            stall: None,
             operator_landed: false,
         }
     }
@@ -387,11 +388,9 @@ impl Machine {
     /// One station tick: `seen[k]` is what is known of craft `k`.
     pub fn step(&mut self, tick: u64, operator: Operator, seen: &[Observed]) -> Plan {
         debug_assert_eq!(seen.len(), self.crafts.len(), "one observation per craft");
-        // A late tick (ticks skipped before it) is not judged on stale samples: the readers
-        // had no turn while the station stalled. Only one in a row: a station that is late
-        // at every tick still judges every other one.
-        let late = self.last_tick.is_some_and(|l| tick > l + 1) && !self.excused;
-        self.excused = late;
+        if let Some(l) = self.last_tick.filter(|&l| tick > l + 1) {
+            self.stall = Some((l, tick));
+        }
         self.last_tick = Some(tick);
         for (last, now) in self.last.iter_mut().zip(seen) {
             *last = now.clone();
@@ -427,7 +426,7 @@ impl Machine {
             land_all = Some(LandAll::Operator);
         }
         for (k, now) in seen.iter().enumerate() {
-            if let Some(why) = self.judge(tick, k, now, late, &mut plan) {
+            if let Some(why) = self.judge(tick, k, now, &mut plan) {
                 land_all = land_all.or(Some(why));
             }
         }
@@ -544,16 +543,27 @@ impl Machine {
         )
     }
 
+    /// How much of a sample's `age` at `tick` counts against it: all of it, but the station's
+    /// last stall. While the station did not run, neither did its readers: what came meanwhile
+    /// waits in the sockets, and is read in the ticks after the stall (more than one, on a
+    /// loaded machine). The stall's time is the station's fault, not the positioning
+    /// system's; it is taken off once (the last stall only), so a dead source is found at most
+    /// one stall later, and a station late at every tick loses at most a tick of it.
+    fn counted_age(&self, tick: u64, age: f64) -> f64 {
+        let Some((before, after)) = self.stall else {
+            return age;
+        };
+        let dt = self.timing.dt;
+        let now = tick as f64 * dt;
+        // Not run from its tick before until the tick after, less the tick between them.
+        let (from, to) = (before as f64 * dt, (after - 1) as f64 * dt);
+        let overlap = (to.min(now) - from.max(now - age)).max(0.0);
+        age - overlap
+    }
+
     /// Judges craft `k`'s observation: events, its own landing; why everyone must land, if
     /// they must.
-    fn judge(
-        &mut self,
-        tick: u64,
-        k: usize,
-        seen: &Observed,
-        late: bool,
-        plan: &mut Plan,
-    ) -> Option<LandAll> {
+    fn judge(&mut self, tick: u64, k: usize, seen: &Observed, plan: &mut Plan) -> Option<LandAll> {
         if seen.reconnected {
             self.back(tick, k, seen, plan);
         }
@@ -584,10 +594,11 @@ impl Machine {
             return None;
         }
         let landing = matches!(self.state[k], State::Landing { .. });
-        if !landing && !late {
-            let stale = seen
-                .sample
-                .is_none_or(|s| s.age.is_nan() || s.age > self.safety.max_sample_age);
+        if !landing {
+            let stale = seen.sample.is_none_or(|s| {
+                let age = self.counted_age(tick, s.age);
+                age.is_nan() || age > self.safety.max_sample_age
+            });
             if stale {
                 let age = seen.sample.map_or(f64::INFINITY, |s| s.age);
                 plan.events.push(self.event(
@@ -1067,13 +1078,10 @@ mod tests {
     }
 
     #[test]
-    fn a_stale_sample_lands_that_drone_once_but_a_late_tick_is_given_a_turn() {
+    fn a_stale_sample_lands_that_drone_once() {
         let mut r = Run::new(safety());
         r.until(Phase::Law);
         r.seen[0].sample.as_mut().unwrap().age = 0.3;
-        // A late tick (three skipped): not judged on it.
-        r.tick += 3;
-        assert!(r.step(Operator::Fly).events.is_empty());
         let p = r.step(Operator::Fly).clone();
         assert_eq!(p.events[0].kind, EventKind::StalePosition);
         assert_eq!(p.events[0].drone.as_deref(), Some("a"));
@@ -1092,6 +1100,48 @@ mod tests {
             "motors stopped after touchdown"
         );
         assert_eq!(r.kinds(), [EventKind::StalePosition], "said once");
+    }
+
+    /// Steps the law phase through a 29-tick stall of the station (0.29 s): the samples age
+    /// meanwhile as the readers have no turn; `ages(j)` is drone 0's sample age `j` ticks
+    /// after the stall (0 the late tick). The stale-position events, by tick after the stall.
+    fn through_a_stall(ticks: usize, ages: impl Fn(usize) -> f64) -> Vec<(usize, EventKind)> {
+        let mut r = Run::new(safety());
+        r.until(Phase::Law);
+        r.step(Operator::Fly);
+        r.tick += 29;
+        let mut said = Vec::new();
+        for j in 0..ticks {
+            r.seen[0].sample.as_mut().unwrap().age = ages(j);
+            for e in &r.step(Operator::Fly).events {
+                said.push((j, e.kind));
+            }
+        }
+        said
+    }
+
+    #[test]
+    fn a_stall_of_the_station_does_not_count_against_its_samples() {
+        // The readers catch up 20 ticks after the stall (a loaded machine): nothing lands.
+        let said = through_a_stall(40, |j| {
+            if j < 20 {
+                0.01 + (30 + j) as f64 * 0.01
+            } else {
+                0.01
+            }
+        });
+        assert_eq!(said, []);
+    }
+
+    #[test]
+    fn a_source_dead_through_a_stall_is_found_one_stall_later() {
+        // Its last sample came 0.01 s before the stall: 0.25 s of its age that counts are
+        // reached 23 ticks after the stall (0.29 s of it the station's own).
+        let said = through_a_stall(40, |j| 0.01 + (30 + j) as f64 * 0.01);
+        assert_eq!(said.len(), 1, "{said:?}");
+        let (j, kind) = said[0];
+        assert_eq!(kind, EventKind::StalePosition);
+        assert!((23..=25).contains(&j), "{j}");
     }
 
     #[test]
@@ -1520,7 +1570,10 @@ mod tests {
                 .iter()
                 .any(|e| e.kind == EventKind::StalePosition);
         }
-        assert!(said, "judged on the second late tick at the latest");
+        assert!(
+            said,
+            "judged on a late tick (a tick of lateness is not a stall to forgive)"
+        );
     }
 
     #[test]

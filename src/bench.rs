@@ -171,7 +171,7 @@ mod tests {
         for n in [10, 50] {
             let m = crate::mission::Mission::parse(&grid_mission(n, 3.0), "grid.toml").unwrap();
             assert_eq!(m.drones.len(), n);
-            crate::station::flight::radio_budget(&m, &Default::default()).unwrap();
+            assert!(crate::radio_load::loads(&m).iter().all(|l| l.fits()));
         }
     }
 

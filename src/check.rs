@@ -4,7 +4,8 @@
 //! Besides the theorem's conditions, a "separation" condition: with the separation filter on,
 //! no two formation spots may come closer than `separation.min_distance` (the filter would
 //! never let the agents reach them); and [`crate::airspace`]'s: every start, take-off point
-//! and spot inside the geofence, and within what a full-state packet carries.
+//! and spot inside the geofence, and within what a full-state packet carries; and
+//! [`crate::radio_load`]'s: each dongle's load within its capacity.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -12,6 +13,7 @@ use std::path::Path;
 use serde::Serialize;
 
 use crate::mission::{Mission, Problem, closest_spots};
+use crate::radio_load::DongleLoad;
 use crate::separation::FilterMode;
 use crate::theorem::{self, Condition, TheoremReport};
 
@@ -50,6 +52,8 @@ pub struct CheckJson<'a> {
     pub errors: &'a [Problem],
     /// The formation against the separation filter (null when the file is invalid).
     pub separation: Option<&'a SeparationCheck>,
+    /// Each dongle's load (empty when the file is invalid).
+    pub radio_load: Vec<DongleLoad>,
 }
 
 /// The two closest formation spots of the law phase.
@@ -160,6 +164,9 @@ pub fn report_of(mission: &Mission) -> (TheoremReport, SeparationCheck) {
     report
         .conditions
         .extend(crate::airspace::conditions(mission));
+    report
+        .conditions
+        .extend(crate::radio_load::conditions(mission));
     (report, separation)
 }
 
@@ -205,13 +212,16 @@ impl CheckOutcome {
     pub fn json(&self) -> String {
         let doc = match self {
             CheckOutcome::Checked {
-                report, separation, ..
+                mission,
+                report,
+                separation,
             } => CheckJson {
                 ok: report.ok(),
                 eigenvalues: &report.eigenvalues,
                 conditions: &report.conditions,
                 errors: &[],
                 separation: Some(separation),
+                radio_load: crate::radio_load::loads(mission),
             },
             CheckOutcome::Invalid { problems } => CheckJson {
                 ok: false,
@@ -219,6 +229,7 @@ impl CheckOutcome {
                 conditions: &[],
                 errors: problems,
                 separation: None,
+                radio_load: Vec::new(),
             },
         };
         serde_json::to_string_pretty(&doc).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))

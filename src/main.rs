@@ -93,6 +93,11 @@ enum Command {
         /// Seed of the sensor noise and the radio.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// A fault on demand, times in seconds of the law phase (repeatable): loss=P,
+        /// latency=MS, link-drop=NAME@T, stall=NAME@T+D, reboot=NAME@T, battery-sag=NAME@T,
+        /// station-stall=T+D.
+        #[arg(long = "fault", value_name = "SPEC")]
+        faults: Vec<cfbridge::fault::FaultSpec>,
         #[command(flatten)]
         flight: FlightArgs,
     },
@@ -113,6 +118,11 @@ enum Command {
         /// Seed of the sensor noise and the radio.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// A fault on demand, times in seconds of the law phase, which begins for the server
+        /// when the first streaming setpoint reaches a drone (repeatable): loss=P, latency=MS,
+        /// link-drop=NAME@T, stall=NAME@T+D, reboot=NAME@T, battery-sag=NAME@T.
+        #[arg(long = "fault", value_name = "SPEC")]
+        faults: Vec<cfbridge::fault::FaultSpec>,
     },
     /// Re-run the law on a recording's inputs and compare with its commands, to the bit.
     /// Exit 0 when they agree, 1 at the first difference, 2 when the file is unreadable.
@@ -816,9 +826,11 @@ fn run(cli: Cli) -> Result<ExitCode> {
             realtime,
             physics,
             seed,
+            faults,
             flight,
         } => {
             let mut mission = Mission::load(&mission)?;
+            let faults = cfbridge::fault::Faults::resolve(&faults, &mission, true)?;
             if flight.refuses(&mission) {
                 return Ok(ExitCode::from(EXIT_REFUSED));
             }
@@ -844,11 +856,12 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let runtime = runtime.context("cannot start the async runtime")?;
             // No disk cache by default: a warm cache connects sooner in virtual time and so
             // shifts the whole flight.
-            let opts = flight.options(&mission, None, flush)?;
+            let mut opts = flight.options(&mission, None, flush)?;
+            opts.station_stall = faults.station_stall;
             let wall = std::time::Instant::now();
             let summary = runtime.block_on(async {
                 // Every Crazyflie now answers at its simulator address.
-                let world = sim_server::simulate(&mut mission, physics.into(), seed)?;
+                let world = sim_server::simulate_with(&mut mission, physics.into(), seed, &faults)?;
                 let mut opts = opts.clone();
                 opts.operator = Some(operator_from_signals());
                 opts.progress = Some(status_line());
@@ -1003,8 +1016,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
             host,
             physics,
             seed,
+            faults,
         } => {
             let mission = Mission::load(&mission)?;
+            let faults = cfbridge::fault::Faults::resolve(&faults, &mission, false)?;
             let runtime = tokio::runtime::Builder::new_multi_thread()
                 .enable_all()
                 .build()
@@ -1015,6 +1030,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     base_port,
                     model: physics.into(),
                     seed,
+                    faults,
                 };
                 let server = sim_server::start(&mission, &opts).await?;
                 for (name, ep) in &server.endpoints {

@@ -6,7 +6,9 @@
 use std::net::{IpAddr, SocketAddr};
 
 use cfbridge_sim::link::udp::{self, UdpEndpoint, UdpError};
-use cfbridge_sim::link::{SimAddress, World, WorldConfig, WorldError};
+use cfbridge_sim::link::{RadioModel, Scheduled, SimAddress, World, WorldConfig, WorldError};
+
+use crate::fault::Faults;
 use cfbridge_sim::vehicle::{Model, VehicleConfig};
 
 use crate::mission::{Crazyflie, Mission};
@@ -54,6 +56,8 @@ pub struct SimServerOptions {
     pub model: Model,
     /// Seed of the noise and the radio.
     pub seed: u64,
+    /// Faults on demand (`--fault`).
+    pub faults: Faults,
 }
 
 /// A running server: one endpoint per Crazyflie.
@@ -71,10 +75,15 @@ pub fn build_world(
     mission: &Mission,
     model: Model,
     seed: u64,
+    faults: &Faults,
 ) -> Result<(World, Vec<(Crazyflie, SimAddress)>), SimServerError> {
     let world = World::new(WorldConfig {
+        radio: RadioModel {
+            kind: mission.radios.kind,
+            ..faults.radio
+        },
+        kinds: mission.radios.dongles.clone(),
         seed,
-        ..WorldConfig::default()
     });
     let mut placed = Vec::new();
     for (k, cf) in mission.crazyflies().into_iter().enumerate() {
@@ -100,13 +109,35 @@ pub fn build_world(
             })?;
         placed.push((cf, addr));
     }
+    let scheduled: Vec<Scheduled> = faults
+        .drones
+        .iter()
+        .filter_map(|&(k, t_s, fault)| {
+            placed.get(k).map(|(_, at)| Scheduled {
+                at: *at,
+                t_s,
+                fault,
+            })
+        })
+        .collect();
+    world.schedule(&scheduled);
     Ok((world, placed))
 }
 
 /// Builds the world of `mission` (see [`build_world`]) and points every Crazyflie's URI at
 /// its virtual Crazyflie (`sim://`): what `cfbridge sim` flies.
 pub fn simulate(mission: &mut Mission, model: Model, seed: u64) -> Result<World, SimServerError> {
-    let (world, placed) = build_world(mission, model, seed)?;
+    simulate_with(mission, model, seed, &Faults::default())
+}
+
+/// [`simulate`] with faults on demand.
+pub fn simulate_with(
+    mission: &mut Mission,
+    model: Model,
+    seed: u64,
+    faults: &Faults,
+) -> Result<World, SimServerError> {
+    let (world, placed) = build_world(mission, model, seed, faults)?;
     for (cf, addr) in &placed {
         mission.set_uri(
             cf.object,
@@ -127,7 +158,7 @@ pub async fn start(
     mission: &Mission,
     opts: &SimServerOptions,
 ) -> Result<SimServer, SimServerError> {
-    let (world, placed) = build_world(mission, opts.model, opts.seed)?;
+    let (world, placed) = build_world(mission, opts.model, opts.seed, &opts.faults)?;
     if opts.base_port != 0 && opts.base_port as usize + placed.len() > 65536 {
         return Err(SimServerError::Ports {
             base: opts.base_port,

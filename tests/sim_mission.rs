@@ -121,33 +121,89 @@ fn fly_without_a_crazyradio_fails_fast_naming_it() {
     );
 }
 
-#[test]
-fn too_many_drones_on_one_radio_fail_the_budget_check() {
-    // Ten agents and the obstacle on one radio at 100 Hz: about 2200 packets/s, over 1000.
+/// The paper's mission with agents added on its dongle (`radio://0`) up to `n` Crazyflies.
+fn crowded(n: usize) -> String {
     let mut text = std::fs::read_to_string(PAPER).unwrap();
-    for k in 6..12 {
+    for k in 6..n + 1 {
         text.push_str(&format!(
-            "\n[[drone]]\nname = \"x{k}\"\nuri = \"radio://0/80/2M/E7E7E7E7{k:02X}\"\ninitial_position = [{}, 2.0, 0.0]\noffset = [{}, 1.5, 0.0]\n",
-            k as f64 * 0.5 - 3.0,
-            k as f64 * 0.5 - 3.0
+            "\n[[drone]]\nname = \"x{k}\"\nuri = \"radio://0/80/2M/E7E7E7E7{k:02X}\"\ninitial_position = [{}, 1.6, 0.0]\noffset = [{}, 1.0, 0.0]\n",
+            k as f64 * 0.3 - 3.0,
+            k as f64 * 0.3 - 3.0
         ));
     }
+    text
+}
+
+#[test]
+fn an_overloaded_dongle_is_refused_with_its_numbers_and_seen_in_flight_when_forced() {
+    // Fourteen Crazyflies on one Crazyradio 2.0 at 100 Hz: 14 x 110 = 1540 transactions/s
+    // needed (each link's 100 Hz estimate and 10 Hz health logs down), 1000 made, 800 of
+    // them to plan on.
+    let text = crowded(14);
     let dir = scratch("budget");
     let path = dir.join("crowded.toml");
     std::fs::write(&path, text).unwrap();
-    // (The added drones know no reference, so Theorem 1 fails too: --force gets past it.)
+    let out = cfbridge()
+        .args(["check", "--json"])
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let load = &doc["radio_load"][0];
+    assert_eq!(load["dongle"], "radio://0");
+    assert_eq!(load["kind"], "2.0");
+    assert_eq!(load["drones"], 14);
+    assert_eq!(load["transactions_per_s"], 1540.0);
+    let capacity = load["capacity_per_s"].as_f64().unwrap();
+    assert!((capacity - 1000.0).abs() < 1e-6, "{load}");
+    // `sim` refuses it with the numbers.
     let out = cfbridge()
         .arg("sim")
         .arg(&path)
-        .args(["--no-record", "--force"])
+        .arg("--no-record")
         .output()
         .unwrap();
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
-        stderr.contains("radio sim://0: 11 drones need about"),
+        stderr.contains("radio radio://0: load within capacity: 14 Crazyflies on a Crazyradio 2.0 need 1540 transactions/s of the 800 it may plan on (80 % of its 1000)"),
         "{stderr}"
     );
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn a_dongle_just_over_its_load_is_seen_in_flight_as_late_samples() {
+    // Ten Crazyflies on one Crazyradio 2.0: each link's turn comes 100 times a second for 110
+    // log packets, so the firmware's transmit queue grows and the samples arrive later and
+    // later until the stale-position rule lands them: late samples, not silence.
+    let text = crowded(10);
+    let dir = scratch("late");
+    let path = dir.join("crowded.toml");
+    std::fs::write(&path, &text).unwrap();
+    let out = cfbridge()
+        .arg("sim")
+        .arg(&path)
+        .args(["--no-record", "--force", "--json"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let s: serde_json::Value = serde_json::from_slice(&out.stdout).expect(&stderr);
+    assert_ne!(out.status.code(), Some(0), "{s}");
+    let events = s["safety_events"].as_array().unwrap();
+    let stale = events
+        .iter()
+        .filter(|e| e["kind"] == "stale_position")
+        .count();
+    assert!(stale >= 1, "{s}");
+    assert!(
+        events.iter().all(|e| e["kind"] != "link_lost"),
+        "late, not lost: {s}"
+    );
+    for (name, state) in s["final_state"].as_object().unwrap() {
+        assert_eq!(state, "landed", "{name}: {s}");
+    }
     let _ = std::fs::remove_dir_all(dir);
 }
 

@@ -173,6 +173,11 @@ impl Vehicle {
         self.fw.drain(out);
     }
 
+    /// The packet the next acknowledgement carries down, if any is queued.
+    pub fn pop_tx(&mut self) -> Option<Packet> {
+        self.fw.pop_tx()
+    }
+
     fn sense(&mut self) -> Sensed {
         let truth = *self.body();
         let seen = if self.delay == 0 {

@@ -66,6 +66,9 @@ pub struct MissionFile {
     /// `[separation]`: the separation filter.
     #[serde(default)]
     pub separation: Option<Spanned<SeparationTable>>,
+    /// `[radio]`: the Crazyradio dongles.
+    #[serde(default)]
+    pub radio: Option<Spanned<RadioTable>>,
     /// `[[drone]]`: the agents, in order.
     #[serde(default)]
     pub drone: Vec<Spanned<DroneTable>>,
@@ -223,6 +226,16 @@ pub struct SeparationTable {
     pub z_scale: Option<Spanned<f64>>,
     /// Added to `min_distance` inside the filter, m.
     pub margin: Option<Spanned<f64>>,
+}
+
+/// `[radio]` (every key optional).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RadioTable {
+    /// The kind of every dongle: "2.0", "2.0-legacy" or "pa".
+    pub kind: Option<Spanned<String>>,
+    /// Dongles of another kind, by index (`dongle = { 1 = "pa" }`).
+    pub dongle: Option<std::collections::BTreeMap<String, Spanned<String>>>,
 }
 
 /// `[phases]`.

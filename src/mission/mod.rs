@@ -11,9 +11,11 @@ mod file;
 mod spots;
 mod validate;
 
+use std::collections::BTreeMap;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
+use cfbridge_sim::link::DongleKind;
 use nalgebra::Vector3;
 
 pub use error::{MissionError, Problem, line_col};
@@ -200,6 +202,23 @@ pub struct Station {
     pub params: Vec<(String, f64)>,
 }
 
+/// The Crazyradio dongles (`[radio]`): what kind each is, which sets what a transaction costs
+/// (see [`cfbridge_sim::link::radio`], the model both the budget check and the simulator run).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Radios {
+    /// The kind of every dongle not named in `dongles`.
+    pub kind: DongleKind,
+    /// Dongles of another kind, by index.
+    pub dongles: BTreeMap<u8, DongleKind>,
+}
+
+impl Radios {
+    /// The kind of dongle `index`.
+    pub fn kind_of(&self, index: u8) -> DongleKind {
+        self.dongles.get(&index).copied().unwrap_or(self.kind)
+    }
+}
+
 /// A validated mission.
 #[derive(Debug, Clone)]
 pub struct Mission {
@@ -231,6 +250,8 @@ pub struct Mission {
     pub station: Station,
     /// The separation filter (`[separation]`; the defaults when the table is absent).
     pub separation: Separation,
+    /// The dongles.
+    pub radios: Radios,
 }
 
 impl Mission {

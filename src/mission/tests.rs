@@ -429,8 +429,11 @@ fn separation_defaults() {
     let paper = load(PAPER).unwrap();
     assert_eq!(
         paper.separation,
-        Separation::default(),
-        "the paper's file writes the defaults"
+        Separation {
+            latency: 0.15,
+            ..Separation::default()
+        },
+        "the paper's file writes the defaults, but a longer prediction for its shared dongle"
     );
     let start = PAPER.find("[separation]").unwrap();
     let end = start + PAPER[start..].find("\n\n").unwrap();
@@ -458,7 +461,7 @@ fn separation_values_are_read() {
         .replacen("min_distance = 0.25", "min_distance = 0.3", 1)
         .replacen("max_acceleration = 2.0", "max_acceleration = 4.2", 1)
         .replacen("max_speed = 1.5", "max_speed = 1", 1)
-        .replacen("latency = 0.1", "latency = 0", 1)
+        .replacen("latency = 0.15", "latency = 0", 1)
         .replacen("z_scale = 1.0", "z_scale = 2.5", 1)
         .replacen("margin = 0.03", "margin = 0.0", 1);
     let s = load(&text).unwrap().separation;
@@ -550,13 +553,13 @@ fn separation_max_speed_must_be_a_positive_number() {
 fn separation_latency_is_at_most_half_a_second() {
     for bad in ["-0.01", "0.6", "nan", "inf"] {
         bad_separation(
-            "latency = 0.1",
+            "latency = 0.15",
             &format!("latency = {bad}"),
             "separation.latency",
             "must be at least 0 and at most 0.5 s",
         );
     }
-    assert!(load(&PAPER.replacen("latency = 0.1", "latency = 0.5", 1)).is_ok());
+    assert!(load(&PAPER.replacen("latency = 0.15", "latency = 0.5", 1)).is_ok());
 }
 
 #[test]

@@ -15,7 +15,7 @@ use super::file::{
 };
 use super::{
     BreachAction, Drone, GraphKind, Land, LinkLostAction, Mission, MissionError, Obstacle,
-    ObstacleKind, OnMissing, Safety, Station, Takeoff,
+    ObstacleKind, OnMissing, Radios, Safety, Station, Takeoff,
 };
 use crate::law::{
     FormationLaw, Gains, Graph, LawSpec, LegSpec, Reference, ReferenceError, Shape, ZoneTable,
@@ -23,6 +23,7 @@ use crate::law::{
 };
 use crate::separation::{FilterMode, Separation, max_braking};
 use crate::uri::LinkUri;
+use cfbridge_sim::link::DongleKind;
 
 /// Default law rate, Hz.
 pub const DEFAULT_RATE_HZ: f64 = 100.0;
@@ -537,6 +538,19 @@ fn build(raw: MissionFile, text: &str, path: &Path, p: &mut Problems) -> Option<
     let safety = safety(p, raw.safety.as_ref());
     let station = station(p, raw.station.as_ref());
     let separation = separation(p, raw.separation.as_ref());
+    let used: HashSet<u8> = drones
+        .iter()
+        .map(|d| &d.uri)
+        .chain(obstacles.iter().filter_map(|o| match &o.kind {
+            ObstacleKind::Drone { uri, .. } => Some(uri),
+            _ => None,
+        }))
+        .filter_map(|u| match u {
+            LinkUri::Radio(a) | LinkUri::Sim(a) => Some(a.dongle),
+            LinkUri::Udp { .. } => None,
+        })
+        .collect();
+    let radios = radios(p, raw.radio.as_ref(), &used);
 
     let name = match raw.mission.as_ref().and_then(|m| m.name.as_ref()) {
         Some(s) if valid_name(s.get_ref()) => s.get_ref().clone(),
@@ -597,7 +611,66 @@ fn build(raw: MissionFile, text: &str, path: &Path, p: &mut Problems) -> Option<
         safety,
         station,
         separation,
+        radios,
     })
+}
+
+fn dongle_kind(p: &mut Problems, v: &Spanned<String>, key: &str) -> Option<DongleKind> {
+    let kind = DongleKind::from_name(v.get_ref());
+    if kind.is_none() {
+        let names: Vec<String> = DongleKind::ALL
+            .iter()
+            .map(|k| format!("\"{}\"", k.name()))
+            .collect();
+        p.at(
+            span(v),
+            key,
+            format!(
+                "unknown Crazyradio kind \"{}\": expected {}",
+                v.get_ref(),
+                names.join(", ")
+            ),
+        );
+    }
+    kind
+}
+
+fn radios(
+    p: &mut Problems,
+    t: Option<&Spanned<super::file::RadioTable>>,
+    used: &HashSet<u8>,
+) -> Radios {
+    let mut out = Radios::default();
+    let Some(rt) = t else { return out };
+    let r = rt.get_ref();
+    if let Some(k) = &r.kind
+        && let Some(kind) = dongle_kind(p, k, "radio.kind")
+    {
+        out.kind = kind;
+    }
+    for (index, v) in r.dongle.iter().flatten() {
+        let key = format!("radio.dongle.{index}");
+        let Some(n) = index.parse::<u8>().ok().filter(|n| n.to_string() == *index) else {
+            p.at(
+                span(v),
+                key.as_str(),
+                format!("`{index}` is not a dongle index: use 0 to 255, as in radio://0/..."),
+            );
+            continue;
+        };
+        if !used.contains(&n) {
+            p.at(
+                span(v),
+                key.as_str(),
+                format!("no Crazyflie of the mission is on dongle {n} (radio://{n}/...)"),
+            );
+            continue;
+        }
+        if let Some(kind) = dongle_kind(p, v, &key) {
+            out.dongles.insert(n, kind);
+        }
+    }
+    out
 }
 
 fn separation(p: &mut Problems, t: Option<&Spanned<SeparationTable>>) -> Separation {
@@ -732,7 +805,7 @@ fn station(p: &mut Problems, t: Option<&Spanned<super::file::StationTable>>) -> 
         if !ok {
             p.at(
                 span(v),
-                &key,
+                key.as_str(),
                 format!("`{name}` is not a parameter name (group.name)"),
             );
         }

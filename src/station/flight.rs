@@ -27,7 +27,7 @@ use super::health::{Health, disarm, preflight};
 use super::machine::{Action, Craft, LawTick, Machine, Observed, Seen, Timing};
 pub use super::machine::{Operator, Phase};
 use super::output::{AccelLimits, OutputMode, ThrustMap};
-use super::position::{OnboardEstimate, PositionError, PositionSource, Sample};
+use super::position::{ESTIMATE_PERIOD_MS, OnboardEstimate, PositionError, PositionSource, Sample};
 use super::reconnect::Reconnector;
 use super::records::FlightRecord;
 use super::steer::{OutputStage, Steer};
@@ -50,8 +50,6 @@ pub struct FlightOptions {
     pub toc_cache: Option<std::path::PathBuf>,
     /// Lowest battery voltage to take off with, V.
     pub min_battery: f64,
-    /// Packets per second one radio carries (both directions): the pre-flight budget check.
-    pub radio_budget: f64,
     /// Largest Kalman position variance to take off with, m^2.
     pub max_variance: f64,
     /// Time allowed for the pre-flight checks to pass.
@@ -77,6 +75,9 @@ pub struct FlightOptions {
     /// Velocity mode: acceleration per m/s of velocity error of the onboard velocity loop
     /// (the firmware PID's, about 4 /s); the setpoint is v + u / gain.
     pub velocity_gain: f64,
+    /// A fault on demand: the loop blocked once, at a law time, for a while
+    /// (`--fault station-stall=T+D`).
+    pub station_stall: Option<crate::fault::StationStall>,
 }
 
 impl Default for FlightOptions {
@@ -86,7 +87,6 @@ impl Default for FlightOptions {
             connect_timeout: Duration::from_secs(10),
             toc_cache: None,
             min_battery: 3.7,
-            radio_budget: 1000.0,
             max_variance: 1e-3,
             preflight_timeout: Duration::from_secs(10),
             thrust: ThrustMap::default(),
@@ -97,6 +97,7 @@ impl Default for FlightOptions {
             progress: None,
             tick_times: None,
             recorder: None,
+            station_stall: None,
         }
     }
 }
@@ -124,20 +125,6 @@ pub enum FlightError {
         param: String,
         /// Why.
         detail: String,
-    },
-    /// The drones on one radio need more packets per second than it carries.
-    #[error(
-        "radio {radio}: {drones} drones need about {needed:.0} packets/s (setpoints, position and health logs), more than its {budget:.0}: spread them over more radios or lower phases.law.rate_hz"
-    )]
-    RadioBudget {
-        /// The radio (dongle index, or the UDP endpoint).
-        radio: String,
-        /// Drones on it.
-        drones: usize,
-        /// Packets per second they need.
-        needed: f64,
-        /// What it carries.
-        budget: f64,
     },
     /// A pre-flight check failed.
     #[error("{name}: pre-flight check `{check}` failed: {detail}")]
@@ -223,46 +210,12 @@ pub struct Progress {
     pub lowest_battery: f64,
 }
 
-/// Packets per second a Crazyflie needs on its radio: setpoints at the law rate (agents),
-/// the 100 Hz estimate log, the 10 Hz health log.
-fn packets_per_second(agent: bool, rate_hz: f64) -> f64 {
-    (if agent { rate_hz } else { 0.0 }) + 100.0 + 10.0
-}
-
-/// The radio budget check: the Crazyflies sharing a radio must fit its packets per second.
-pub fn radio_budget(mission: &Mission, opts: &FlightOptions) -> Result<(), FlightError> {
-    let mut radios: BTreeMap<String, (usize, f64)> = Default::default();
-    for cf in mission.crazyflies() {
-        let radio = match &cf.uri {
-            crate::uri::LinkUri::Radio(a) => format!("radio://{}", a.dongle),
-            crate::uri::LinkUri::Sim(a) => format!("sim://{}", a.dongle),
-            // A UDP endpoint is its own link.
-            crate::uri::LinkUri::Udp { host, port } => format!("udp://{host}:{port}"),
-        };
-        let e = radios.entry(radio).or_default();
-        e.0 += 1;
-        e.1 += packets_per_second(cf.agent, mission.rate_hz);
-    }
-    for (radio, (drones, needed)) in radios {
-        if needed > opts.radio_budget {
-            return Err(FlightError::RadioBudget {
-                radio,
-                drones,
-                needed,
-                budget: opts.radio_budget,
-            });
-        }
-    }
-    Ok(())
-}
-
 /// Flies `mission` over `transport`.
 pub async fn fly(
     mission: &Mission,
     transport: Arc<Transport>,
     opts: &FlightOptions,
 ) -> Result<FlightSummary, FlightError> {
-    radio_budget(mission, opts)?;
     let tocs = TocStore::new(opts.toc_cache.as_deref());
     let (flyers, missing) = connect_all(mission, &transport, opts, &tocs).await?;
     let airborne = Airborne::new(flyers.len());
@@ -413,7 +366,7 @@ async fn start_logs(
     let keep = opts.recorder.is_some();
     let source = timeout(
         opts.connect_timeout,
-        OnboardEstimate::start(&drones, objects, 10, keep),
+        OnboardEstimate::start(&drones, objects, ESTIMATE_PERIOD_MS, keep),
     )
     .await
     .map_err(|_| setup_timeout("the position log"))??;
@@ -481,6 +434,8 @@ struct Flight<'a> {
     keepalive: Option<Every250ms>,
     pinger: Option<Every250ms>,
     law_time: f64,
+    /// The station stall still to come, if any (`FlightOptions::station_stall`).
+    stall: Option<crate::fault::StationStall>,
 }
 
 impl<'a> Flight<'a> {
@@ -544,6 +499,7 @@ impl<'a> Flight<'a> {
             keepalive: None,
             pinger: None,
             law_time: 0.0,
+            stall: opts.station_stall,
         }
     }
 
@@ -556,6 +512,7 @@ impl<'a> Flight<'a> {
         clock.set_missed_tick_behavior(MissedTickBehavior::Skip);
         let mut next = 0;
         while !self.machine.done() {
+            self.stall_if_due(next).await;
             // The tick the clock is at: the one it scheduled, or, after a stall (tokio hands
             // back the first missed deadline at once), the last one whose time has come.
             // (Floored: a wake-up less than a tick late is that tick, late.)
@@ -576,6 +533,20 @@ impl<'a> Flight<'a> {
         self.record.positions(self.cx.source, &self.names);
         self.record.events(&summary.safety_events);
         Ok(())
+    }
+
+    /// The station stall of `--fault station-stall`, once its law time has come: the control
+    /// loop blocked (a loaded laptop), no tick and no send meanwhile while the drones fly on;
+    /// the loop then goes on at the tick the clock is at.
+    async fn stall_if_due(&mut self, tick: u64) {
+        if let Some(s) = self.stall
+            && self.machine.law_time(tick).is_some_and(|t| t >= s.t_s)
+        {
+            self.stall = None;
+            warn!("station stalled for {:.2} s (--fault)", s.d_s);
+            let d = Duration::try_from_secs_f64(s.d_s).unwrap_or(Duration::ZERO);
+            tokio::time::sleep(d).await;
+        }
     }
 
     /// One station tick: observe, decide, act, record.

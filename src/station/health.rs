@@ -13,6 +13,9 @@ use super::connect::Flyer;
 use super::flight::{FlightError, FlightOptions};
 use super::position::{PositionSource, Readers, Sample};
 
+/// The health log block's period, ms (10 Hz).
+pub const HEALTH_PERIOD_MS: u64 = 100;
+
 /// Battery voltage, supervisor.info and the largest Kalman position variance of one drone.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HealthSample {
@@ -70,7 +73,7 @@ impl Health {
             block.add_variable(v).await.map_err(err)?;
         }
         let stream = block
-            .start(LogPeriod::from_millis(100).map_err(err)?)
+            .start(LogPeriod::from_millis(HEALTH_PERIOD_MS).map_err(err)?)
             .await
             .map_err(err)?;
         if let Some(Ok(mut s)) = self.slots.get(k).map(|s| s.lock()) {

@@ -16,7 +16,7 @@
 //! - a position sample older than `max_sample_age` lands that drone (the station's own last
 //!   stall not counted: its readers had no turn meanwhile);
 //! - leaving the geofence lands that drone (or everyone), said once per drone;
-//! - a battery below `land_battery` for a second lands that drone;
+//! - a battery below `land_battery` for [`BATTERY_LOW_S`] lands that drone;
 //! - the operator's land lands everyone, the emergency stop stops every motor (three ticks
 //!   in a row, and every tenth tick for two seconds more while a drone in the air is lost);
 //! - a drone is sent one land, and the motors are stopped when its landing time is over.
@@ -119,6 +119,11 @@ pub struct Timing {
     /// Ticks more to wait for a drone not yet seen down at the end of its landing (the land
     /// may have reached it up to crazyflie-link's 1 s timeout late).
     pub settle: u64,
+    /// Ticks at most to wait for a sample taken after the end of its landing, when its samples
+    /// come late (behind the firmware's 200-packet transmit queue a sample is 200 packets over
+    /// the link's turns a second late: 2 s at 100 turns a second; a drone later still is left
+    /// "airborne", not known down).
+    pub late_settle: u64,
     /// Ticks a lost link is tried again for ([`RECONNECT_S`]).
     pub reconnect: u64,
     /// Ticks a lost link is tried again for while the high-level commander holds the drone
@@ -138,6 +143,7 @@ impl Timing {
             law: (duration * rate_hz).round() as u64,
             land: ((land + 0.5) * rate_hz).ceil() as u64,
             settle: (1.5 * rate_hz).ceil() as u64,
+            late_settle: (4.0 * rate_hz).ceil() as u64,
             reconnect: (RECONNECT_S * rate_hz).ceil() as u64,
             hover_reconnect: (HOVER_RECONNECT_S * rate_hz).ceil() as u64,
         }
@@ -305,6 +311,10 @@ impl LandAll {
     }
 }
 
+/// How long after a stall of the station its readers are given to catch up before a sample's
+/// whole age counts again, s.
+pub const CATCH_UP_S: f64 = 0.25;
+
 /// The flight's state machine.
 #[derive(Debug, Clone)]
 pub struct Machine {
@@ -322,6 +332,9 @@ pub struct Machine {
     last_tick: Option<u64>,
     /// The station's last stall, as the ticks it ran at before and after it.
     stall: Option<(u64, u64)>,
+    /// The tick each craft's last land was planned to touch down (its landing's end less the
+    /// half second of slack).
+    touchdown_at: Vec<Option<u64>>,
     operator_landed: bool,
 }
 
@@ -343,6 +356,7 @@ impl Machine {
             law_start: None,
             last_tick: None,
             stall: None,
+            touchdown_at: vec![None; n],
             operator_landed: false,
         }
     }
@@ -544,16 +558,20 @@ impl Machine {
     }
 
     /// How much of a sample's `age` at `tick` counts against it: all of it, but the station's
-    /// last stall. While the station did not run, neither did its readers: what came meanwhile
-    /// waits in the sockets, and is read in the ticks after the stall (more than one, on a
-    /// loaded machine). The stall's time is the station's fault, not the positioning
-    /// system's; it is taken off once (the last stall only), so a dead source is found at most
-    /// one stall later, and a station late at every tick loses at most a tick of it.
+    /// last stall while the readers catch up. While the station did not run, its readers may
+    /// not have either: what came meanwhile waits in the sockets, and is read in the ticks after
+    /// the stall (more than one, on a loaded machine). The stall's time is the station's fault,
+    /// not the positioning system's; it is taken off for [`CATCH_UP_S`] after the stall (the
+    /// last stall only), so a dead source is found at most that much later, and a station late
+    /// at every tick loses at most a tick of it.
     fn counted_age(&self, tick: u64, age: f64) -> f64 {
         let Some((before, after)) = self.stall else {
             return age;
         };
         let dt = self.timing.dt;
+        if (tick - after.min(tick)) as f64 * dt > CATCH_UP_S {
+            return age;
+        }
         let now = tick as f64 * dt;
         // Not run from its tick before until the tick after, less the tick between them.
         let (from, to) = (before as f64 * dt, (after - 1) as f64 * dt);
@@ -778,6 +796,8 @@ impl Machine {
             self.state[k] = State::Landing {
                 until: tick + self.timing.land,
             };
+            let slack = (0.5 / self.timing.dt).round() as u64;
+            self.touchdown_at[k] = Some((tick + self.timing.land).saturating_sub(slack).max(tick));
             plan.actions.push((k, Action::Land));
         }
     }
@@ -792,9 +812,13 @@ impl Machine {
                 // Down: the motors are stopped, once.
                 self.state[k] = State::Down;
                 plan.actions.push((k, Action::Stop));
-            } else if tick >= until + self.timing.settle {
-                // Not seen down: left to the firmware (its landing plan ends with the motors
-                // off); the final state says what its last position says.
+            } else if tick >= until + self.timing.settle
+                && (self.taken_since(k, tick, until) || tick >= until + self.timing.late_settle)
+            {
+                // Not seen down in a sample taken after its landing's end (one that comes
+                // late, behind a full radio, is waited for up to `late_settle`): left to the
+                // firmware (its landing plan ends with the motors off); the final state says
+                // what its last position says.
                 self.state[k] = State::Down;
             }
         }
@@ -888,12 +912,24 @@ impl Machine {
         out
     }
 
-    /// Whether craft `k` is seen down: a fresh (under a second) sample within 10 cm of its
-    /// start height.
-    fn seen_down(&self, k: usize) -> bool {
+    /// Whether craft `k`'s newest sample, seen at `tick`, was taken at tick `since` or later.
+    fn taken_since(&self, k: usize, tick: u64, since: u64) -> bool {
+        let dt = self.timing.dt;
         self.last[k]
             .sample
-            .is_some_and(|s| s.age < 1.0 && s.p.z <= self.crafts[k].start.z + 0.1)
+            .is_some_and(|s| tick as f64 * dt - s.age >= since as f64 * dt - 1e-9)
+    }
+
+    /// Whether craft `k` is seen down: a sample within 10 cm of its start height, fresh
+    /// (under a second old) or taken after its land's planned touchdown (a sample that came
+    /// late behind a full radio says where it was then; down after a land, it stays down).
+    fn seen_down(&self, k: usize) -> bool {
+        let tick = self.last_tick.unwrap_or(0);
+        let low = self.last[k]
+            .sample
+            .is_some_and(|s| !s.age.is_nan() && s.p.z <= self.crafts[k].start.z + 0.1);
+        let fresh = self.last[k].sample.is_some_and(|s| s.age < 1.0);
+        low && (fresh || self.touchdown_at[k].is_some_and(|l| self.taken_since(k, tick, l)))
     }
 
     /// Where each craft is at the end: landed needs it seen down.
@@ -922,6 +958,7 @@ mod tests {
         law: 800,
         land: 20,
         settle: 150,
+        late_settle: 400,
         reconnect: 200,
         hover_reconnect: 1000,
     };
@@ -1499,7 +1536,8 @@ mod tests {
         let mut r = Run::new(safety());
         r.until(Phase::Landing);
         r.seen[0] = fine(1.0);
-        r.seen[1].sample.as_mut().unwrap().age = 2.0;
+        // Its newest sample is from long before its land: it says nothing of now.
+        r.seen[1].sample.as_mut().unwrap().age = 100.0;
         r.seen[1].sample.as_mut().unwrap().p.z = 0.0;
         r.seen[2] = fine(0.05);
         r.until(Phase::Done);
@@ -1511,6 +1549,34 @@ mod tests {
                 FinalState::Landed
             ]
         );
+    }
+
+    #[test]
+    fn a_drone_whose_samples_come_late_is_waited_for_and_seen_down() {
+        // Behind a full radio every sample arrives 2.5 s old: the drone is waited for past
+        // `settle` until a sample taken after its landing's end comes, then stopped.
+        let mut r = Run::new(safety());
+        r.until(Phase::Landing);
+        let landing = r.tick;
+        for s in &mut r.seen {
+            *s = fine(0.0);
+            s.sample.as_mut().unwrap().age = 2.5;
+        }
+        r.until(Phase::Done);
+        assert_eq!(r.m.final_states(), [FinalState::Landed; 3]);
+        let stopped = r
+            .plans
+            .iter()
+            .position(|p| p.actions.contains(&(0, Action::Stop)))
+            .expect("its motors stopped") as u64;
+        // Its land went out the tick before the landing phase, planned to touch down half a
+        // second (50 ticks) before its landing's end: the first sample taken after that
+        // arrives 250 ticks later, past its landing's end and `settle`.
+        let touchdown = (landing - 1 + TIMING.land)
+            .saturating_sub(50)
+            .max(landing - 1);
+        assert_eq!(stopped, touchdown + 250, "touchdown planned at {touchdown}");
+        assert!(stopped > landing - 1 + TIMING.land + TIMING.settle);
     }
 
     #[test]

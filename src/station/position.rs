@@ -96,6 +96,9 @@ pub struct PositionError {
     pub detail: String,
 }
 
+/// The estimate log block's period, ms (100 Hz).
+pub const ESTIMATE_PERIOD_MS: u64 = 10;
+
 /// Variables of the estimate log block (24 bytes, one packet).
 pub const ESTIMATE_VARS: [&str; 6] = [
     "stateEstimate.x",

@@ -3,7 +3,10 @@
 //!
 //! [`Firmware::handle`] takes a packet at the current firmware time; [`Firmware::tick`] takes
 //! what the sensors say and returns the setpoint for the onboard controller. Replies and log
-//! data wait in an outbox ([`Firmware::drain`]). Pure: the firmware clock is the tick count.
+//! data wait in the CRTP transmit queue, which the radio empties one packet per acknowledged
+//! transaction ([`Firmware::pop_tx`]): log data is sent with the firmware's non-blocking
+//! `crtpSendPacket` and is dropped when the queue holds [`TX_QUEUE`] packets; replies use the
+//! blocking form, so they wait rather than drop. Pure: the firmware clock is the tick count.
 
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -18,6 +21,10 @@ use crate::control::{Estimate, Setpoint, Vertical};
 use crate::crtp::hlc::{self, HlCommand};
 use crate::crtp::setpoint::{self as sp, Generic};
 use crate::crtp::{CrtpError, Packet, Writer, port};
+
+/// The CRTP transmit queue's size, packets (`CRTP_TX_QUEUE_SIZE`, crazyflie-firmware
+/// `src/modules/src/crtp.c`).
+pub const TX_QUEUE: usize = 200;
 
 /// The CRTP protocol version this firmware speaks.
 pub const PROTOCOL_VERSION: i32 = 12;
@@ -125,7 +132,11 @@ pub struct Firmware {
     loc: (Vector3<f64>, u16),
     sensed: Option<Sensed>,
     motors: [u16; 4],
-    outbox: Vec<Packet>,
+    outbox: std::collections::VecDeque<Packet>,
+    /// Log data packets dropped on a full transmit queue.
+    log_dropped: u64,
+    /// A scratch buffer for the log's packets of one tick.
+    fresh: Vec<Packet>,
     reboots: u32,
     /// Broadcast packets received (the firmware's `radio.numRxBc`, not wrapped).
     broadcasts: u32,
@@ -162,7 +173,9 @@ impl Firmware {
             loc: (Vector3::zeros(), 0),
             sensed: None,
             motors: [0; 4],
-            outbox: Vec::new(),
+            outbox: Default::default(),
+            log_dropped: 0,
+            fresh: Vec::new(),
             reboots: 0,
             broadcasts: 0,
             controller: 1,
@@ -212,7 +225,22 @@ impl Firmware {
 
     /// Takes the packets waiting to go to the ground.
     pub fn drain(&mut self, out: &mut Vec<Packet>) {
-        out.append(&mut self.outbox);
+        out.extend(self.outbox.drain(..));
+    }
+
+    /// The packet at the head of the transmit queue: what the next acknowledgement carries.
+    pub fn pop_tx(&mut self) -> Option<Packet> {
+        self.outbox.pop_front()
+    }
+
+    /// Packets waiting in the transmit queue.
+    pub fn tx_queued(&self) -> usize {
+        self.outbox.len()
+    }
+
+    /// Log data packets dropped because the transmit queue was full.
+    pub fn log_dropped(&self) -> u64 {
+        self.log_dropped
     }
 
     /// Tells the firmware what the motors are doing (for telemetry, the battery and the
@@ -227,6 +255,12 @@ impl Firmware {
         self.reboot();
     }
 
+    /// The battery sags to a nearly empty cell's 3.1 V at rest (an old or damaged cell, for
+    /// fault campaigns): below the 3.2 V at which a ground station lands a drone.
+    pub fn sag_battery(&mut self) {
+        self.battery.charge = self.battery.charge.min(0.1 / 1.2);
+    }
+
     /// A malformed packet made the firmware assert: it restarts, losing all state but the
     /// battery (and the body, which keeps falling or standing). Its clock starts again at
     /// zero, as the firmware's tick count does.
@@ -239,7 +273,7 @@ impl Firmware {
     }
 
     fn reply(&mut self, p: Packet) {
-        self.outbox.push(p);
+        self.outbox.push_back(p);
     }
 
     /// Broadcast packets received since boot.
@@ -815,15 +849,25 @@ impl Firmware {
         let linked = self
             .last_rx_ms
             .is_some_and(|t| now.saturating_sub(t) <= LINK_TIMEOUT_MS);
-        let before = self.outbox.len();
         if self.log.due(now) {
             let telemetry = self.telemetry();
-            self.log.tick(now, &telemetry, &mut self.outbox);
-        }
-        if !linked && self.outbox.len() > before {
-            // A block fired with no link: the firmware drops every block and the queue.
-            self.outbox.truncate(before);
-            self.log.reset();
+            let mut fresh = std::mem::take(&mut self.fresh);
+            self.log.tick(now, &telemetry, &mut fresh);
+            if !linked && !fresh.is_empty() {
+                // A block fired with no link: the firmware deletes every block and flushes
+                // the transmit queue (`logReset`, `crtpReset`).
+                fresh.clear();
+                self.outbox.clear();
+                self.log.reset();
+            }
+            for p in fresh.drain(..) {
+                if self.outbox.len() < TX_QUEUE {
+                    self.outbox.push_back(p);
+                } else {
+                    self.log_dropped += 1;
+                }
+            }
+            self.fresh = fresh;
         }
         Control {
             setpoint,

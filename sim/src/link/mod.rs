@@ -3,10 +3,12 @@
 //! crazyflie-lib, and raw packet links for the UDP endpoint.
 
 pub mod connection;
+pub mod fault;
 pub mod radio;
 pub mod udp;
 pub mod world;
 
 pub use connection::SimConnection;
-pub use radio::RadioModel;
+pub use fault::{Fault, Scheduled};
+pub use radio::{DongleKind, RadioModel};
 pub use world::{RawLink, SimAddress, World, WorldConfig, WorldError};

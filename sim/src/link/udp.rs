@@ -1,7 +1,9 @@
 //! The UDP endpoint cflib (>= 0.1.32) and CrazySim clients speak: one CRTP packet per
 //! datagram (header byte + up to 30 payload bytes, no checksum, no handshake), replies sent from
 //! the listening socket to the last sender. A lone `0xFF` (cflib's scan probe) is answered with
-//! `0xFF`. Datagrams that are not CRTP packets are counted and dropped.
+//! `0xFF`. Datagrams that are not CRTP packets are counted and dropped. The packets waiting for
+//! the radio are at most [`UDP_QUEUE`]: a flood drops the oldest, so memory stays flat and a
+//! client is answered again as soon as the flood stops.
 
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -12,6 +14,10 @@ use tokio::task::JoinHandle;
 
 use super::world::{SimAddress, World, WorldError};
 use crate::crtp::Packet;
+
+/// Most packets of one endpoint waiting for the simulated radio (about a tenth of a second of
+/// a link's turns on a shared dongle).
+pub const UDP_QUEUE: usize = 32;
 
 /// Why an endpoint could not start.
 #[derive(Debug, thiserror::Error)]
@@ -71,7 +77,7 @@ pub async fn serve(
     let local = socket
         .local_addr()
         .map_err(|source| UdpError::Bind { addr: bind, source })?;
-    let mut link = world.open(&vehicle)?;
+    let mut link = world.open_bounded(&vehicle, UDP_QUEUE)?;
     let garbage = Arc::new(AtomicU64::new(0));
     let packets = Arc::new(AtomicU64::new(0));
     let (g, n, world) = (garbage.clone(), packets.clone(), world.clone());
@@ -95,7 +101,7 @@ pub async fn serve(
                             peer = Some(from);
                             if !link.send(&pkt) {
                                 // The link was replaced or the world restarted it: reopen.
-                                if let Ok(l) = world.open(&vehicle) {
+                                if let Ok(l) = world.open_bounded(&vehicle, UDP_QUEUE) {
                                     link = l;
                                     link.send(&pkt);
                                 }
@@ -114,7 +120,7 @@ pub async fn serve(
                             }
                         }
                         None => {
-                            match world.open(&vehicle) {
+                            match world.open_bounded(&vehicle, UDP_QUEUE) {
                                 Ok(l) => link = l,
                                 Err(_) => return,
                             }
@@ -179,5 +185,26 @@ mod tests {
         );
         assert_eq!(ep.garbage(), 2);
         assert_eq!(ep.packets(), 2);
+    }
+
+    #[tokio::test]
+    async fn a_flood_drops_the_oldest_and_the_next_question_is_answered_at_once() {
+        let world = World::new(WorldConfig::default());
+        world.add(ADDR, VehicleConfig::default()).unwrap();
+        let ep = serve(&world, ADDR, "127.0.0.1:0".parse().unwrap())
+            .await
+            .unwrap();
+        let client = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        client.connect(ep.local).await.unwrap();
+        // 50 000 packets to the link service's sink, as fast as they go: about 50 s of one
+        // link's turns on a Crazyradio 2.0, were they all queued.
+        for _ in 0..50_000 {
+            client.send(&[0xFE, 1, 2, 3]).await.unwrap();
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        assert!(world.queued(&ADDR).unwrap() <= UDP_QUEUE, "bounded");
+        // Answered (within `ask`'s 2 s), not after the flood's 50 s.
+        let r = ask(&client, &[0xDD, 0x00]).await;
+        assert_eq!(r, vec![0xD1, 0, 12, 0, 0, 0]);
     }
 }

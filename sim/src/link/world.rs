@@ -1,10 +1,13 @@
 //! The simulated world: every virtual Crazyflie stepped on one 1 kHz clock, with the packets
-//! between them and the ground carried by the radio model. The clock is tokio's: real time in a
-//! normal runtime, virtual time under a paused clock (`start_paused`), where a 30 s flight takes
-//! milliseconds. One task steps the world; it stops when the last [`World`] handle is dropped.
+//! between them and the ground carried by the radio model ([`super::radio`]): every open link
+//! polls its dongle in turn, each transaction carrying the head of the link's queue (or a null
+//! packet) up and the head of the Crazyflie's transmit queue down. The clock is tokio's: real
+//! time in a normal runtime, virtual time under a paused clock (`start_paused`), where a 30 s
+//! flight takes milliseconds. One task steps the world; it stops when the last [`World`]
+//! handle is dropped.
 
 use std::cmp::Reverse;
-use std::collections::{BinaryHeap, HashMap};
+use std::collections::{BTreeMap, BinaryHeap, VecDeque};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 
@@ -12,7 +15,8 @@ use crazyflie_link::ConnectionStatus;
 use tokio::sync::{mpsc, watch};
 use tokio::time::Instant;
 
-use super::radio::{Radio, RadioCounters, RadioModel};
+use super::fault::{Effect, FaultPlan, Scheduled};
+use super::radio::{DongleKind, Radio, RadioCounters, RadioModel, Setting};
 use crate::crtp::Packet;
 use crate::physics::BodyState;
 use crate::vehicle::{Vehicle, VehicleConfig};
@@ -57,10 +61,12 @@ pub enum WorldError {
 }
 
 /// How the world is built.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct WorldConfig {
-    /// The radio model of every virtual radio.
+    /// The radio model of every virtual dongle (its kind unless `kinds` names another).
     pub radio: RadioModel,
+    /// Dongles of another kind than `radio.kind`, by index.
+    pub kinds: BTreeMap<u8, DongleKind>,
     /// Seed of the radios' losses.
     pub seed: u64,
 }
@@ -70,18 +76,53 @@ struct LinkEnd {
     tx: mpsc::UnboundedSender<Packet>,
     status: watch::Sender<ConnectionStatus>,
     last_ack_us: u64,
+    /// What the station sent and the radio has not yet carried, with when it was sent:
+    /// crazyflie-link's uplink queue (unbounded, as the real one). The head goes up with the
+    /// link's next acknowledged transaction; an unacknowledged one leaves it at the head.
+    queue: VecDeque<(u64, Vec<u8>)>,
+    /// Longest `queue`, if bounded: a packet beyond drops the oldest.
+    limit: Option<usize>,
+    /// When crazyflie-link's link task last had its answer back, us: it takes the next packet
+    /// of its queue then, and the transaction waits its turn on the dongle with it, so a packet
+    /// sent later waits for the turn after.
+    decided_us: u64,
+    /// When its last transaction's answer is back on the host, us: its next transaction is
+    /// not queued before.
+    answered_us: u64,
 }
 
 pub(crate) struct Slot {
     pub(crate) addr: SimAddress,
     vehicle: Vehicle,
     link: Option<LinkEnd>,
+    /// Cut by [`World::cut`].
     cut: bool,
-    /// Packets sent while the link was cut, in order, for the link they were sent on:
-    /// crazyflie-link resends the packet at the head of its queue until it is acknowledged
-    /// (and everything behind it waits), so a cut delays them; it drops nothing until the
-    /// link times out.
-    held: std::collections::VecDeque<(u64, Vec<u8>)>,
+    /// Stalls (faults) under way.
+    stalls: u32,
+    /// Dropped for good (a fault).
+    dropped: bool,
+    /// The packet the Crazyflie's radio chip holds for its next acknowledgement: the nRF51
+    /// builds each acknowledgement as a packet arrives, and the STM32 hands it the next one
+    /// after, so a packet leaves the transmit queue one transaction before it goes down.
+    nrf: Option<Packet>,
+}
+
+impl Slot {
+    /// Whether nothing gets through to it (cut, stalled or dropped).
+    fn unreachable(&self) -> bool {
+        self.cut || self.stalls > 0 || self.dropped
+    }
+}
+
+/// A broadcast handed to a dongle, waiting for its place in the dongle's command queue.
+struct QueuedBroadcast {
+    sent_us: u64,
+    /// Link transactions still ahead of it (those the link tasks had queued when it came).
+    ahead: usize,
+    channel: u8,
+    /// The vehicles that get it (each drawn when it was sent).
+    to: Vec<usize>,
+    bytes: Vec<u8>,
 }
 
 #[derive(PartialEq, Eq, PartialOrd, Ord)]
@@ -93,18 +134,41 @@ struct Pending {
     bytes: Vec<u8>,
 }
 
+impl Pending {
+    /// A packet due at `at_us`, queued for the heap (earliest first).
+    fn new(at_us: u64, seq: u64, slot: usize, link: u64, bytes: Vec<u8>) -> Reverse<Pending> {
+        Reverse(Pending {
+            at_us,
+            seq,
+            slot,
+            link,
+            bytes,
+        })
+    }
+}
+
 pub(crate) struct State {
     t0: Instant,
     tick: u64,
     pub(crate) slots: Vec<Slot>,
-    radios: HashMap<u8, Radio>,
+    radios: BTreeMap<u8, Radio>,
+    /// The slots with an open link, by dongle, in the order they take turns (None: to be
+    /// worked out again, a link having opened or closed).
+    polling: Option<BTreeMap<u8, Vec<usize>>>,
+    /// Broadcasts waiting for their dongle, by dongle.
+    broadcasts: BTreeMap<u8, VecDeque<QueuedBroadcast>>,
+    /// Faults still to happen.
+    faults: FaultPlan,
+    /// Every fault scheduled.
+    scheduled: Vec<Scheduled>,
+    /// When the first streaming setpoint reached a vehicle: the law phase's start, us.
+    law_start_us: Option<u64>,
     config: WorldConfig,
     uplink: BinaryHeap<Reverse<Pending>>,
     downlink: BinaryHeap<Reverse<Pending>>,
     seq: u64,
     next_link: u64,
     shutdown: bool,
-    outgoing: Vec<Packet>,
 }
 
 impl State {
@@ -113,24 +177,7 @@ impl State {
     }
 
     pub(crate) fn radio(&mut self, id: u8) -> &mut Radio {
-        let (model, seed) = (self.config.radio, self.config.seed);
-        self.radios
-            .entry(id)
-            .or_insert_with(|| Radio::new(model, seed.wrapping_add(id as u64)))
-    }
-
-    /// Queues `bytes` from the station to the vehicle in `slot` over link `id`, arriving at
-    /// `at_us`.
-    fn send_up(&mut self, at_us: u64, slot: usize, id: u64, bytes: Vec<u8>) {
-        self.seq += 1;
-        let seq = self.seq;
-        self.uplink.push(Reverse(Pending {
-            at_us,
-            seq,
-            slot,
-            link: id,
-            bytes,
-        }));
+        radio_of(&mut self.radios, &self.config, id)
     }
 
     fn find(&self, addr: &SimAddress) -> Option<usize> {
@@ -151,34 +198,20 @@ impl State {
                     if p.link == BROADCAST_LINK {
                         v.receive_broadcast(&pkt);
                     } else {
+                        // A streaming setpoint (generic or roll-pitch-yaw-thrust, channel 0):
+                        // the ground station's law phase has begun.
+                        if matches!(pkt.port(), 3 | 7) && pkt.channel() == 0 {
+                            self.law_start_us.get_or_insert(t_us);
+                        }
                         v.receive(&pkt);
                     }
                 }
             }
-            for k in 0..self.slots.len() {
-                if self.slots[k].link.is_some() && !self.slots[k].cut {
-                    self.slots[k].vehicle.link_alive();
-                }
-                self.slots[k].vehicle.step();
-                let mut out = std::mem::take(&mut self.outgoing);
-                self.slots[k].vehicle.drain(&mut out);
-                let (radio_id, cut) = (self.slots[k].addr.radio, self.slots[k].cut);
-                let link = self.slots[k].link.as_ref().map(|l| l.id);
-                for pkt in out.drain(..) {
-                    let Some(link) = link else { continue };
-                    if let Some(at) = self.radio(radio_id).transmit(t_us, !cut) {
-                        self.seq += 1;
-                        self.downlink.push(Reverse(Pending {
-                            at_us: at,
-                            seq: self.seq,
-                            slot: k,
-                            link,
-                            bytes: pkt.to_bytes(),
-                        }));
-                    }
-                }
-                self.outgoing = out;
+            self.faults_due(t_us);
+            for s in &mut self.slots {
+                s.vehicle.step();
             }
+            self.transactions(t_us);
         }
         while let Some(Reverse(p)) = self.downlink.peek() {
             if p.at_us > now_us {
@@ -189,24 +222,187 @@ impl State {
                 && l.id == p.link
                 && let Ok(pkt) = Packet::from_bytes(&p.bytes)
             {
-                l.last_ack_us = p.at_us;
                 let _ = l.tx.send(pkt);
             }
         }
-        // A cut link times out as crazyflie-link's does.
+        // A link without an acknowledgement for its timeout is given up, as crazyflie-link's.
         for s in &mut self.slots {
-            if s.cut
-                && let Some(l) = &s.link
+            if let Some(l) = &s.link
                 && now_us.saturating_sub(l.last_ack_us) > LINK_TIMEOUT.as_micros() as u64
             {
                 let _ = l.status.send(ConnectionStatus::Disconnected(
                     "Connection timeout".to_string(),
                 ));
                 s.link = None;
-                s.held.clear();
+                // A new link's safelink handshake throws away what the radio chip held.
+                s.nrf = None;
+                self.polling = None;
             }
         }
     }
+
+    /// The faults due by `t_us`, carried out.
+    fn faults_due(&mut self, t_us: u64) {
+        let Some(start) = self.law_start_us else {
+            return;
+        };
+        if self.faults.is_empty() {
+            return;
+        }
+        let law_s = t_us.saturating_sub(start) as f64 / 1e6;
+        for effect in self.faults.due(law_s) {
+            let (Effect::Drop(a) | Effect::Stall(a, _) | Effect::Reboot(a) | Effect::Sag(a)) =
+                effect;
+            let Some(k) = self.find(&a) else { continue };
+            let slot = &mut self.slots[k];
+            match effect {
+                Effect::Drop(_) => slot.dropped = true,
+                Effect::Stall(_, true) => slot.stalls += 1,
+                Effect::Stall(_, false) => slot.stalls = slot.stalls.saturating_sub(1),
+                Effect::Reboot(_) => slot.vehicle.firmware_mut().restart(),
+                Effect::Sag(_) => slot.vehicle.firmware_mut().sag_battery(),
+            }
+        }
+    }
+
+    /// Every dongle's transactions that start by `t_us`: the links on it in turn, one
+    /// transaction each, and the broadcasts in their places, until the dongle is busy past
+    /// `t_us`.
+    fn transactions(&mut self, t_us: u64) {
+        let polling = self.polling.take().unwrap_or_else(|| {
+            let mut by: BTreeMap<u8, Vec<usize>> = BTreeMap::new();
+            for (k, s) in self.slots.iter().enumerate() {
+                if s.link.is_some() {
+                    by.entry(s.addr.radio).or_default().push(k);
+                }
+            }
+            by
+        });
+        let mut dongles: Vec<u8> = polling.keys().copied().collect();
+        dongles.extend(self.broadcasts.keys().filter(|d| !polling.contains_key(d)));
+        for dongle in dongles {
+            let on = polling.get(&dongle).map_or(&[][..], |v| v.as_slice());
+            self.dongle(dongle, on, t_us);
+        }
+        // Dongles with nothing to do save no time for later.
+        for (id, radio) in &mut self.radios {
+            if !polling.contains_key(id) {
+                radio.idle_until(t_us);
+            }
+        }
+        self.polling = Some(polling);
+    }
+
+    /// Dongle `dongle`'s transactions that start by `t_us`, its links `on` taking turns.
+    fn dongle(&mut self, dongle: u8, on: &[usize], t_us: u64) {
+        let radio = radio_of(&mut self.radios, &self.config, dongle);
+        // A dongle that was idle (no link open) starts at this tick, not when it last worked.
+        radio.idle_until(t_us.saturating_sub(1000));
+        let waiting = self.broadcasts.entry(dongle).or_default();
+        if on.is_empty() {
+            // No link task has anything queued ahead of them any more.
+            for b in waiting.iter_mut() {
+                b.ahead = 0;
+            }
+        }
+        loop {
+            if on.is_empty()
+                && let Some(b) = waiting.front()
+            {
+                radio.idle_until(b.sent_us);
+            }
+            let start = radio.free_us();
+            if start > t_us {
+                break;
+            }
+            if waiting
+                .front()
+                .is_some_and(|b| b.sent_us <= start && b.ahead == 0)
+            {
+                let b = waiting.pop_front().expect("looked at");
+                let at = radio.broadcast(b.channel);
+                for k in b.to {
+                    self.seq += 1;
+                    let p = Pending::new(at, self.seq, k, BROADCAST_LINK, b.bytes.clone());
+                    self.uplink.push(p);
+                }
+                continue;
+            }
+            if on.is_empty() {
+                break;
+            }
+            // The next link whose task has its last answer back (with extra latency a task
+            // waits for it before it queues its next transaction); none: the dongle waits.
+            let Some(k) = (0..on.len())
+                .map(|_| on[radio.next_turn(on.len())])
+                .find(|&k| {
+                    self.slots[k]
+                        .link
+                        .as_ref()
+                        .is_some_and(|l| l.answered_us <= start)
+                })
+            else {
+                let soonest = on
+                    .iter()
+                    .filter_map(|&k| self.slots[k].link.as_ref().map(|l| l.answered_us))
+                    .min()
+                    .unwrap_or(t_us + 1);
+                radio.idle_until(soonest.max(start + 1));
+                continue;
+            };
+            for b in waiting.iter_mut().filter(|b| b.sent_us <= start) {
+                b.ahead = b.ahead.saturating_sub(1);
+            }
+            let slot = &mut self.slots[k];
+            let setting = Setting {
+                channel: slot.addr.channel,
+                address: slot.addr.address,
+                ack: true,
+            };
+            let done = radio.transact(setting, !slot.unreachable());
+            let Some(link) = slot.link.as_mut() else {
+                continue;
+            };
+            link.answered_us = done.done_us;
+            if !done.acked {
+                // The same packet goes again at its next turn: nothing new is taken.
+                continue;
+            }
+            let decided = std::mem::replace(&mut link.decided_us, done.done_us);
+            link.last_ack_us = done.done_us;
+            slot.vehicle.link_alive();
+            if link.queue.front().is_some_and(|(sent, _)| *sent <= decided) {
+                let (_, bytes) = link.queue.pop_front().expect("looked at");
+                self.seq += 1;
+                self.uplink
+                    .push(Pending::new(done.done_us, self.seq, k, link.id, bytes));
+            }
+            let down = std::mem::replace(&mut slot.nrf, slot.vehicle.pop_tx());
+            if let Some(pkt) = down {
+                self.seq += 1;
+                let p = Pending::new(done.done_us, self.seq, k, link.id, pkt.to_bytes());
+                self.downlink.push(p);
+            }
+        }
+        if waiting.is_empty() {
+            self.broadcasts.remove(&dongle);
+        }
+    }
+}
+
+/// Dongle `id` of `radios`, opened with its model if it was not yet.
+fn radio_of<'a>(
+    radios: &'a mut BTreeMap<u8, Radio>,
+    config: &WorldConfig,
+    id: u8,
+) -> &'a mut Radio {
+    radios.entry(id).or_insert_with(|| {
+        let model = RadioModel {
+            kind: config.kinds.get(&id).copied().unwrap_or(config.radio.kind),
+            ..config.radio
+        };
+        Radio::new(model, config.seed.wrapping_add(id as u64))
+    })
 }
 
 pub(crate) struct Shared {
@@ -273,28 +469,22 @@ impl RawLink {
 
 fn send_on(shared: &Shared, slot: usize, id: u64, pkt: &Packet) -> bool {
     let mut st = shared.lock();
-    let (radio, cut, live) = {
-        let s = &st.slots[slot];
-        (
-            s.addr.radio,
-            s.cut,
-            s.link.as_ref().is_some_and(|l| l.id == id),
-        )
-    };
-    if !live || st.shutdown {
+    if st.shutdown {
         return false;
     }
     let now = st.now_us();
-    if cut {
-        // The radio spends its retries on it; the packet waits at the head of the queue.
-        let _ = st.radio(radio).transmit(now, false);
-        st.slots[slot].held.push_back((id, pkt.to_bytes()));
-        return true;
+    match &mut st.slots[slot].link {
+        Some(l) if l.id == id => {
+            // Queued, as crazyflie-link queues it: it goes up at the link's next acknowledged
+            // turn on the dongle (a cut link leaves it waiting until the link times out).
+            if l.limit.is_some_and(|n| l.queue.len() >= n) {
+                l.queue.pop_front();
+            }
+            l.queue.push_back((now, pkt.to_bytes()));
+            true
+        }
+        _ => false,
     }
-    if let Some(at) = st.radio(radio).transmit(now, true) {
-        st.send_up(at, slot, id, pkt.to_bytes());
-    }
-    true
 }
 
 fn close_link(shared: &Shared, slot: usize, id: u64, why: &str) {
@@ -306,6 +496,8 @@ fn close_link(shared: &Shared, slot: usize, id: u64, why: &str) {
         let _ = l
             .status
             .send(ConnectionStatus::Disconnected(why.to_string()));
+        s.nrf = None;
+        st.polling = None;
     }
 }
 
@@ -325,14 +517,18 @@ impl World {
                 t0: Instant::now(),
                 tick: 0,
                 slots: Vec::new(),
-                radios: HashMap::new(),
+                radios: BTreeMap::new(),
+                polling: None,
+                broadcasts: BTreeMap::new(),
+                faults: FaultPlan::default(),
+                scheduled: Vec::new(),
+                law_start_us: None,
                 config,
                 uplink: BinaryHeap::new(),
                 downlink: BinaryHeap::new(),
                 seq: 0,
                 next_link: 1,
                 shutdown: false,
-                outgoing: Vec::new(),
             }),
         });
         tokio::spawn(run(shared.clone()));
@@ -353,7 +549,9 @@ impl World {
             vehicle: Vehicle::new(config),
             link: None,
             cut: false,
-            held: Default::default(),
+            stalls: 0,
+            dropped: false,
+            nrf: None,
         });
         Ok(())
     }
@@ -361,6 +559,17 @@ impl World {
     /// Opens a link to the vehicle at `addr` (closing any link it had). A link opened while
     /// the vehicle is cut off ([`World::cut`]) carries nothing and times out after a second.
     pub fn open(&self, addr: &SimAddress) -> Result<RawLink, WorldError> {
+        self.open_with(addr, None)
+    }
+
+    /// Opens a link as [`World::open`] does, whose queue holds at most `limit` packets (a
+    /// packet beyond drops the oldest): for a server that must not let a flood of datagrams
+    /// queue without bound.
+    pub fn open_bounded(&self, addr: &SimAddress, limit: usize) -> Result<RawLink, WorldError> {
+        self.open_with(addr, Some(limit.max(1)))
+    }
+
+    fn open_with(&self, addr: &SimAddress, limit: Option<usize>) -> Result<RawLink, WorldError> {
         let mut st = self.shared.lock();
         let slot = st.find(addr).ok_or(WorldError::NoVehicle(*addr))?;
         let id = st.next_link;
@@ -368,11 +577,18 @@ impl World {
         let (tx, rx) = mpsc::unbounded_channel();
         let (status_tx, status) = watch::channel(ConnectionStatus::Connected);
         let now = st.now_us();
+        // What the radio chip held for the old link is thrown away by the new one's safelink
+        // handshake (crazyflie-link drops every answer until its echo comes back).
+        st.slots[slot].nrf = None;
         if let Some(old) = st.slots[slot].link.replace(LinkEnd {
             id,
             tx,
             status: status_tx,
             last_ack_us: now,
+            queue: VecDeque::new(),
+            limit,
+            decided_us: now,
+            answered_us: now,
         }) {
             let _ = old.status.send(ConnectionStatus::Disconnected(
                 "replaced by a new link".into(),
@@ -380,7 +596,7 @@ impl World {
         }
         // A cut link stays cut: the new link opens (crazyflie-link opens without waiting for
         // an acknowledgement) and times out like any other while the drone is out of reach.
-        st.slots[slot].held.clear();
+        st.polling = None;
         Ok(RawLink {
             shared: self.shared.clone(),
             slot,
@@ -395,7 +611,7 @@ impl World {
     pub fn in_reach(&self, addr: &SimAddress) -> bool {
         let st = self.shared.lock();
         st.find(addr)
-            .is_some_and(|k| !st.slots[k].cut && !st.shutdown)
+            .is_some_and(|k| !st.slots[k].unreachable() && !st.shutdown)
     }
 
     /// Broadcasts `pkt` from radio `radio` on `channel`, as to the Crazyflies' broadcast
@@ -408,39 +624,44 @@ impl World {
             return 0;
         }
         let now = st.now_us();
-        let at = st.radio(radio).broadcast(now);
-        let mut got = 0;
+        let mut to = Vec::new();
+        let mut polling = 0;
         for k in 0..st.slots.len() {
             let s = &st.slots[k];
-            if s.addr.radio != radio || s.addr.channel != channel || s.cut {
+            if s.addr.radio != radio {
+                continue;
+            }
+            polling += usize::from(s.link.is_some());
+            if s.addr.channel != channel || s.unreachable() {
                 continue;
             }
             if st.radio(radio).delivered() {
-                st.send_up(at, k, BROADCAST_LINK, pkt.to_bytes());
-                got += 1;
+                to.push(k);
             }
         }
+        let got = to.len();
+        // It joins the dongle's command queue behind what every other link task has queued.
+        st.broadcasts
+            .entry(radio)
+            .or_default()
+            .push_back(QueuedBroadcast {
+                sent_us: now,
+                ahead: polling.saturating_sub(1),
+                channel,
+                to,
+                bytes: pkt.to_bytes(),
+            });
         got
     }
 
-    /// Cuts (or restores) the radio link to `addr`: nothing gets through while cut (what
-    /// the station sends waits, as in crazyflie-link's queue, and goes out in order when the
-    /// link is restored), and an open link reports "Connection timeout" after a second.
+    /// Cuts (or restores) the radio link to `addr`: no transaction to it is acknowledged
+    /// while cut (each costs the dongle its retries; what the station sends waits in the
+    /// link's queue, as in crazyflie-link's, and goes out in order when the link is restored),
+    /// and an open link reports "Connection timeout" after a second.
     pub fn cut(&self, addr: &SimAddress, cut: bool) -> Result<(), WorldError> {
         let mut st = self.shared.lock();
         let slot = st.find(addr).ok_or(WorldError::NoVehicle(*addr))?;
         st.slots[slot].cut = cut;
-        if !cut {
-            let now = st.now_us();
-            let radio = st.slots[slot].addr.radio;
-            let live = st.slots[slot].link.as_ref().map(|l| l.id);
-            let held = std::mem::take(&mut st.slots[slot].held);
-            for (id, bytes) in held.into_iter().filter(|(id, _)| Some(*id) == live) {
-                // Never dropped: crazyflie-link resends it until it is acknowledged.
-                let at = st.radio(radio).transmit(now, true).unwrap_or(now);
-                st.send_up(at, slot, id, bytes);
-            }
-        }
         Ok(())
     }
 
@@ -474,6 +695,30 @@ impl World {
     /// The addresses of every vehicle, in the order they were added.
     pub fn addresses(&self) -> Vec<SimAddress> {
         self.shared.lock().slots.iter().map(|s| s.addr).collect()
+    }
+
+    /// Faults to happen, in seconds of the law phase (which begins, for the world, when the
+    /// first streaming setpoint reaches a vehicle); added to any scheduled before.
+    pub fn schedule(&self, faults: &[Scheduled]) {
+        let mut st = self.shared.lock();
+        let mut all: Vec<Scheduled> = st.scheduled.clone();
+        all.extend_from_slice(faults);
+        st.faults = FaultPlan::new(&all);
+        st.scheduled = all;
+    }
+
+    /// Seconds since the law phase began, as the world saw it (None before).
+    pub fn law_time(&self) -> Option<f64> {
+        let st = self.shared.lock();
+        st.law_start_us
+            .map(|s| (st.tick * 1000).saturating_sub(s) as f64 / 1e6)
+    }
+
+    /// Packets waiting in the queue of the link open to `addr` (0 with none open).
+    pub fn queued(&self, addr: &SimAddress) -> Result<usize, WorldError> {
+        let st = self.shared.lock();
+        let slot = st.find(addr).ok_or(WorldError::NoVehicle(*addr))?;
+        Ok(st.slots[slot].link.as_ref().map_or(0, |l| l.queue.len()))
     }
 
     /// World time, ms.
@@ -513,5 +758,89 @@ fn stop_links(shared: &Shared, why: &str) {
         if let Some(l) = s.link.take() {
             let _ = l.status.send(ConnectionStatus::Disconnected(why.into()));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vehicle::Model;
+
+    fn at(last: u8) -> SimAddress {
+        SimAddress {
+            radio: 0,
+            channel: 80,
+            address: [0xE7, 0xE7, 0xE7, 0xE7, last],
+        }
+    }
+
+    fn world(n: u8) -> World {
+        let w = World::new(WorldConfig::default());
+        for k in 1..=n {
+            let config = VehicleConfig {
+                model: Model::PointMass,
+                ..VehicleConfig::default()
+            };
+            w.add(at(k), config).unwrap();
+        }
+        w
+    }
+
+    async fn ms(n: u64) {
+        tokio::time::sleep(Duration::from_millis(n)).await;
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn a_dongle_first_used_late_does_not_make_up_for_its_idle_time() {
+        let w = world(1);
+        ms(5000).await;
+        let link = w.open(&at(1)).unwrap();
+        ms(10).await;
+        let made = link.counters().attempts;
+        assert!((8..=12).contains(&made), "about one a ms: {made}");
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn links_take_turns_and_a_broadcast_waits_behind_the_queued_ones() {
+        let w = world(3);
+        let links: Vec<_> = (1..=3).map(|k| w.open(&at(k)).unwrap()).collect();
+        ms(1000).await;
+        // Three links, 1 ms a transaction: each had about a third.
+        let total = links[0].counters().attempts;
+        assert!((990..=1010).contains(&total), "{total}");
+        let heard = |k: u8| w.with(&at(k), |v| v.firmware().broadcasts()).unwrap();
+        let estop_keepalive = Packet::new(9, 1, &[0x04]).unwrap();
+        assert_eq!(w.broadcast(0, 80, &estop_keepalive), 3);
+        // The transaction under way and the two other links' go first.
+        ms(2).await;
+        assert_eq!(heard(1), 0, "not before the queued transactions");
+        ms(4).await;
+        assert_eq!((heard(1), heard(2), heard(3)), (1, 1, 1));
+        assert_eq!(links[0].counters().broadcasts, 1);
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn a_packet_goes_down_one_turn_after_it_left_the_transmit_queue() {
+        let w = world(1);
+        let mut link = w.open(&at(1)).unwrap();
+        ms(100).await;
+        while link.rx.try_recv().is_ok() {}
+        // The link service's echo: the answer is queued by the firmware when the packet
+        // arrives, handed to the radio chip at the next transaction, carried by the one after.
+        let echo = Packet::new(15, 0, &[1, 2, 3]).unwrap();
+        assert!(link.send(&echo));
+        let mut waited = 0;
+        let back = loop {
+            if let Ok(p) = link.rx.try_recv() {
+                break p;
+            }
+            ms(1).await;
+            waited += 1;
+            assert!(waited < 100, "no echo");
+        };
+        assert_eq!(back.payload(), &[1, 2, 3]);
+        // Up with the second transaction (the first was decided before it was sent), the
+        // answer into the radio chip with the third, down with the fourth: 1 ms each.
+        assert_eq!(waited, 4);
     }
 }

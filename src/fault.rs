@@ -7,7 +7,7 @@
 //! | spec | what happens |
 //! |---|---|
 //! | `loss=P` | each radio attempt (packet or acknowledgement) lost with probability P, retried by the dongle |
-//! | `latency=MS` | MS milliseconds more on every transaction's way |
+//! | `latency=MS` | every packet MS milliseconds later each way between the station and the dongle |
 //! | `link-drop=NAME@T` | NAME stops answering for good at T |
 //! | `stall=NAME@T+D` | NAME answers nothing from T for D seconds |
 //! | `reboot=NAME@T` | NAME's firmware restarts at T (its motors stop: it falls) |

@@ -101,14 +101,7 @@ impl FaultPlan {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn at(last: u8) -> SimAddress {
-        SimAddress {
-            radio: 0,
-            channel: 80,
-            address: [0xE7, 0xE7, 0xE7, 0xE7, last],
-        }
-    }
+    use crate::link::world::test_address as at;
 
     #[test]
     fn a_stall_cuts_and_restores_and_effects_come_in_time_order() {

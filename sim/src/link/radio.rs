@@ -123,7 +123,9 @@ pub struct RadioModel {
     /// retried by the radio up to its hardware retries, each costing time, and a transaction
     /// whose every attempt is lost is made again at the link's next turn.
     pub loss: f64,
-    /// Extra one-way latency on top of the transaction's own time (a slow USB host), us.
+    /// Extra one-way latency between the ground station and the dongle's queue, us: a
+    /// loaded host or USB stack delays every packet each way without slowing the dongle
+    /// (the world applies it; the transactions' own times do not include it).
     pub latency_us: u64,
 }
 
@@ -269,7 +271,7 @@ impl Radio {
         self.counters.retries += retries;
         self.counters.acks += u64::from(acked);
         Transaction {
-            done_us: done + self.model.latency_us,
+            done_us: done,
             acked,
         }
     }
@@ -285,7 +287,7 @@ impl Radio {
         });
         self.free_us += setup + t.transaction_us;
         self.counters.broadcasts += 1;
-        self.free_us + self.model.latency_us
+        self.free_us
     }
 
     /// Whether one receiver got a broadcast (each is lost on its own).

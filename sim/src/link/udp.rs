@@ -162,8 +162,8 @@ mod tests {
         buf[..n].to_vec()
     }
 
-    #[tokio::test]
-    async fn answers_scan_link_check_and_counts_garbage() {
+    /// A world of one vehicle served at an ephemeral port, and a client connected to it.
+    async fn endpoint() -> (World, UdpEndpoint, UdpSocket) {
         let world = World::new(WorldConfig::default());
         world.add(ADDR, VehicleConfig::default()).unwrap();
         let ep = serve(&world, ADDR, "127.0.0.1:0".parse().unwrap())
@@ -171,6 +171,12 @@ mod tests {
             .unwrap();
         let client = UdpSocket::bind("127.0.0.1:0").await.unwrap();
         client.connect(ep.local).await.unwrap();
+        (world, ep, client)
+    }
+
+    #[tokio::test]
+    async fn answers_scan_link_check_and_counts_garbage() {
+        let (_world, ep, client) = endpoint().await;
         assert_eq!(ask(&client, &[0xFF]).await, vec![0xFF]);
         // cflib sets bits 2-3 of the header: 0xFD is link service channel 1.
         let r = ask(&client, &[0xFD, 0x00]).await;
@@ -189,13 +195,7 @@ mod tests {
 
     #[tokio::test]
     async fn a_flood_drops_the_oldest_and_the_next_question_is_answered_at_once() {
-        let world = World::new(WorldConfig::default());
-        world.add(ADDR, VehicleConfig::default()).unwrap();
-        let ep = serve(&world, ADDR, "127.0.0.1:0".parse().unwrap())
-            .await
-            .unwrap();
-        let client = UdpSocket::bind("127.0.0.1:0").await.unwrap();
-        client.connect(ep.local).await.unwrap();
+        let (world, _ep, client) = endpoint().await;
         // 50 000 packets to the link service's sink, as fast as they go: about 50 s of one
         // link's turns on a Crazyradio 2.0, were they all queued.
         for _ in 0..50_000 {

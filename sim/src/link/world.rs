@@ -380,7 +380,8 @@ impl State {
             let down = std::mem::replace(&mut slot.nrf, slot.vehicle.pop_tx());
             if let Some(pkt) = down {
                 self.seq += 1;
-                let p = Pending::new(done.done_us, self.seq, k, link.id, pkt.to_bytes());
+                let at = done.done_us + radio.model().latency_us;
+                let p = Pending::new(at, self.seq, k, link.id, pkt.to_bytes());
                 self.downlink.push(p);
             }
         }
@@ -473,6 +474,8 @@ fn send_on(shared: &Shared, slot: usize, id: u64, pkt: &Packet) -> bool {
         return false;
     }
     let now = st.now_us();
+    let dongle = st.slots[slot].addr.radio;
+    let latency = st.radio(dongle).model().latency_us;
     match &mut st.slots[slot].link {
         Some(l) if l.id == id => {
             // Queued, as crazyflie-link queues it: it goes up at the link's next acknowledged
@@ -480,7 +483,8 @@ fn send_on(shared: &Shared, slot: usize, id: u64, pkt: &Packet) -> bool {
             if l.limit.is_some_and(|n| l.queue.len() >= n) {
                 l.queue.pop_front();
             }
-            l.queue.push_back((now, pkt.to_bytes()));
+            // A loaded host hands it to the dongle's queue `latency_us` later.
+            l.queue.push_back((now + latency, pkt.to_bytes()));
             true
         }
         _ => false,
@@ -624,6 +628,7 @@ impl World {
             return 0;
         }
         let now = st.now_us();
+        let latency = st.radio(radio).model().latency_us;
         let mut to = Vec::new();
         let mut polling = 0;
         for k in 0..st.slots.len() {
@@ -645,7 +650,7 @@ impl World {
             .entry(radio)
             .or_default()
             .push_back(QueuedBroadcast {
-                sent_us: now,
+                sent_us: now + latency,
                 ahead: polling.saturating_sub(1),
                 channel,
                 to,
@@ -761,18 +766,21 @@ fn stop_links(shared: &Shared, why: &str) {
     }
 }
 
+/// Address `E7E7E7E7<last>` on dongle 0, channel 80 (tests).
+#[cfg(test)]
+pub(crate) fn test_address(last: u8) -> SimAddress {
+    SimAddress {
+        radio: 0,
+        channel: 80,
+        address: [0xE7, 0xE7, 0xE7, 0xE7, last],
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    use super::test_address as at;
     use super::*;
     use crate::vehicle::Model;
-
-    fn at(last: u8) -> SimAddress {
-        SimAddress {
-            radio: 0,
-            channel: 80,
-            address: [0xE7, 0xE7, 0xE7, 0xE7, last],
-        }
-    }
 
     fn world(n: u8) -> World {
         let w = World::new(WorldConfig::default());
@@ -842,5 +850,34 @@ mod tests {
         // Up with the second transaction (the first was decided before it was sent), the
         // answer into the radio chip with the third, down with the fourth: 1 ms each.
         assert_eq!(waited, 4);
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn host_latency_delays_every_packet_but_not_the_dongle() {
+        let w = World::new(WorldConfig {
+            radio: RadioModel {
+                latency_us: 10_000,
+                ..RadioModel::default()
+            },
+            ..WorldConfig::default()
+        });
+        w.add(at(1), VehicleConfig::default()).unwrap();
+        let mut link = w.open(&at(1)).unwrap();
+        ms(1000).await;
+        let made = link.counters().attempts;
+        assert!((990..=1010).contains(&made), "the dongle as fast: {made}");
+        while link.rx.try_recv().is_ok() {}
+        let echo = Packet::new(15, 0, &[7]).unwrap();
+        assert!(link.send(&echo));
+        let mut waited = 0;
+        while link.rx.try_recv().is_err() {
+            ms(1).await;
+            waited += 1;
+            assert!(waited < 100, "no echo");
+        }
+        assert!(
+            (24..=26).contains(&waited),
+            "10 ms each way and 4 transactions: {waited}"
+        );
     }
 }

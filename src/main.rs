@@ -865,7 +865,15 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 let mut opts = opts.clone();
                 opts.operator = Some(operator_from_signals());
                 opts.progress = Some(status_line());
-                anyhow::Ok(fly(&mission, Arc::new(Transport::new(Some(world))), &opts).await?)
+                let transport = Arc::new(Transport::new(Some(world.clone())));
+                let summary = fly(&mission, transport, &opts).await;
+                let left = world.faults_left();
+                if left > 0 {
+                    tracing::warn!(
+                        "{left} of the --fault effects never happened: the law phase ended (or never began) before their time"
+                    );
+                }
+                anyhow::Ok(summary?)
             });
             close_recording(&opts);
             let summary = match summary {

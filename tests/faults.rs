@@ -126,6 +126,21 @@ fn a_short_station_stall_and_a_lossy_radio_land_nothing_early() {
 }
 
 #[test]
+fn a_fault_after_the_flight_is_said_never_to_have_happened() {
+    let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
+        .args(["sim", PAPER, "--physics", "point-mass", "--no-record"])
+        .args(["--fault", "reboot=cf1@200"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("1 of the --fault effects never happened"),
+        "{stderr}"
+    );
+}
+
+#[test]
 fn a_bad_fault_is_refused_naming_it() {
     for (spec, says) in [
         ("wind=3", "unknown fault `wind`"),

@@ -86,6 +86,11 @@ impl FaultPlan {
         FaultPlan { pending }
     }
 
+    /// Effects left to do.
+    pub fn len(&self) -> usize {
+        self.pending.len()
+    }
+
     /// Whether nothing is left to do.
     pub fn is_empty(&self) -> bool {
         self.pending.is_empty()

@@ -712,6 +712,12 @@ impl World {
         st.scheduled = all;
     }
 
+    /// Fault effects scheduled that have not happened yet (a stall's start and its end count
+    /// one each).
+    pub fn faults_left(&self) -> usize {
+        self.shared.lock().faults.len()
+    }
+
     /// Seconds since the law phase began, as the world saw it (None before).
     pub fn law_time(&self) -> Option<f64> {
         let st = self.shared.lock();

@@ -780,6 +780,79 @@ fn replay_flight(flight: &std::path::Path) -> Result<ExitCode> {
     }
 }
 
+/// `cfbridge sim`: the mission against virtual Crazyflies in this process, with its faults.
+fn sim(
+    mission: &std::path::Path,
+    realtime: bool,
+    physics: Physics,
+    seed: u64,
+    faults: &[cfbridge::fault::FaultSpec],
+    flight: &FlightArgs,
+) -> Result<ExitCode> {
+    let mut mission = Mission::load(mission)?;
+    let faults = cfbridge::fault::Faults::resolve(faults, &mission, true)?;
+    if flight.refuses(&mission) {
+        return Ok(ExitCode::from(EXIT_REFUSED));
+    }
+    let (runtime, flush) = sim_runtime(realtime)?;
+    // No disk cache by default: a warm cache connects sooner in virtual time and so
+    // shifts the whole flight.
+    let mut opts = flight.options(&mission, None, flush)?;
+    opts.station_stall = faults.station_stall;
+    let wall = std::time::Instant::now();
+    let summary = runtime.block_on(async {
+        // Every Crazyflie now answers at its simulator address.
+        let world = sim_server::simulate_with(&mut mission, physics.into(), seed, &faults)?;
+        let mut opts = opts.clone();
+        opts.operator = Some(operator_from_signals());
+        opts.progress = Some(status_line());
+        let transport = Arc::new(Transport::new(Some(world.clone())));
+        let summary = fly(&mission, transport, &opts).await;
+        let left = world.faults_left();
+        if left > 0 {
+            tracing::warn!(
+                "{left} of the --fault effects never happened: the law phase ended (or never began) before their time"
+            );
+        }
+        anyhow::Ok(summary?)
+    });
+    close_recording(&opts);
+    let summary = match summary {
+        Ok(s) => s,
+        Err(e) => return failed(e),
+    };
+    report_summary(&summary, flight.json)?;
+    tracing::info!(
+        "simulated {:.1} s in {:.2} s of wall time",
+        mission.duration(),
+        wall.elapsed().as_secs_f64()
+    );
+    Ok(ExitCode::from(summary.outcome.exit_code()))
+}
+
+/// The runtime of `cfbridge sim` and the recording's flush clocks. The clock: real, or virtual
+/// (a paused runtime), where the wall clock must not decide the recording's chunk boundaries
+/// either: the same seed then records the same file, byte for byte.
+fn sim_runtime(realtime: bool) -> Result<(tokio::runtime::Runtime, cfbridge::record::Flush)> {
+    let (runtime, flush) = if realtime {
+        (
+            tokio::runtime::Builder::new_multi_thread()
+                .enable_all()
+                .build(),
+            cfbridge::record::Flush::WallAndLogTime,
+        )
+    } else {
+        (
+            tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .start_paused(true)
+                .build(),
+            cfbridge::record::Flush::LogTime,
+        )
+    };
+    Ok((runtime.context("cannot start the async runtime")?, flush))
+}
+
 fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Check { mission, json } => {
@@ -828,66 +901,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             seed,
             faults,
             flight,
-        } => {
-            let mut mission = Mission::load(&mission)?;
-            let faults = cfbridge::fault::Faults::resolve(&faults, &mission, true)?;
-            if flight.refuses(&mission) {
-                return Ok(ExitCode::from(EXIT_REFUSED));
-            }
-            // The clock: real, or virtual (a paused runtime), where the wall clock must not
-            // decide the recording's chunk boundaries either: the same seed then records the
-            // same file, byte for byte.
-            let (runtime, flush) = if realtime {
-                (
-                    tokio::runtime::Builder::new_multi_thread()
-                        .enable_all()
-                        .build(),
-                    cfbridge::record::Flush::WallAndLogTime,
-                )
-            } else {
-                (
-                    tokio::runtime::Builder::new_current_thread()
-                        .enable_all()
-                        .start_paused(true)
-                        .build(),
-                    cfbridge::record::Flush::LogTime,
-                )
-            };
-            let runtime = runtime.context("cannot start the async runtime")?;
-            // No disk cache by default: a warm cache connects sooner in virtual time and so
-            // shifts the whole flight.
-            let mut opts = flight.options(&mission, None, flush)?;
-            opts.station_stall = faults.station_stall;
-            let wall = std::time::Instant::now();
-            let summary = runtime.block_on(async {
-                // Every Crazyflie now answers at its simulator address.
-                let world = sim_server::simulate_with(&mut mission, physics.into(), seed, &faults)?;
-                let mut opts = opts.clone();
-                opts.operator = Some(operator_from_signals());
-                opts.progress = Some(status_line());
-                let transport = Arc::new(Transport::new(Some(world.clone())));
-                let summary = fly(&mission, transport, &opts).await;
-                let left = world.faults_left();
-                if left > 0 {
-                    tracing::warn!(
-                        "{left} of the --fault effects never happened: the law phase ended (or never began) before their time"
-                    );
-                }
-                anyhow::Ok(summary?)
-            });
-            close_recording(&opts);
-            let summary = match summary {
-                Ok(s) => s,
-                Err(e) => return failed(e),
-            };
-            report_summary(&summary, flight.json)?;
-            tracing::info!(
-                "simulated {:.1} s in {:.2} s of wall time",
-                mission.duration(),
-                wall.elapsed().as_secs_f64()
-            );
-            Ok(ExitCode::from(summary.outcome.exit_code()))
-        }
+        } => sim(&mission, realtime, physics, seed, &faults, &flight),
         Command::Replay { flight, set, json } if !set.is_empty() => {
             let log = cfbridge::flight_log::FlightLog::load(&flight)?;
             if let Some(why) = &log.truncated {

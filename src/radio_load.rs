@@ -10,7 +10,7 @@
 
 use std::collections::BTreeMap;
 
-use cfbridge_sim::link::radio::{LinkDemand, USABLE, load};
+use cfbridge_sim::link::radio::{LinkDemand, Load, USABLE, load};
 use serde::Serialize;
 
 use crate::mission::{Crazyflie, Mission};
@@ -41,7 +41,11 @@ pub struct DongleLoad {
 impl DongleLoad {
     /// Whether its links fit.
     pub fn fits(&self) -> bool {
-        self.transactions_per_s <= USABLE * self.capacity_per_s
+        Load {
+            transactions_per_s: self.transactions_per_s,
+            capacity_per_s: self.capacity_per_s,
+        }
+        .fits()
     }
 }
 
@@ -63,21 +67,19 @@ fn demand(mission: &Mission, cf: &Crazyflie, channel: u8, address: [u8; 5]) -> L
 
 /// Every dongle's load, in dongle order (the links in the mission's order, as they take turns).
 pub fn loads(mission: &Mission) -> Vec<DongleLoad> {
-    let mut by: BTreeMap<(u8, &'static str, u8), Vec<LinkDemand>> = BTreeMap::new();
-    let crazyflies = mission.crazyflies();
-    for cf in &crazyflies {
+    let mut by: BTreeMap<(&'static str, u8), Vec<LinkDemand>> = BTreeMap::new();
+    for cf in &mission.crazyflies() {
         let (scheme, a) = match &cf.uri {
-            LinkUri::Radio(a) => (0, a),
-            LinkUri::Sim(a) => (1, a),
+            LinkUri::Radio(a) => ("radio", a),
+            LinkUri::Sim(a) => ("sim", a),
             LinkUri::Udp { .. } => continue,
         };
-        let name = if scheme == 0 { "radio" } else { "sim" };
-        by.entry((scheme, name, a.dongle))
+        by.entry((scheme, a.dongle))
             .or_default()
             .push(demand(mission, cf, a.channel, a.address));
     }
     by.into_iter()
-        .map(|((_, scheme, dongle), links)| {
+        .map(|((scheme, dongle), links)| {
             let kind = mission.radios.kind_of(dongle);
             let l = load(kind, &links);
             DongleLoad {

@@ -538,19 +538,7 @@ fn build(raw: MissionFile, text: &str, path: &Path, p: &mut Problems) -> Option<
     let safety = safety(p, raw.safety.as_ref());
     let station = station(p, raw.station.as_ref());
     let separation = separation(p, raw.separation.as_ref());
-    let used: HashSet<u8> = drones
-        .iter()
-        .map(|d| &d.uri)
-        .chain(obstacles.iter().filter_map(|o| match &o.kind {
-            ObstacleKind::Drone { uri, .. } => Some(uri),
-            _ => None,
-        }))
-        .filter_map(|u| match u {
-            LinkUri::Radio(a) | LinkUri::Sim(a) => Some(a.dongle),
-            LinkUri::Udp { .. } => None,
-        })
-        .collect();
-    let radios = radios(p, raw.radio.as_ref(), &used);
+    let radios = radios(p, raw.radio.as_ref(), &used_dongles(&drones, &obstacles));
 
     let name = match raw.mission.as_ref().and_then(|m| m.name.as_ref()) {
         Some(s) if valid_name(s.get_ref()) => s.get_ref().clone(),
@@ -633,6 +621,22 @@ fn dongle_kind(p: &mut Problems, v: &Spanned<String>, key: &str) -> Option<Dongl
         );
     }
     kind
+}
+
+/// The dongles the Crazyflies of `drones` and `obstacles` are on.
+fn used_dongles(drones: &[Drone], obstacles: &[Obstacle]) -> HashSet<u8> {
+    drones
+        .iter()
+        .map(|d| &d.uri)
+        .chain(obstacles.iter().filter_map(|o| match &o.kind {
+            ObstacleKind::Drone { uri, .. } => Some(uri),
+            _ => None,
+        }))
+        .filter_map(|u| match u {
+            LinkUri::Radio(a) | LinkUri::Sim(a) => Some(a.dongle),
+            LinkUri::Udp { .. } => None,
+        })
+        .collect()
 }
 
 fn radios(

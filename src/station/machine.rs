@@ -14,7 +14,7 @@
 //!   out), an obstacle drone tracked again;
 //! - a supervisor that says locked, crashed or tumbled puts the drone out the same way;
 //! - a position sample older than `max_sample_age` lands that drone (the station's own last
-//!   stall not counted: its readers had no turn meanwhile);
+//!   stall not counted while its readers catch up);
 //! - leaving the geofence lands that drone (or everyone), said once per drone;
 //! - a battery below `land_battery` for [`BATTERY_LOW_S`] lands that drone;
 //! - the operator's land lands everyone, the emergency stop stops every motor (three ticks
@@ -569,7 +569,7 @@ impl Machine {
             return age;
         };
         let dt = self.timing.dt;
-        if (tick - after.min(tick)) as f64 * dt > CATCH_UP_S {
+        if tick.saturating_sub(after) as f64 * dt > CATCH_UP_S {
             return age;
         }
         let now = tick as f64 * dt;

@@ -143,9 +143,9 @@ impl Transport {
     }
 }
 
-/// The address every Crazyflie listens on besides its own, without acknowledging
-/// (crazyflie2-nrf-firmware `esb.c`: logical address 1, 0xFFE7E7E7E7).
-pub const BROADCAST_ADDRESS: [u8; 5] = [0xFF, 0xE7, 0xE7, 0xE7, 0xE7];
+/// The address every Crazyflie listens on besides its own, without acknowledging: the radio
+/// model's (crazyflie2-nrf-firmware `esb.c`: logical address 1, 0xFFE7E7E7E7).
+pub use cfbridge_sim::link::radio::BROADCAST_ADDRESS;
 
 /// Packets for every Crazyflie of a flight at once, without acknowledgement: one send per
 /// radio and channel the flight's links use (the emergency stop). Over a Crazyradio through

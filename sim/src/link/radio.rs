@@ -163,7 +163,8 @@ pub struct Setting {
     pub ack: bool,
 }
 
-/// The Crazyflies' broadcast address (logical address 1 of every Crazyflie).
+/// The Crazyflies' broadcast address: logical address 1 of every Crazyflie, which it listens on
+/// besides its own without acknowledging (crazyflie2-nrf-firmware `esb.c`).
 pub const BROADCAST_ADDRESS: [u8; 5] = [0xFF, 0xE7, 0xE7, 0xE7, 0xE7];
 
 impl Setting {

@@ -16,7 +16,7 @@ use tokio::sync::{mpsc, watch};
 use tokio::time::Instant;
 
 use super::fault::{Effect, FaultPlan, Scheduled};
-use super::radio::{DongleKind, Radio, RadioCounters, RadioModel, Setting};
+use super::radio::{DongleKind, Radio, RadioCounters, RadioModel, Setting, Transaction};
 use crate::crtp::Packet;
 use crate::physics::BodyState;
 use crate::vehicle::{Vehicle, VehicleConfig};
@@ -111,6 +111,17 @@ impl Slot {
     /// Whether nothing gets through to it (cut, stalled or dropped).
     fn unreachable(&self) -> bool {
         self.cut || self.stalls > 0 || self.dropped
+    }
+
+    /// Ends its link (its status says `why`); what the radio chip held is thrown away, as the
+    /// next link's safelink handshake does. Whether a link was open.
+    fn end_link(&mut self, why: &str) -> bool {
+        let Some(l) = self.link.take() else {
+            return false;
+        };
+        let _ = l.status.send(ConnectionStatus::Disconnected(why.into()));
+        self.nrf = None;
+        true
     }
 }
 
@@ -227,15 +238,10 @@ impl State {
         }
         // A link without an acknowledgement for its timeout is given up, as crazyflie-link's.
         for s in &mut self.slots {
-            if let Some(l) = &s.link
-                && now_us.saturating_sub(l.last_ack_us) > LINK_TIMEOUT.as_micros() as u64
+            if s.link.as_ref().is_some_and(|l| {
+                now_us.saturating_sub(l.last_ack_us) > LINK_TIMEOUT.as_micros() as u64
+            }) && s.end_link("Connection timeout")
             {
-                let _ = l.status.send(ConnectionStatus::Disconnected(
-                    "Connection timeout".to_string(),
-                ));
-                s.link = None;
-                // A new link's safelink handshake throws away what the radio chip held.
-                s.nrf = None;
                 self.polling = None;
             }
         }
@@ -284,21 +290,16 @@ impl State {
             let on = polling.get(&dongle).map_or(&[][..], |v| v.as_slice());
             self.dongle(dongle, on, t_us);
         }
-        // Dongles with nothing to do save no time for later.
-        for (id, radio) in &mut self.radios {
-            if !polling.contains_key(id) {
-                radio.idle_until(t_us);
-            }
-        }
         self.polling = Some(polling);
     }
 
     /// Dongle `dongle`'s transactions that start by `t_us`, its links `on` taking turns.
     fn dongle(&mut self, dongle: u8, on: &[usize], t_us: u64) {
         let radio = radio_of(&mut self.radios, &self.config, dongle);
-        // A dongle that was idle (no link open) starts at this tick, not when it last worked.
+        // A dongle that was idle (no link open) starts at this tick, not when it last worked:
+        // it saves no time for later.
         radio.idle_until(t_us.saturating_sub(1000));
-        let waiting = self.broadcasts.entry(dongle).or_default();
+        let mut waiting = self.broadcasts.remove(&dongle).unwrap_or_default();
         if on.is_empty() {
             // No link task has anything queued ahead of them any more.
             for b in waiting.iter_mut() {
@@ -353,41 +354,62 @@ impl State {
             for b in waiting.iter_mut().filter(|b| b.sent_us <= start) {
                 b.ahead = b.ahead.saturating_sub(1);
             }
-            let slot = &mut self.slots[k];
+            let slot = &self.slots[k];
             let setting = Setting {
                 channel: slot.addr.channel,
                 address: slot.addr.address,
                 ack: true,
             };
             let done = radio.transact(setting, !slot.unreachable());
-            let Some(link) = slot.link.as_mut() else {
-                continue;
-            };
-            link.answered_us = done.done_us;
-            if !done.acked {
-                // The same packet goes again at its next turn: nothing new is taken.
-                continue;
-            }
-            let decided = std::mem::replace(&mut link.decided_us, done.done_us);
-            link.last_ack_us = done.done_us;
-            slot.vehicle.link_alive();
-            if link.queue.front().is_some_and(|(sent, _)| *sent <= decided) {
-                let (_, bytes) = link.queue.pop_front().expect("looked at");
-                self.seq += 1;
-                self.uplink
-                    .push(Pending::new(done.done_us, self.seq, k, link.id, bytes));
-            }
-            let down = std::mem::replace(&mut slot.nrf, slot.vehicle.pop_tx());
-            if let Some(pkt) = down {
-                self.seq += 1;
-                let at = done.done_us + radio.model().latency_us;
-                let p = Pending::new(at, self.seq, k, link.id, pkt.to_bytes());
-                self.downlink.push(p);
-            }
+            let latency = radio.model().latency_us;
+            let queues = (&mut self.seq, &mut self.uplink, &mut self.downlink);
+            exchange(&mut self.slots[k], k, done, latency, queues);
         }
-        if waiting.is_empty() {
-            self.broadcasts.remove(&dongle);
+        if !waiting.is_empty() {
+            self.broadcasts.insert(dongle, waiting);
         }
+    }
+}
+
+/// The world's packet queues: the sequence counter (ties in time keep their order), the
+/// packets on their way up and down.
+type Queues<'a> = (
+    &'a mut u64,
+    &'a mut BinaryHeap<Reverse<Pending>>,
+    &'a mut BinaryHeap<Reverse<Pending>>,
+);
+
+/// What transaction `done` to `slot` (slot `k`) carried: when acknowledged, the head of its
+/// link's queue up (if the link's task had taken it) and what the radio chip held down
+/// (`latency` later on the host), the chip then handed the next packet of the firmware's
+/// transmit queue.
+fn exchange(slot: &mut Slot, k: usize, done: Transaction, latency: u64, queues: Queues<'_>) {
+    let (seq, uplink, downlink) = queues;
+    let Some(link) = slot.link.as_mut() else {
+        return;
+    };
+    link.answered_us = done.done_us;
+    if !done.acked {
+        // The same packet goes again at its next turn: nothing new is taken.
+        return;
+    }
+    let decided = std::mem::replace(&mut link.decided_us, done.done_us);
+    link.last_ack_us = done.done_us;
+    slot.vehicle.link_alive();
+    if link.queue.front().is_some_and(|(sent, _)| *sent <= decided) {
+        let (_, bytes) = link.queue.pop_front().expect("looked at");
+        *seq += 1;
+        uplink.push(Pending::new(done.done_us, *seq, k, link.id, bytes));
+    }
+    if let Some(pkt) = std::mem::replace(&mut slot.nrf, slot.vehicle.pop_tx()) {
+        *seq += 1;
+        downlink.push(Pending::new(
+            done.done_us + latency,
+            *seq,
+            k,
+            link.id,
+            pkt.to_bytes(),
+        ));
     }
 }
 
@@ -494,13 +516,7 @@ fn send_on(shared: &Shared, slot: usize, id: u64, pkt: &Packet) -> bool {
 fn close_link(shared: &Shared, slot: usize, id: u64, why: &str) {
     let mut st = shared.lock();
     let s = &mut st.slots[slot];
-    if s.link.as_ref().is_some_and(|l| l.id == id)
-        && let Some(l) = s.link.take()
-    {
-        let _ = l
-            .status
-            .send(ConnectionStatus::Disconnected(why.to_string()));
-        s.nrf = None;
+    if s.link.as_ref().is_some_and(|l| l.id == id) && s.end_link(why) {
         st.polling = None;
     }
 }

@@ -99,14 +99,18 @@ fn a_sagging_battery_lands_that_drone() {
 }
 
 #[test]
-fn a_rebooted_firmware_goes_silent_and_is_not_called_landed() {
-    // Its motors stop and its logs are gone: its samples go stale, and with no sample after
-    // its land the station cannot say it is down (a drone that fell is not "landed").
+fn a_firmware_restarted_in_flight_is_found_by_its_silent_log_and_called_crashed() {
+    // Its motors stop and its log blocks are gone while its radio still acknowledges: its
+    // samples go stale, the probe of its silent log finds its block unknown, and once it is
+    // set up again it is seen on the floor: it fell, which is said, and it is out.
     let (code, s) = sim(&["reboot=cf1@2"]);
     assert_eq!(code, Some(4), "{s}");
     let stale = when(&s, "stale_position", "cf1");
     assert!((2.2..2.4).contains(&stale), "{stale}");
-    assert_eq!(s["final_state"]["cf1"], "airborne", "{s}");
+    let rebooted = when(&s, "rebooted", "cf1");
+    assert!((2.25..2.5).contains(&rebooted), "{rebooted}");
+    assert!(said(&s, "reconnected", "cf1"), "{s}");
+    assert_eq!(s["final_state"]["cf1"], "crashed", "{s}");
     for name in ["cf2", "cf3", "cf4", "ob"] {
         assert_eq!(s["final_state"][name], "landed", "{name}: {s}");
     }

@@ -24,6 +24,7 @@ use super::effects::{
 use super::events::{EventKind, FinalState, FlightOutcome, SafetyEvent};
 use super::guard::{Airborne, Failure, guarded};
 use super::health::{Health, disarm, preflight};
+use super::log_watch::Trouble;
 use super::machine::{Action, Craft, LawTick, Machine, Observed, Seen, Timing};
 pub use super::machine::{Operator, Phase};
 use super::output::{AccelLimits, OutputMode, ThrustMap};
@@ -380,6 +381,10 @@ async fn start_logs(
 /// reaches the machine while it still waits.
 const RECONNECT_MARGIN_S: f64 = 0.25;
 
+/// A firmware that neither streams nor answers while its radio acknowledges: as good as a
+/// dead link.
+const UNANSWERED: &str = "its firmware answers nothing: its logs silent, a probe unanswered";
+
 /// A sample's age at `now`, s: from when it was taken (its source's timestamp on the
 /// station's clock), not from when it arrived.
 fn age(now: Instant, s: &Sample) -> f64 {
@@ -617,6 +622,17 @@ impl<'a> Flight<'a> {
         for (k, reason) in dead_links(self.cx.flyers, &mut self.dead).await {
             self.failed[k].get_or_insert(reason);
         }
+        let mut restarted = vec![false; self.cx.flyers.len()];
+        for (k, f) in self.cx.flyers.iter().enumerate() {
+            let t = self.cx.source.trouble(f.spec.object);
+            match t.or(self.cx.health.trouble(k)) {
+                Some(Trouble::Restarted) => restarted[k] = true,
+                Some(Trouble::Unanswered) => {
+                    self.failed[k].get_or_insert_with(|| UNANSWERED.to_string());
+                }
+                None => {}
+            }
+        }
         // Read once a tick: the machine judges them, the law tick steers on them.
         let now = Instant::now();
         for (k, s) in self.samples.iter_mut().enumerate() {
@@ -636,6 +652,7 @@ impl<'a> Flight<'a> {
                     vbat: h.map(|h| h.vbat),
                     reconnected: std::mem::take(&mut self.back[k]),
                     rebooted: std::mem::take(&mut self.rebooted[k]),
+                    restarted: restarted[k],
                 }
             })
             .collect()

@@ -11,6 +11,7 @@ use tokio::time::{Instant, sleep};
 
 use super::connect::Flyer;
 use super::flight::{FlightError, FlightOptions};
+use super::log_watch::{Heard, Trouble, Troubles, Watched};
 use super::position::{PositionSource, Readers, Sample};
 
 /// The health log block's period, ms (10 Hz).
@@ -33,6 +34,7 @@ pub struct HealthSample {
 pub struct Health {
     slots: Arc<Vec<std::sync::Mutex<Option<HealthSample>>>>,
     readers: Arc<Readers>,
+    troubles: Arc<Troubles>,
 }
 
 /// The health log's variables.
@@ -54,6 +56,7 @@ impl Health {
                     .collect(),
             ),
             readers: Arc::new(Readers::new(flyers.len())),
+            troubles: Arc::new(Troubles::new(flyers.len())),
         };
         for (k, f) in flyers.iter().enumerate() {
             health.attach(k, &f.spec.name, &f.cf()).await?;
@@ -76,17 +79,23 @@ impl Health {
             .start(LogPeriod::from_millis(HEALTH_PERIOD_MS).map_err(err)?)
             .await
             .map_err(err)?;
+        let mut stream = Watched::new(stream, HEALTH_PERIOD_MS);
         if let Some(Ok(mut s)) = self.slots.get(k).map(|s| s.lock()) {
             *s = None;
         }
-        let slots = self.slots.clone();
+        let (slots, troubles) = (self.slots.clone(), self.troubles.clone());
         let task = tokio::spawn(async move {
             let num = |v: Option<&Value>| match v {
                 Some(Value::F32(x)) => *x as f64,
                 Some(Value::U16(x)) => *x as f64,
                 _ => f64::NAN,
             };
-            while let Ok(d) = stream.next().await {
+            loop {
+                let d = match stream.next().await {
+                    Heard::Data(d) => d,
+                    Heard::Trouble(t) => break troubles.set(k, t),
+                    Heard::Ended => break,
+                };
                 let var = HEALTH_VARS[2..]
                     .iter()
                     .map(|n| num(d.data.get(*n)))
@@ -102,6 +111,11 @@ impl Health {
         });
         self.readers.set(k, task);
         Ok(())
+    }
+
+    /// What flyer `k`'s silent health log found wrong with its firmware since the last call.
+    pub fn trouble(&self, k: usize) -> Option<Trouble> {
+        self.troubles.take(k)
     }
 
     /// Flyer `k`'s newest reading.

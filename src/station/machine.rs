@@ -178,6 +178,9 @@ pub struct Observed {
     pub reconnected: bool,
     /// The link reconnected is to a firmware that restarted meanwhile (its clock went back).
     pub rebooted: bool,
+    /// Its firmware restarted on a live link: a log block it streamed is gone (it answered
+    /// a probe of its silent log "no such block") while its radio kept acknowledging.
+    pub restarted: bool,
 }
 
 /// Something to send to one drone.
@@ -233,9 +236,15 @@ enum State {
     Landing { until: u64 },
     /// Landed, motors stopped.
     Down,
-    /// Its link died at tick `since`; `up`: it may have been in the air; it is tried again
-    /// until tick `until`.
-    Lost { up: bool, since: u64, until: u64 },
+    /// Its link died at tick `since` (or, `restarted`, its firmware restarted on a live link:
+    /// it is connected again to be set up afresh); `up`: it may have been in the air; it is
+    /// tried again until tick `until`.
+    Lost {
+        up: bool,
+        since: u64,
+        until: u64,
+        restarted: bool,
+    },
     /// Its supervisor put it out (locked, or crashed: true).
     Out { crashed: bool },
     /// Emergency-stopped.
@@ -585,6 +594,9 @@ impl Machine {
         if seen.reconnected {
             self.back(tick, k, seen, plan);
         }
+        if seen.restarted {
+            return self.restarted(tick, k, plan);
+        }
         if self.state[k] == State::Ground
             && let Some(reason) = &seen.link_dead
         {
@@ -682,16 +694,69 @@ impl Machine {
         Some(why)
     }
 
+    /// Craft `k`'s firmware restarted on a live link: one in the air lost its motors and fell
+    /// (out, and everyone lands if `on_link_lost` says so); one on the ground before take-off
+    /// lost its parameters. Either is connected again, to be set up afresh and tracked where it
+    /// is. One that had landed stays landed.
+    fn restarted(&mut self, tick: u64, k: usize, plan: &mut Plan) -> Option<LandAll> {
+        const WHY: &str = "a log block it streamed is gone while its radio kept acknowledging";
+        let up = match self.state[k] {
+            State::Up | State::Landing { .. } => true,
+            State::Ground => false,
+            State::Down => {
+                let detail = format!("its firmware restarted after landing ({WHY})");
+                plan.events
+                    .push(self.event(tick, Some(k), EventKind::Rebooted, detail));
+                return None;
+            }
+            State::Lost { .. } | State::Out { .. } | State::Stopped => return None,
+        };
+        let detail = if up {
+            format!(
+                "its firmware restarted in flight ({WHY}): its motors stopped, it fell; connecting again"
+            )
+        } else {
+            format!("its firmware restarted on the ground ({WHY}): connecting again")
+        };
+        plan.events
+            .push(self.event(tick, Some(k), EventKind::Rebooted, detail));
+        self.lose(tick, k, up, plan);
+        if let State::Lost { restarted, .. } = &mut self.state[k] {
+            *restarted = true;
+        }
+        let all = self.safety.on_link_lost == LinkLostAction::LandAll;
+        (up && all).then_some(LandAll::SupervisorFault)
+    }
+
     /// Craft `k`'s lost link is back: a drone that may be in the air is landed (or, seen on
     /// the floor, has its motors stopped), an obstacle drone on the ground is tracked again.
     /// A supervisor that says locked, crashed or tumbled is judged as in the air (it is out).
     /// A firmware that restarted meanwhile cut its motors: a drone that was up fell, and is
     /// out.
     fn back(&mut self, tick: u64, k: usize, seen: &Observed, plan: &mut Plan) {
-        let State::Lost { up, since, .. } = self.state[k] else {
+        let State::Lost {
+            up,
+            since,
+            restarted,
+            ..
+        } = self.state[k]
+        else {
             return;
         };
         let after = tick.saturating_sub(since) as f64 * self.timing.dt;
+        if restarted {
+            // Its restart was said when it was seen.
+            let detail = if up {
+                self.state[k] = State::Out { crashed: true };
+                format!("set up again after {after:.1} s: on the floor, out")
+            } else {
+                self.state[k] = State::Ground;
+                format!("set up again after {after:.1} s: its parameters set again, tracked again")
+            };
+            plan.events
+                .push(self.event(tick, Some(k), EventKind::Reconnected, detail));
+            return;
+        }
         let faulted = (seen.supervisor).is_some_and(|i| FAULT_BITS.iter().any(|f| i & f.0 != 0));
         if seen.rebooted {
             let detail = if up {
@@ -741,6 +806,7 @@ impl Machine {
             up,
             since: tick,
             until: tick + ticks,
+            restarted: false,
         };
         plan.actions.push((k, Action::Reconnect { ticks }));
     }
@@ -1001,6 +1067,7 @@ mod tests {
             vbat: Some(3.9),
             reconnected: false,
             rebooted: false,
+            restarted: false,
         }
     }
 
@@ -1333,6 +1400,74 @@ mod tests {
         assert_eq!(p.events[0].kind, EventKind::Rebooted);
         assert!(p.actions.is_empty(), "{:?}", p.actions);
         assert_eq!(r.m.final_states()[1], FinalState::Crashed, "it fell");
+    }
+
+    #[test]
+    fn a_firmware_restarted_in_flight_is_said_set_up_again_and_out() {
+        let mut r = Run::new(safety());
+        r.until(Phase::Law);
+        r.seen[1].restarted = true;
+        let p = r.step(Operator::Fly).clone();
+        let kinds: Vec<_> = p.events.iter().map(|e| e.kind).collect();
+        assert_eq!(kinds, [EventKind::Rebooted]);
+        assert!(p.events[0].detail.contains("it fell"));
+        assert_eq!(
+            p.actions,
+            [(1, AGAIN)],
+            "connected again to be set up afresh"
+        );
+        r.seen[1] = Observed {
+            sample: None,
+            ..fine(0.0)
+        };
+        r.step(Operator::Fly);
+        r.seen[1] = Observed {
+            reconnected: true,
+            rebooted: true,
+            ..fine(0.0)
+        };
+        let p = r.step(Operator::Fly).clone();
+        let kinds: Vec<_> = p.events.iter().map(|e| e.kind).collect();
+        assert_eq!(kinds, [EventKind::Reconnected], "its restart is said once");
+        assert!(p.actions.is_empty(), "{:?}", p.actions);
+        r.seen[1].reconnected = false;
+        r.until(Phase::Done);
+        assert_eq!(r.m.final_states()[1], FinalState::Crashed);
+        assert_eq!(
+            r.count(1, Action::Land),
+            0,
+            "nothing is sent to a fallen drone"
+        );
+    }
+
+    #[test]
+    fn a_restart_with_land_all_lands_everyone_and_one_after_landing_is_only_said() {
+        let mut r = Run::new(Safety {
+            on_link_lost: LinkLostAction::LandAll,
+            ..safety()
+        });
+        r.until(Phase::Law);
+        r.seen[0].restarted = true;
+        let p = r.step(Operator::Fly).clone();
+        assert_eq!(p.entered, Some(Phase::Landing));
+        assert!(p.actions.contains(&(1, Action::Land)), "{:?}", p.actions);
+
+        // b has landed while the others are still coming down.
+        let mut r = Run::new(safety());
+        r.until(Phase::Landing);
+        r.seen = vec![fine(0.5), fine(0.0), fine(0.5)];
+        for _ in 0..40 {
+            r.step(Operator::Fly);
+        }
+        assert_eq!(r.m.final_states()[1], FinalState::Landed);
+        r.seen[1].restarted = true;
+        let p = r.step(Operator::Fly).clone();
+        assert_eq!(p.events[0].kind, EventKind::Rebooted);
+        assert!(p.actions.is_empty(), "{:?}", p.actions);
+        r.seen[1].restarted = false;
+        r.seen = vec![fine(0.0); 3];
+        r.until(Phase::Done);
+        assert_eq!(r.m.final_states()[1], FinalState::Landed);
     }
 
     #[test]

@@ -10,6 +10,7 @@ pub mod events;
 pub mod flight;
 pub mod guard;
 pub mod health;
+pub mod log_watch;
 pub mod machine;
 pub mod output;
 pub mod position;

@@ -10,6 +10,8 @@ use nalgebra::Vector3;
 use tokio::task::JoinHandle;
 use tokio::time::Instant;
 
+use super::log_watch::{Heard, Trouble, Troubles, Watched};
+
 /// One position sample of one tracked object.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sample {
@@ -84,6 +86,13 @@ pub trait PositionSource: Send + Sync {
     fn drain_new(&self, out: &mut Vec<(usize, Sample)>) {
         let _ = out;
     }
+
+    /// What a silent stream of object `k`'s own logs found wrong with its firmware since the
+    /// last call (a source that does not read the drone's logs finds nothing).
+    fn trouble(&self, k: usize) -> Option<Trouble> {
+        let _ = k;
+        None
+    }
 }
 
 /// Why the positioning system could not start.
@@ -147,6 +156,7 @@ impl Drop for Readers {
 pub struct OnboardEstimate {
     slots: Arc<Slots>,
     readers: Arc<Readers>,
+    troubles: Arc<Troubles>,
     period_ms: u64,
 }
 
@@ -173,6 +183,7 @@ impl OnboardEstimate {
                 new: keep.then(|| Mutex::new(Vec::new())),
             }),
             readers: Arc::new(Readers::new(objects)),
+            troubles: Arc::new(Troubles::new(objects)),
             period_ms,
         };
         for (k, name, cf) in drones {
@@ -196,15 +207,21 @@ impl OnboardEstimate {
         }
         let period = LogPeriod::from_millis(self.period_ms).map_err(err)?;
         let stream = block.start(period).await.map_err(err)?;
-        let slots = self.slots.clone();
+        let mut stream = Watched::new(stream, self.period_ms);
+        let (slots, troubles) = (self.slots.clone(), self.troubles.clone());
         let epoch = Instant::now();
         self.readers.set(
             k,
             tokio::spawn(async move {
                 let mut clock = ClockMap::default();
-                // Ends when the link does: the samples then go stale, which the safety
-                // rules notice.
-                while let Ok(d) = stream.next().await {
+                // Ends when the link does, or when the firmware is in trouble (said): the
+                // samples then go stale, which the safety rules notice.
+                loop {
+                    let d = match stream.next().await {
+                        Heard::Data(d) => d,
+                        Heard::Trouble(t) => break troubles.set(k, t),
+                        Heard::Ended => break,
+                    };
                     let g = |n: &str| f(d.data.get(n));
                     let p = Vector3::new(
                         g(ESTIMATE_VARS[0]),
@@ -247,6 +264,10 @@ impl OnboardEstimate {
 impl PositionSource for OnboardEstimate {
     fn latest(&self, k: usize) -> Option<Sample> {
         self.slots.latest.get(k)?.lock().ok().and_then(|s| *s)
+    }
+
+    fn trouble(&self, k: usize) -> Option<Trouble> {
+        self.troubles.take(k)
     }
 
     fn drain_new(&self, out: &mut Vec<(usize, Sample)>) {

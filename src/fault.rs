@@ -12,6 +12,7 @@
 //! | `stall=NAME@T+D` | NAME answers nothing from T for D seconds |
 //! | `reboot=NAME@T` | NAME's firmware restarts at T (its motors stop: it falls) |
 //! | `battery-sag=NAME@T` | NAME's battery sags to 3.1 V at T |
+//! | `positioning-dropout=NAME@T+D` | the positioning system loses NAME from T for D seconds: its estimate drifts, its variance grows |
 //! | `station-stall=T+D` | the ground station's loop blocked from T for D seconds (`sim` only) |
 
 use std::str::FromStr;
@@ -21,7 +22,7 @@ use cfbridge_sim::link::{Fault, RadioModel};
 use crate::mission::Mission;
 
 /// The specs, for the error of an unknown one.
-const KNOWN: &str = "loss=P, latency=MS, link-drop=NAME@T, stall=NAME@T+D, reboot=NAME@T, battery-sag=NAME@T, station-stall=T+D";
+const KNOWN: &str = "loss=P, latency=MS, link-drop=NAME@T, stall=NAME@T+D, reboot=NAME@T, battery-sag=NAME@T, positioning-dropout=NAME@T+D, station-stall=T+D";
 
 /// One `--fault` as written.
 #[derive(Debug, Clone, PartialEq)]
@@ -192,6 +193,15 @@ impl FromStr for FaultSpec {
                     fault: Fault::Stall { d_s },
                 })
             }
+            "positioning-dropout" => {
+                let (name, td) = name_at(spec, rest)?;
+                let (t_s, d_s) = start_and_duration(spec, td)?;
+                Ok(FaultSpec::Drone {
+                    name: name.to_string(),
+                    t_s,
+                    fault: Fault::PositioningDropout { d_s },
+                })
+            }
             "station-stall" => {
                 let (t_s, d_s) = start_and_duration(spec, rest)?;
                 Ok(FaultSpec::StationStall { t_s, d_s })
@@ -210,7 +220,9 @@ impl std::fmt::Display for FaultSpec {
             FaultSpec::Loss(p) => write!(f, "loss={p}"),
             FaultSpec::Latency(ms) => write!(f, "latency={ms}"),
             FaultSpec::Drone { name, t_s, fault } => match fault {
-                Fault::Stall { d_s } => write!(f, "stall={name}@{t_s}+{d_s}"),
+                Fault::Stall { d_s } | Fault::PositioningDropout { d_s } => {
+                    write!(f, "{}={name}@{t_s}+{d_s}", fault.name())
+                }
                 other => write!(f, "{}={name}@{t_s}", other.name()),
             },
             FaultSpec::StationStall { t_s, d_s } => write!(f, "station-stall={t_s}+{d_s}"),
@@ -318,6 +330,7 @@ mod tests {
             "stall=cf2@1+0.8",
             "reboot=cf3@4",
             "battery-sag=cf4@0",
+            "positioning-dropout=cf1@2+3",
             "station-stall=3+0.3",
         ] {
             let spec = parse(s).unwrap();

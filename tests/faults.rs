@@ -117,6 +117,23 @@ fn a_firmware_restarted_in_flight_is_found_by_its_silent_log_and_called_crashed(
 }
 
 #[test]
+fn a_positioning_dropout_lands_that_drone_before_it_drifts_far() {
+    // The Kalman filter on the IMU alone: its variance crosses the mission's limit about
+    // 0.9 s after the fix is lost (the health log reads it at 10 Hz).
+    let (code, s) = sim(&["positioning-dropout=cf2@2+3"]);
+    assert_eq!(code, Some(4), "{s}");
+    let t = when(&s, "position_uncertain", "cf2");
+    assert!((2.8..3.1).contains(&t), "{t}");
+    assert_eq!(events(&s).len(), 1, "{s}");
+    for name in ["cf1", "cf2", "cf3", "cf4", "ob"] {
+        assert_eq!(s["final_state"][name], "landed", "{name}: {s}");
+    }
+    // A short one heals before the limit: nothing to say.
+    let (code, s) = sim(&["positioning-dropout=cf2@2+0.5"]);
+    assert_eq!(code, Some(0), "{s}");
+}
+
+#[test]
 fn a_short_station_stall_and_a_lossy_radio_land_nothing_early() {
     // A 0.3 s stall of the loop, 20 % of the radio's attempts lost (each retried), 3 ms
     // more on every transaction: the mission is flown to its end.

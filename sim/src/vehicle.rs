@@ -90,6 +90,50 @@ pub struct Vehicle {
     pwm: [u16; 4],
     mass: f64,
     rpy_deg: Vector3<f64>,
+    fix: Fix,
+}
+
+/// The positioning system's hold on the estimate: a lost fix (a Lighthouse or Loco system
+/// that no longer sees the drone) leaves the Kalman filter on the IMU alone, so a small
+/// acceleration error (a tilt estimated a degree off reads as 0.17 m/s^2) integrates into a
+/// drift of the estimate; once the fix is back, the filter pulls the estimate back within a
+/// few of its updates.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct Fix {
+    /// Ms of firmware ticks the fix is still lost for.
+    lost_ms: u64,
+    /// Ms since the fix was lost (0 with a fix).
+    unfixed_ms: u64,
+    /// The acceleration error integrated while it is lost, m/s^2.
+    bias: Vector3<f64>,
+    /// The estimate's position and velocity errors, m and m/s.
+    dp: Vector3<f64>,
+    dv: Vector3<f64>,
+}
+
+/// How large the acceleration error of an estimate without a fix is, m/s^2 horizontally
+/// (about a degree of tilt error) and vertically.
+pub const DRIFT_ACCEL: (f64, f64) = (0.15, 0.05);
+
+/// How fast the estimate comes back once the fix is back, s (time constant).
+pub const REFIX_S: f64 = 0.1;
+
+impl Fix {
+    /// One ms.
+    fn step(&mut self) {
+        const DT: f64 = 0.001;
+        if self.lost_ms > 0 {
+            self.lost_ms -= 1;
+            self.unfixed_ms += 1;
+            self.dv += self.bias * DT;
+            self.dp += self.dv * DT;
+        } else {
+            self.unfixed_ms = 0;
+            let keep = (-DT / REFIX_S).exp();
+            self.dp *= keep;
+            self.dv *= keep;
+        }
+    }
 }
 
 fn rpy_deg(q: &UnitQuaternion<f64>) -> Vector3<f64> {
@@ -127,6 +171,7 @@ impl Vehicle {
             pwm: [0; 4],
             mass: cfg.quad.mass,
             rpy_deg: Vector3::zeros(),
+            fix: Fix::default(),
         }
     }
 
@@ -146,6 +191,21 @@ impl Vehicle {
     /// The firmware, to configure it or inject a fault.
     pub fn firmware_mut(&mut self) -> &mut Firmware {
         &mut self.fw
+    }
+
+    /// The positioning system loses the drone for `d_s` seconds (see [`Fix`]); the direction
+    /// of its estimate's drift is drawn from the vehicle's seeded noise.
+    pub fn lose_fix(&mut self, d_s: f64) {
+        let unit = rand_distr::Uniform::new(0.0, 1.0).expect("a range");
+        let a = std::f64::consts::TAU * unit.sample(&mut self.rng);
+        let up = if unit.sample(&mut self.rng) < 0.5 {
+            -1.0
+        } else {
+            1.0
+        };
+        let (xy, z) = DRIFT_ACCEL;
+        self.fix.bias = Vector3::new(xy * a.cos(), xy * a.sin(), z * up);
+        self.fix.lost_ms = (d_s.max(0.0) * 1000.0).round() as u64;
     }
 
     /// Milliseconds since boot.
@@ -197,8 +257,9 @@ impl Vehicle {
             ),
             None => Vector3::zeros(),
         };
-        let p = seen.p + noise(&self.pos_noise.clone());
-        let v = seen.v + noise(&self.vel_noise.clone());
+        self.fix.step();
+        let p = seen.p + noise(&self.pos_noise.clone()) + self.fix.dp;
+        let v = seen.v + noise(&self.vel_noise.clone()) + self.fix.dv;
         // Euler angles at 500 Hz, the attitude loops' rate (odd ticks reuse the last ones).
         if self.tick.is_multiple_of(2) || self.tick == 1 {
             self.rpy_deg = rpy_deg(&seen.q);
@@ -219,6 +280,7 @@ impl Vehicle {
             accel: seen.a,
             attitude: seen.q,
             acc_body_g: acc_body,
+            unfixed_s: self.fix.unfixed_ms as f64 / 1000.0,
         }
     }
 

@@ -198,6 +198,8 @@ pub struct SafetyTable {
     pub on_breach: Option<Spanned<String>>,
     /// Oldest position sample the law may use, s.
     pub max_sample_age: Option<Spanned<f64>>,
+    /// Largest Kalman position variance in flight, m^2.
+    pub max_variance: Option<Spanned<f64>>,
     /// Battery voltage that lands a drone in flight (below it for a second), V.
     pub land_battery: Option<Spanned<f64>>,
     /// "obstacle" (the others go on, its last position an obstacle) or "land-all".

@@ -154,6 +154,9 @@ pub struct Safety {
     pub on_breach: BreachAction,
     /// Oldest sample the law uses, s; an older one makes that drone hold and land.
     pub max_sample_age: f64,
+    /// Largest Kalman position variance in flight, m^2 (any axis); a larger one (the
+    /// positioning system lost the drone: its estimate drifts on the IMU alone) lands it.
+    pub max_variance: f64,
     /// Battery voltage that lands a drone in flight, V (below it for a second; the
     /// firmware's own low-battery level on a Crazyflie 2.x is 3.2 V, and it never lands by
     /// itself).
@@ -170,12 +173,21 @@ impl Default for Safety {
             geofence: None,
             on_breach: BreachAction::LandDrone,
             max_sample_age: 0.25,
+            max_variance: MAX_FLIGHT_VARIANCE,
             land_battery: 3.2,
             on_link_lost: LinkLostAction::Obstacle,
             estop_keepalive: false,
         }
     }
 }
+
+/// The default `safety.max_variance`, m^2: a 5 cm standard deviation, a fifth of the default
+/// separation. A Lighthouse or motion-capture fix keeps it near 1e-5; without one the
+/// firmware's Kalman filter grows it by `q^2 dt t^3 / 3` (its acceleration process noise q,
+/// 0.5 m/s^2 horizontally and 1.0 vertically, at its 100 Hz prediction): the vertical one
+/// crosses it about 0.9 s after the fix is lost, when an estimate drifting at 0.15 m/s^2 is
+/// 6 cm off.
+pub const MAX_FLIGHT_VARIANCE: f64 = 2.5e-3;
 
 /// What to do when a Crazyflie does not connect.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]

@@ -869,6 +869,9 @@ fn safety(p: &mut Problems, t: Option<&Spanned<super::file::SafetyTable>>) -> Sa
     if let Some(v) = &s.max_sample_age {
         out.max_sample_age = positive(p, v, "safety.max_sample_age");
     }
+    if let Some(v) = &s.max_variance {
+        out.max_variance = positive(p, v, "safety.max_variance");
+    }
     if let Some(v) = &s.land_battery {
         let x = *v.get_ref();
         // One cell (Crazyflie 2.x) to two (Bolt).

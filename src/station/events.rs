@@ -20,8 +20,12 @@ pub enum EventKind {
     LinkLost,
     /// A lost link was connected again (the drone is then landed).
     Reconnected,
-    /// A lost link came back to a firmware that had restarted (a drone in the air fell).
+    /// A drone's firmware restarted (found on a lost link's return, or on a live link by its
+    /// silent logs): a drone in the air fell.
     Rebooted,
+    /// A drone's position estimate grew uncertain in flight (its Kalman variance above
+    /// `max_variance`: the positioning system lost it): it lands.
+    PositionUncertain,
     /// A drone's supervisor said locked: out, an obstacle where it was.
     Locked,
     /// A drone's supervisor said crashed: out, an obstacle where it was.
@@ -44,13 +48,14 @@ pub enum EventKind {
 
 impl EventKind {
     /// Every kind.
-    pub const ALL: [EventKind; 15] = [
+    pub const ALL: [EventKind; 16] = [
         EventKind::NotConnected,
         EventKind::Geofence,
         EventKind::StalePosition,
         EventKind::LinkLost,
         EventKind::Reconnected,
         EventKind::Rebooted,
+        EventKind::PositionUncertain,
         EventKind::Locked,
         EventKind::Crashed,
         EventKind::Tumbled,
@@ -71,6 +76,7 @@ impl EventKind {
             EventKind::LinkLost => "link_lost",
             EventKind::Reconnected => "reconnected",
             EventKind::Rebooted => "rebooted",
+            EventKind::PositionUncertain => "position_uncertain",
             EventKind::Locked => "locked",
             EventKind::Crashed => "crashed",
             EventKind::Tumbled => "tumbled",
@@ -93,6 +99,7 @@ impl EventKind {
                 | EventKind::StalePosition
                 | EventKind::LinkLost
                 | EventKind::Rebooted
+                | EventKind::PositionUncertain
                 | EventKind::Locked
                 | EventKind::Crashed
                 | EventKind::Tumbled

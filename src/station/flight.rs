@@ -650,6 +650,7 @@ impl<'a> Flight<'a> {
                     refused: self.refused[k].take(),
                     supervisor: h.map(|h| h.info),
                     vbat: h.map(|h| h.vbat),
+                    variance: h.map(|h| h.variance),
                     reconnected: std::mem::take(&mut self.back[k]),
                     rebooted: std::mem::take(&mut self.rebooted[k]),
                     restarted: restarted[k],

@@ -13,9 +13,13 @@
 //!   (one seen on the floor has its motors stopped; one whose firmware restarted fell, and is
 //!   out), an obstacle drone tracked again;
 //! - a supervisor that says locked, crashed or tumbled puts the drone out the same way;
+//! - a firmware that restarted on a live link (its silent log's block unknown to it) fell:
+//!   said, connected again to be set up afresh, then out (everyone lands with `land-all`);
 //! - a position sample older than `max_sample_age` lands that drone (the station's own last
 //!   stall not counted while its readers catch up);
 //! - leaving the geofence lands that drone (or everyone), said once per drone;
+//! - a Kalman position variance above `max_variance` (the positioning system lost it) lands
+//!   that drone;
 //! - a battery below `land_battery` for [`BATTERY_LOW_S`] lands that drone;
 //! - the operator's land lands everyone, the emergency stop stops every motor (three ticks
 //!   in a row, and every tenth tick for two seconds more while a drone in the air is lost);
@@ -173,6 +177,8 @@ pub struct Observed {
     pub supervisor: Option<u16>,
     /// Its newest battery voltage, V.
     pub vbat: Option<f64>,
+    /// Its newest Kalman position variance, m^2 (the largest axis).
+    pub variance: Option<f64>,
     /// Its link was reconnected since the last tick (its logs set up again, a sample and a
     /// health reading of the new link in).
     pub reconnected: bool,
@@ -644,6 +650,22 @@ impl Machine {
         let land_all = seen
             .sample
             .and_then(|s| self.judge_fence(tick, k, &s.p, plan));
+        if !landing
+            && let Some(var) = seen.variance
+            && var > self.safety.max_variance
+        {
+            plan.events.push(self.event(
+                tick,
+                Some(k),
+                EventKind::PositionUncertain,
+                format!(
+                    "its position estimate is uncertain (Kalman variance {var:.4} m^2, above {:.4}: its positioning lost it): landing",
+                    self.safety.max_variance
+                ),
+            ));
+            self.land(tick, k, plan);
+            return land_all;
+        }
         if !landing && self.battery_low(tick, k, seen.vbat) {
             let v = seen.vbat.unwrap_or(f64::NAN);
             plan.events.push(self.event(
@@ -1065,6 +1087,7 @@ mod tests {
             refused: None,
             supervisor: Some(0b1_1000),
             vbat: Some(3.9),
+            variance: Some(1e-5),
             reconnected: false,
             rebooted: false,
             restarted: false,
@@ -1400,6 +1423,25 @@ mod tests {
         assert_eq!(p.events[0].kind, EventKind::Rebooted);
         assert!(p.actions.is_empty(), "{:?}", p.actions);
         assert_eq!(r.m.final_states()[1], FinalState::Crashed, "it fell");
+    }
+
+    #[test]
+    fn an_uncertain_estimate_lands_that_drone_once() {
+        let mut r = Run::new(safety());
+        r.until(Phase::Law);
+        r.seen[0].variance = Some(0.002);
+        assert!(r.step(Operator::Fly).events.is_empty(), "within the limit");
+        r.seen[0].variance = Some(0.003);
+        let p = r.step(Operator::Fly).clone();
+        assert_eq!(p.events[0].kind, EventKind::PositionUncertain);
+        assert_eq!(p.actions, [(0, Action::Land)]);
+        let p = r.step(Operator::Fly).clone();
+        assert!(p.events.is_empty() && p.actions.is_empty(), "{p:?}");
+        r.seen[2].variance = Some(f64::NAN);
+        assert!(
+            r.step(Operator::Fly).events.is_empty(),
+            "no reading is no verdict"
+        );
     }
 
     #[test]

@@ -69,6 +69,22 @@ pub struct Sensed {
     pub attitude: UnitQuaternion<f64>,
     /// Accelerometer reading, body frame, in G.
     pub acc_body_g: Vector3<f64>,
+    /// Seconds since the positioning system last fixed the estimate (0: it does).
+    pub unfixed_s: f64,
+}
+
+/// The Kalman filter's prediction period, s (crazyflie-firmware `estimator_kalman.c`: 100 Hz).
+const PREDICT_DT: f64 = 0.01;
+
+/// The Kalman filter's process noise on acceleration, m/s^2, horizontal and vertical
+/// (`kalman_core_params_defaults.h`: `procNoiseAcc_xy` 0.5, `procNoiseAcc_z` 1.0).
+const PROC_NOISE_ACC: (f64, f64) = (0.5, 1.0);
+
+/// How much a position variance has grown, m^2, `t` s after the last position measurement:
+/// each prediction adds `(q dt)^2` to the velocity variance (`kalmanCoreAddProcessNoise`),
+/// which the position integrates twice: `q^2 dt t^3 / 3`.
+pub fn unfixed_variance(q: f64, t: f64) -> f64 {
+    q * q * PREDICT_DT * t.powi(3) / 3.0
 }
 
 /// What the firmware asks of the controller on one tick.
@@ -750,12 +766,17 @@ impl Firmware {
             .info(self.planner.state(), self.planner.finished(self.now_ms))
     }
 
-    fn telemetry(&self) -> Telemetry {
+    /// What the log variables read now.
+    pub fn telemetry(&self) -> Telemetry {
         let s = self.sensed;
         let est = s.map(|s| s.estimate);
         let dt = self.now_ms.saturating_sub(self.kalman_reset_ms) as f64 / 1000.0;
         let floor = self.cfg.position_sigma.powi(2);
         let decay = (-dt / 0.15).exp();
+        let t = s.map_or(0.0, |s| s.unfixed_s);
+        let (qxy, qz) = PROC_NOISE_ACC;
+        let (vxy, vz) = (unfixed_variance(qxy, t), unfixed_variance(qz, t));
+        let unfixed = Vector3::new(vxy, vxy, vz);
         let (p, v, a, _) = match self.commander.setpoint() {
             Setpoint::Position { p, v, a, yaw_deg } => (*p, *v, *a, *yaw_deg),
             _ => (Vector3::zeros(), Vector3::zeros(), Vector3::zeros(), 0.0),
@@ -782,7 +803,7 @@ impl Firmware {
             pm_state,
             battery_level: (self.battery.charge * 100.0).round() as u8,
             supervisor_info: self.info(),
-            var_pos: Vector3::new(10000.0, 10000.0, 1.0) * decay + Vector3::repeat(floor),
+            var_pos: Vector3::new(10000.0, 10000.0, 1.0) * decay + Vector3::repeat(floor) + unfixed,
             var_vel: 1e-4 * decay + floor,
             var_att: 1e-4 * decay + 1e-6,
             loc_srv: self.loc.0,

@@ -22,6 +22,12 @@ pub enum Fault {
     Reboot,
     /// Its battery sags to a nearly empty cell's voltage (an old or damaged cell).
     BatterySag,
+    /// The positioning system loses it for `d_s` seconds: its estimate drifts and its
+    /// variance grows, as when a Lighthouse or Loco system no longer sees it.
+    PositioningDropout {
+        /// How long, s.
+        d_s: f64,
+    },
 }
 
 impl Fault {
@@ -32,6 +38,7 @@ impl Fault {
             Fault::Stall { .. } => "stall",
             Fault::Reboot => "reboot",
             Fault::BatterySag => "battery-sag",
+            Fault::PositioningDropout { .. } => "positioning-dropout",
         }
     }
 }
@@ -58,6 +65,8 @@ pub enum Effect {
     Reboot(SimAddress),
     /// Sag its battery.
     Sag(SimAddress),
+    /// Its positioning is lost for so many seconds.
+    Dropout(SimAddress, f64),
 }
 
 /// The faults still to happen, as effects in time order.
@@ -80,6 +89,9 @@ impl FaultPlan {
                 }
                 Fault::Reboot => pending.push((f.t_s, Effect::Reboot(f.at))),
                 Fault::BatterySag => pending.push((f.t_s, Effect::Sag(f.at))),
+                Fault::PositioningDropout { d_s } => {
+                    pending.push((f.t_s, Effect::Dropout(f.at, d_s)));
+                }
             }
         }
         pending.sort_by(|a, b| a.0.total_cmp(&b.0));

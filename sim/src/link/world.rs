@@ -257,8 +257,11 @@ impl State {
         }
         let law_s = t_us.saturating_sub(start) as f64 / 1e6;
         for effect in self.faults.due(law_s) {
-            let (Effect::Drop(a) | Effect::Stall(a, _) | Effect::Reboot(a) | Effect::Sag(a)) =
-                effect;
+            let (Effect::Drop(a)
+            | Effect::Stall(a, _)
+            | Effect::Reboot(a)
+            | Effect::Sag(a)
+            | Effect::Dropout(a, _)) = effect;
             let Some(k) = self.find(&a) else { continue };
             let slot = &mut self.slots[k];
             match effect {
@@ -267,6 +270,7 @@ impl State {
                 Effect::Stall(_, false) => slot.stalls = slot.stalls.saturating_sub(1),
                 Effect::Reboot(_) => slot.vehicle.firmware_mut().restart(),
                 Effect::Sag(_) => slot.vehicle.firmware_mut().sag_battery(),
+                Effect::Dropout(_, d_s) => slot.vehicle.lose_fix(d_s),
             }
         }
     }

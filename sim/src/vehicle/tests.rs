@@ -324,3 +324,27 @@ fn the_point_mass_follows_a_velocity_setpoint_through_the_velocity_loop() {
     point_mass_step(&mut b, &hold, true, 0.027, 0.001);
     assert_eq!((b.p.z, b.v.z), (0.7, 0.0));
 }
+
+#[test]
+fn a_lost_fix_drifts_the_estimate_grows_its_variance_and_heals() {
+    let mut v = vehicle(Model::PointMass);
+    run(&mut v, 4000);
+    let error = |v: &Vehicle| (v.firmware().telemetry().p - v.body().p).norm();
+    let var = |v: &Vehicle| v.firmware().telemetry().var_pos;
+    assert!(error(&v) < 0.01);
+    let before = var(&v);
+    v.lose_fix(2.0);
+    run(&mut v, 2000);
+    // Half the acceleration error times t^2: 0.5 * 0.158 * 4 = 0.32 m.
+    assert!((0.28..0.36).contains(&error(&v)), "{}", error(&v));
+    let grown = var(&v) - before;
+    let xy = crate::firmware::system::unfixed_variance(0.5, 2.0);
+    assert!(
+        (grown.x - xy).abs() < 1e-4 && (grown.y - xy).abs() < 1e-4,
+        "{grown}"
+    );
+    assert!((grown.z - 4.0 * xy).abs() < 4e-4, "{grown}");
+    run(&mut v, 1000);
+    assert!(error(&v) < 0.01, "back within a second: {}", error(&v));
+    assert!((var(&v) - before).norm() < 1e-6, "{}", var(&v));
+}

@@ -37,8 +37,10 @@ fn sim(extra: &[&str]) -> serde_json::Value {
     let out = cfbridge()
         .args(["sim", PAPER, "--json", "--record"])
         .arg(&record)
+        // A cache of its own: a warm one (another test's) connects sooner in virtual time,
+        // shifting the whole flight, and which test warms it first is up to the scheduler.
         .arg("--toc-cache")
-        .arg(std::env::temp_dir().join(format!("cfbridge-toc-{}", std::process::id())))
+        .arg(record.with_extension("toc"))
         .args(extra)
         .output()
         .expect("run cfbridge sim");
@@ -56,6 +58,7 @@ fn sim(extra: &[&str]) -> serde_json::Value {
     );
     recording::assert_messages_match_their_schemas(&std::fs::read(&record).unwrap());
     let _ = std::fs::remove_file(&record);
+    let _ = std::fs::remove_dir_all(record.with_extension("toc"));
     serde_json::from_slice(&out.stdout).expect("a JSON summary")
 }
 
@@ -480,9 +483,10 @@ fn a_recording_killed_mid_flight_still_replays() {
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
-    // Take-off ends about 3 s after the start (connect, Kalman settle, 2.5 s take-off):
-    // kill it a few seconds into the law phase.
-    std::thread::sleep(Duration::from_secs(9));
+    // Take-off ends about 8 s after the start (a cold connect: the stock firmware's TOCs,
+    // about 900 entries, about 3 s; the pre-flight checks; the 2.5 s take-off): kill it a few
+    // seconds into the law phase.
+    std::thread::sleep(Duration::from_secs(13));
     child.kill().unwrap(); // SIGKILL
     let _ = child.wait();
     let out = cfbridge().arg("replay").arg(&path).output().unwrap();

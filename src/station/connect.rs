@@ -86,6 +86,12 @@ pub type Connected = (Vec<Flyer>, Vec<(MissionCrazyflie, FlightError)>);
 
 /// Connects every Crazyflie of `mission` in parallel. A drone that fails (or whose connect
 /// task panics) stops the flight, or with `on_missing = "fly-without"` is flown without.
+///
+/// When the run knows no TOC yet, the first Crazyflie connects alone and the others start
+/// once it is done (connected or not), each with its own timeout: a stock firmware's TOCs
+/// hold about 900 entries, each a round trip, and drones of one firmware share them, so one
+/// cold download and warm connects for the rest beat every drone fetching the same TOCs
+/// over a shared dongle at once.
 pub async fn connect_all(
     mission: &Mission,
     transport: &Arc<Transport>,
@@ -94,6 +100,8 @@ pub async fn connect_all(
 ) -> Result<Connected, FlightError> {
     let mut set = JoinSet::new();
     let mut tasks = std::collections::HashMap::new();
+    let (lead_done, lead) = tokio::sync::watch::channel(!tocs.is_empty());
+    let mut lead_done = Some(lead_done);
     for (k, spec) in mission.crazyflies().into_iter().enumerate() {
         let span = tracing::info_span!("connect", drone = %spec.name);
         let attempt = connect_one(
@@ -102,6 +110,18 @@ pub async fn connect_all(
             tocs.clone(),
             opts.connect_timeout,
         );
+        let (done, mut after) = (lead_done.take(), lead.clone());
+        let attempt = async move {
+            if done.is_none() {
+                // The lead's end, or its task gone (a panic): either way, go.
+                let _ = after.wait_for(|d| *d).await;
+            }
+            let r = attempt.await;
+            if let Some(d) = done {
+                let _ = d.send(true);
+            }
+            r
+        };
         let task = set.spawn(tracing::Instrument::instrument(attempt, span));
         tasks.insert(task.id(), (k, spec));
     }

@@ -62,6 +62,11 @@ impl TocStore {
         }
     }
 
+    /// Whether the run knows no TOC yet (its first connect fetches them, or reads the disk).
+    pub fn is_empty(&self) -> bool {
+        self.memory().is_empty()
+    }
+
     fn memory(&self) -> std::sync::MutexGuard<'_, HashMap<Vec<u8>, String>> {
         self.memory.lock().unwrap_or_else(|p| p.into_inner())
     }

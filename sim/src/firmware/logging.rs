@@ -242,8 +242,12 @@ mod tests {
         let info = l.toc(&[3]).unwrap();
         assert_eq!(info.payload().len(), 9);
         assert_eq!(info.payload()[7..], [16, 128]);
+        // The stock TOC starts with the active-marker deck's uint8 variables.
         let item = l.toc(&[2, 0, 0]).unwrap();
-        assert_eq!(&item.payload()[..4], &[2, 0, 0, 7]);
+        assert_eq!(&item.payload()[..4], &[2, 0, 0, 1]);
+        let [a, b] = var("stateEstimate.x").to_le_bytes();
+        let item = l.toc(&[2, a, b]).unwrap();
+        assert_eq!(&item.payload()[..4], &[2, a, b, 7]);
         assert_eq!(l.toc(&[2, 0xFF, 0xFF]).unwrap().payload(), &[2]);
         assert_eq!(l.toc(&[0]), None, "v1 commands get no answer");
     }

@@ -5,6 +5,7 @@ pub mod logging;
 pub mod memory;
 pub mod params;
 pub mod planner;
+pub mod stock_toc;
 pub mod supervisor;
 pub mod system;
 pub mod telemetry;

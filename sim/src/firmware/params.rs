@@ -2,7 +2,8 @@
 //! channel (3), as the firmware answers them. The firmware reacts to a write through the name
 //! [`Params::handle`] returns.
 
-use super::toc::{self, CORE, EXTENDED, Entry, READ_ONLY};
+use super::stock_toc;
+use super::toc::{self, EXTENDED, Entry, READ_ONLY};
 use super::value::Value;
 use crate::crtp::{Packet, Writer, port};
 
@@ -17,7 +18,7 @@ pub struct Param {
     pub group: &'static str,
     /// Name.
     pub name: &'static str,
-    /// Flags: [`CORE`], [`READ_ONLY`], [`EXTENDED`] (persistent).
+    /// Flags: [`CORE`](toc::CORE), [`READ_ONLY`], [`EXTENDED`] (persistent).
     pub flags: u8,
     /// Current value.
     pub value: Value,
@@ -33,59 +34,43 @@ impl Param {
     }
 }
 
-fn p(group: &'static str, name: &'static str, flags: u8, value: Value) -> Param {
-    Param {
-        group,
-        name,
-        flags,
-        value,
-        default: value,
-        stored: None,
-    }
-}
-
-const PERSISTENT: u8 = EXTENDED;
-
-/// The parameters a ground station uses, with the firmware's names, types and defaults
-/// (a Crazyflie 2.1 with a Lighthouse deck: Kalman estimator, PID controller).
+/// Every parameter of the stock firmware ([`stock_toc::PARAMS`]) with its boot value, as the
+/// simulated Crazyflie 2.1 has them: a Lighthouse deck attached (`deck.bcLighthouse4` 1), Kalman
+/// estimator, PID controller; `address` gives `cpu.id2`.
 pub fn default_params(address: u64) -> Vec<Param> {
-    use Value::*;
-    vec![
-        p("commander", "enHighLevel", CORE, U8(0)),
-        p("cpu", "flash", CORE | READ_ONLY, U16(1024)),
-        p("cpu", "id0", CORE | READ_ONLY, U32(0x0043_0041)),
-        p("cpu", "id1", CORE | READ_ONLY, U32(0x3135_5110)),
-        p("cpu", "id2", CORE | READ_ONLY, U32(address as u32)),
-        p("crtpsrv", "echoDelay", 0, U16(0)),
-        p("deck", "bcLighthouse4", CORE | READ_ONLY, U8(1)),
-        p("firmware", "revision0", CORE | READ_ONLY, U32(0x2a18_fc29)),
-        p("firmware", "revision1", CORE | READ_ONLY, U16(0)),
-        p("firmware", "modified", CORE | READ_ONLY, U8(0)),
-        p("flightmode", "stabModeRoll", 0, U8(1)),
-        p("flightmode", "stabModePitch", 0, U8(1)),
-        p("flightmode", "stabModeYaw", 0, U8(0)),
-        p("hlCommander", "vtoff", CORE, F32(0.5)),
-        p("hlCommander", "vland", CORE, F32(0.5)),
-        p("hlCommander", "groupmask", CORE, U8(0)),
-        p("kalman", "resetEstimation", CORE, U8(0)),
-        p("kalman", "initialX", CORE, F32(0.0)),
-        p("kalman", "initialY", CORE, F32(0.0)),
-        p("kalman", "initialZ", CORE, F32(0.0)),
-        p("kalman", "initialYaw", CORE, F32(0.0)),
-        p("locSrv", "extPosStdDev", CORE, F32(0.01)),
-        p("locSrv", "extQuatStdDev", CORE, F32(4.5e-3)),
-        p("pm", "lowVoltage", CORE | PERSISTENT, F32(3.2)),
-        p("pm", "criticalLowVoltage", CORE | PERSISTENT, F32(3.0)),
-        p("stabilizer", "estimator", CORE, U8(2)),
-        p("stabilizer", "controller", CORE, U8(1)),
-        p("stabilizer", "stop", CORE, U8(0)),
-        p("supervisor", "infdmp", 0, U8(0)),
-        p("supervisor", "prefltTimeout", PERSISTENT, U16(30000)),
-        p("supervisor", "landedTimeout", PERSISTENT, U16(3000)),
-        p("supervisor", "tmblChckEn", PERSISTENT, U8(1)),
-        p("supervisor", "spinupTimeout", PERSISTENT, U16(2000)),
-        p("supervisor", "crashDetectGs", PERSISTENT, F32(0.0)),
-    ]
+    let mut params: Vec<Param> = stock_toc::entries(stock_toc::PARAMS)
+        .into_iter()
+        .map(|e| Param {
+            group: e.group,
+            name: e.name,
+            flags: e.flags,
+            value: Value::from_f64(e.kind, 0.0),
+            default: Value::from_f64(e.kind, 0.0),
+            stored: None,
+        })
+        .collect();
+    let simulated = [
+        ("cpu.flash", 1024.0),
+        ("cpu.id0", f64::from(0x0043_0041u32)),
+        ("cpu.id1", f64::from(0x3135_5110u32)),
+        ("cpu.id2", f64::from(address as u32)),
+        ("deck.bcLighthouse4", 1.0),
+        ("firmware.revision0", f64::from(0x2a18_fc29u32)),
+        ("flightmode.stabModeRoll", 1.0),
+        ("flightmode.stabModePitch", 1.0),
+        ("stabilizer.estimator", 2.0),
+        ("stabilizer.controller", 1.0),
+    ];
+    for &(full, x) in stock_toc::PARAM_DEFAULTS.iter().chain(&simulated) {
+        let (g, n) = full.split_once('.').expect("group.name");
+        let p = params
+            .iter_mut()
+            .find(|p| p.group == g && p.name == n)
+            .unwrap_or_else(|| panic!("no parameter {full}"));
+        p.value = Value::from_f64(p.value.kind(), x);
+        p.default = p.value;
+    }
+    params
 }
 
 /// The parameter subsystem's state.
@@ -336,6 +321,41 @@ mod tests {
 
     fn params() -> Params {
         Params::new(default_params(0xE7E7E7E701))
+    }
+
+    #[test]
+    fn the_stock_firmware_toc() {
+        // crazyflie-firmware 2026.08, cf2_defconfig: 335 parameters in 52 groups.
+        let all = default_params(0xE7E7E7E701);
+        assert_eq!(all.len(), 335);
+        let groups: std::collections::HashSet<_> = all.iter().map(|p| p.group).collect();
+        assert_eq!(groups.len(), 52);
+        let p = params();
+        let core = toc::CORE;
+        for (full, value, flags) in [
+            ("commander.enHighLevel", Value::U8(0), core),
+            ("stabilizer.controller", Value::U8(1), core),
+            ("pm.lowVoltage", Value::F32(3.2), core | EXTENDED),
+            ("supervisor.tmblChckEn", Value::U8(1), EXTENDED),
+            ("deck.bcFlow2", Value::U8(0), core | READ_ONLY),
+            ("deck.bcOA", Value::U8(0), READ_ONLY),
+            ("firmware.revision1", Value::U16(0), core | READ_ONLY),
+            ("flightmode.stabModeYaw", Value::U8(0), core),
+            ("pid_rate.roll_kp", Value::F32(250.0), EXTENDED),
+            ("posCtlPid.thrustBase", Value::U16(38000), EXTENDED),
+            ("powerDist.idleThrust", Value::U32(7000), core | EXTENDED),
+            ("kalman.pNAcc_z", Value::F32(1.0), core | EXTENDED),
+            ("ring.effect", Value::U8(6), core | EXTENDED),
+            ("lighthouse.method", Value::U8(0), core),
+            ("system.selftestPassed", Value::I8(0), core | READ_ONLY),
+        ] {
+            let k = p.id(full).unwrap_or_else(|| panic!("no {full}"));
+            assert_eq!(
+                (p.params[k].value, p.params[k].flags),
+                (value, flags),
+                "{full}"
+            );
+        }
     }
 
     #[test]

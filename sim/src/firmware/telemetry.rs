@@ -1,8 +1,12 @@
-//! What the firmware knows at one tick, and the log variables that read it (the firmware's
-//! names, types and units).
+//! What the firmware knows at one tick, and the log variables that read it: the stock
+//! firmware's log TOC (names, types, units; see [`super::stock_toc`]), the modelled ones reading
+//! the telemetry.
+
+use std::sync::LazyLock;
 
 use nalgebra::Vector3;
 
+use super::stock_toc;
 use super::toc::{self, Entry};
 use super::value::{Kind, Value};
 use crate::crtp::quaternion;
@@ -78,123 +82,160 @@ impl LogVar {
     }
 }
 
-macro_rules! vars {
-    ($( $group:literal { $( $name:literal : $kind:ident $(, $core:ident)? => $read:expr );* $(;)? } )*) => {
-        &[ $( $( LogVar {
-            group: $group,
-            name: $name,
-            kind: Kind::$kind,
-            core: vars!(@core $($core)?),
-            read: $read,
-        }, )* )* ]
+/// How the simulator reads one stock log variable.
+struct Read {
+    group: &'static str,
+    name: &'static str,
+    read: fn(&Telemetry) -> f64,
+}
+
+macro_rules! reads {
+    ($( $group:literal { $( $name:literal => $read:expr );* $(;)? } )*) => {
+        &[ $( $( Read { group: $group, name: $name, read: $read }, )* )* ]
     };
-    (@core core) => { true };
-    (@core) => { false };
 }
 
 fn mm(x: f64) -> f64 {
     (x * 1000.0).clamp(-32768.0, 32767.0)
 }
 
-/// Every log variable, in TOC order (ids are indices).
-pub static LOG_VARS: &[LogVar] = vars! {
+/// The variables the simulator models, with the firmware's units; every other stock variable
+/// reads 0. Types and the core flag come from the stock table.
+static MODELLED: &[Read] = reads! {
     "stateEstimate" {
-        "x": F32, core => |t| t.p.x;
-        "y": F32, core => |t| t.p.y;
-        "z": F32, core => |t| t.p.z;
-        "vx": F32, core => |t| t.v.x;
-        "vy": F32, core => |t| t.v.y;
-        "vz": F32, core => |t| t.v.z;
-        "ax": F32, core => |t| t.a_g.x;
-        "ay": F32, core => |t| t.a_g.y;
-        "az": F32, core => |t| t.a_g.z;
-        "roll": F32, core => |t| t.rpy_deg.x;
+        "x" => |t| t.p.x;
+        "y" => |t| t.p.y;
+        "z" => |t| t.p.z;
+        "vx" => |t| t.v.x;
+        "vy" => |t| t.v.y;
+        "vz" => |t| t.v.z;
+        "ax" => |t| t.a_g.x;
+        "ay" => |t| t.a_g.y;
+        "az" => |t| t.a_g.z;
+        "roll" => |t| t.rpy_deg.x;
         // The firmware logs pitch in its legacy convention: nose up positive.
-        "pitch": F32, core => |t| -t.rpy_deg.y;
-        "yaw": F32, core => |t| t.rpy_deg.z;
-        "qx": F32, core => |t| t.q[0];
-        "qy": F32, core => |t| t.q[1];
-        "qz": F32, core => |t| t.q[2];
-        "qw": F32, core => |t| t.q[3];
+        "pitch" => |t| -t.rpy_deg.y;
+        "yaw" => |t| t.rpy_deg.z;
+        "qx" => |t| t.q[0];
+        "qy" => |t| t.q[1];
+        "qz" => |t| t.q[2];
+        "qw" => |t| t.q[3];
     }
     "stateEstimateZ" {
-        "x": I16 => |t| mm(t.p.x);
-        "y": I16 => |t| mm(t.p.y);
-        "z": I16 => |t| mm(t.p.z);
-        "vx": I16 => |t| mm(t.v.x);
-        "vy": I16 => |t| mm(t.v.y);
-        "vz": I16 => |t| mm(t.v.z);
-        "ax": I16 => |t| mm(t.a_g.x * 9.81);
-        "ay": I16 => |t| mm(t.a_g.y * 9.81);
-        "az": I16 => |t| mm((t.a_g.z + 1.0) * 9.81);
-        "quat": U32 => |t| quaternion::compress(t.q.map(|v| v as f32)) as f64;
-        "rateRoll": I16 => |t| mm(t.rates_deg.x.to_radians());
-        "ratePitch": I16 => |t| mm(-t.rates_deg.y.to_radians());
-        "rateYaw": I16 => |t| mm(t.rates_deg.z.to_radians());
+        "x" => |t| mm(t.p.x);
+        "y" => |t| mm(t.p.y);
+        "z" => |t| mm(t.p.z);
+        "vx" => |t| mm(t.v.x);
+        "vy" => |t| mm(t.v.y);
+        "vz" => |t| mm(t.v.z);
+        "ax" => |t| mm(t.a_g.x * 9.81);
+        "ay" => |t| mm(t.a_g.y * 9.81);
+        "az" => |t| mm((t.a_g.z + 1.0) * 9.81);
+        "quat" => |t| quaternion::compress(t.q.map(|v| v as f32)) as f64;
+        "rateRoll" => |t| mm(t.rates_deg.x.to_radians());
+        "ratePitch" => |t| mm(-t.rates_deg.y.to_radians());
+        "rateYaw" => |t| mm(t.rates_deg.z.to_radians());
     }
     "pm" {
-        "vbat": F32, core => |t| t.vbat;
-        "vbatMV": U16 => |t| t.vbat * 1000.0;
-        "state": I8, core => |t| t.pm_state as f64;
-        "batteryLevel": U8, core => |t| t.battery_level as f64;
+        "vbat" => |t| t.vbat;
+        "vbatMV" => |t| t.vbat * 1000.0;
+        "state" => |t| t.pm_state as f64;
+        "batteryLevel" => |t| t.battery_level as f64;
     }
     "supervisor" {
-        "info": U16 => |t| t.supervisor_info as f64;
+        "info" => |t| t.supervisor_info as f64;
     }
     "sys" {
-        "canfly": U8, core => |t| ((t.supervisor_info >> 3) & 1) as f64;
-        "isFlying": U8, core => |t| ((t.supervisor_info >> 4) & 1) as f64;
-        "isTumbled": U8, core => |t| ((t.supervisor_info >> 5) & 1) as f64;
+        "canfly" => |t| ((t.supervisor_info >> 3) & 1) as f64;
+        "isFlying" => |t| ((t.supervisor_info >> 4) & 1) as f64;
+        "isTumbled" => |t| ((t.supervisor_info >> 5) & 1) as f64;
     }
     "kalman" {
-        "varX": F32 => |t| t.var_pos.x;
-        "varY": F32 => |t| t.var_pos.y;
-        "varZ": F32 => |t| t.var_pos.z;
-        "varPX": F32 => |t| t.var_vel;
-        "varPY": F32 => |t| t.var_vel;
-        "varPZ": F32 => |t| t.var_vel;
-        "varD0": F32 => |t| t.var_att;
-        "varD1": F32 => |t| t.var_att;
-        "varD2": F32 => |t| t.var_att;
-        "stateX": F32 => |t| t.p.x;
-        "stateY": F32 => |t| t.p.y;
-        "stateZ": F32 => |t| t.p.z;
+        "varX" => |t| t.var_pos.x;
+        "varY" => |t| t.var_pos.y;
+        "varZ" => |t| t.var_pos.z;
+        "varPX" => |t| t.var_vel;
+        "varPY" => |t| t.var_vel;
+        "varPZ" => |t| t.var_vel;
+        "varD0" => |t| t.var_att;
+        "varD1" => |t| t.var_att;
+        "varD2" => |t| t.var_att;
+        "stateX" => |t| t.p.x;
+        "stateY" => |t| t.p.y;
+        "stateZ" => |t| t.p.z;
+        "q0" => |t| t.q[3];
+        "q1" => |t| t.q[0];
+        "q2" => |t| t.q[1];
+        "q3" => |t| t.q[2];
     }
     "locSrv" {
-        "x": F32 => |t| t.loc_srv.x;
-        "y": F32 => |t| t.loc_srv.y;
-        "z": F32 => |t| t.loc_srv.z;
+        "x" => |t| t.loc_srv.x;
+        "y" => |t| t.loc_srv.y;
+        "z" => |t| t.loc_srv.z;
     }
     "locSrvZ" {
-        "tick": U16 => |t| t.loc_srv_tick as f64;
+        "tick" => |t| t.loc_srv_tick as f64;
     }
     "radio" {
-        "rssi": U8, core => |t| t.rssi as f64;
+        "rssi" => |t| t.rssi as f64;
+        // A client that can read this is connected.
+        "isConnected" => |_| 1.0;
     }
     "ctrltarget" {
-        "x": F32, core => |t| t.target[0].x;
-        "y": F32, core => |t| t.target[0].y;
-        "z": F32, core => |t| t.target[0].z;
-        "vx": F32, core => |t| t.target[1].x;
-        "vy": F32, core => |t| t.target[1].y;
-        "vz": F32, core => |t| t.target[1].z;
-        "ax": F32, core => |t| t.target[2].x;
-        "ay": F32, core => |t| t.target[2].y;
-        "az": F32, core => |t| t.target[2].z;
+        "x" => |t| t.target[0].x;
+        "y" => |t| t.target[0].y;
+        "z" => |t| t.target[0].z;
+        "vx" => |t| t.target[1].x;
+        "vy" => |t| t.target[1].y;
+        "vz" => |t| t.target[1].z;
+        "ax" => |t| t.target[2].x;
+        "ay" => |t| t.target[2].y;
+        "az" => |t| t.target[2].z;
     }
     "stabilizer" {
-        "roll": F32, core => |t| t.stabilizer[0];
-        "pitch": F32, core => |t| t.stabilizer[1];
-        "yaw": F32, core => |t| t.stabilizer[2];
-        "thrust": F32, core => |t| t.stabilizer[3];
+        "roll" => |t| t.stabilizer[0];
+        "pitch" => |t| t.stabilizer[1];
+        "yaw" => |t| t.stabilizer[2];
+        "thrust" => |t| t.stabilizer[3];
     }
     "motor" {
-        "m1": U32 => |t| t.motors[0] as f64;
-        "m2": U32 => |t| t.motors[1] as f64;
-        "m3": U32 => |t| t.motors[2] as f64;
-        "m4": U32 => |t| t.motors[3] as f64;
+        "m1" => |t| t.motors[0] as f64;
+        "m2" => |t| t.motors[1] as f64;
+        "m3" => |t| t.motors[2] as f64;
+        "m4" => |t| t.motors[3] as f64;
     }
 };
+
+fn zero(_: &Telemetry) -> f64 {
+    0.0
+}
+
+/// Every log variable of the stock firmware ([`stock_toc::LOG`]), in TOC order (ids are
+/// indices), reading the telemetry where the simulator models the variable.
+pub static LOG_VARS: LazyLock<Vec<LogVar>> = LazyLock::new(|| {
+    let vars: Vec<LogVar> = stock_toc::entries(stock_toc::LOG)
+        .into_iter()
+        .map(|e| LogVar {
+            group: e.group,
+            name: e.name,
+            kind: e.kind,
+            core: e.flags & toc::CORE != 0,
+            read: MODELLED
+                .iter()
+                .find(|r| r.group == e.group && r.name == e.name)
+                .map_or(zero, |r| r.read),
+        })
+        .collect();
+    for r in MODELLED {
+        assert!(
+            vars.iter().any(|v| v.group == r.group && v.name == r.name),
+            "modelled {}.{} is not a stock variable",
+            r.group,
+            r.name
+        );
+    }
+    vars
+});
 
 /// The log TOC's CRC.
 pub fn log_crc() -> u32 {
@@ -213,7 +254,7 @@ mod tests {
     fn names_are_unique_and_groups_contiguous() {
         let mut seen = std::collections::HashSet::new();
         let mut groups: Vec<&str> = Vec::new();
-        for v in LOG_VARS {
+        for v in LOG_VARS.iter() {
             assert!(seen.insert((v.group, v.name)), "{v:?} twice");
             if groups.last() != Some(&v.group) {
                 assert!(!groups.contains(&v.group), "group {} split", v.group);
@@ -221,6 +262,50 @@ mod tests {
             }
         }
         assert!(LOG_VARS.len() < 65535);
+    }
+
+    fn var(g: &str, n: &str) -> &'static LogVar {
+        LOG_VARS
+            .iter()
+            .find(|v| v.group == g && v.name == n)
+            .unwrap_or_else(|| panic!("no {g}.{n}"))
+    }
+
+    #[test]
+    fn the_stock_firmware_toc() {
+        // crazyflie-firmware 2026.08, cf2_defconfig: 567 log variables in 55 groups.
+        assert_eq!(LOG_VARS.len(), 567);
+        let groups: std::collections::HashSet<_> = LOG_VARS.iter().map(|v| v.group).collect();
+        assert_eq!(groups.len(), 55);
+        for (g, n, kind, core) in [
+            ("stateEstimate", "x", Kind::F32, true),
+            ("stateEstimate", "qw", Kind::F32, true),
+            ("stateEstimateZ", "quat", Kind::U32, false),
+            ("pm", "vbat", Kind::F32, true),
+            ("pm", "state", Kind::I8, true),
+            ("kalman", "stateX", Kind::F32, false),
+            ("ctrltarget", "x", Kind::F32, true),
+            ("motor", "m1", Kind::U16, true),
+            ("motor", "m4req", Kind::I32, false),
+            ("stabilizer", "thrust", Kind::F32, false),
+            ("locSrvZ", "tick", Kind::U16, true),
+            ("radio", "rssi", Kind::U8, true),
+            ("supervisor", "info", Kind::U16, false),
+            ("gyro", "x", Kind::F32, true),
+            ("lighthouse", "bsActive", Kind::U16, true),
+            ("health", "motorPass", Kind::U8, true),
+            ("ctrlINDI", "rate_d[0]", Kind::F32, false),
+        ] {
+            let v = var(g, n);
+            assert_eq!((v.kind, v.core), (kind, core), "{g}.{n}");
+        }
+        // Unmodelled variables exist and read 0.
+        let t = Telemetry {
+            vbat: 4.0,
+            ..Default::default()
+        };
+        assert_eq!(var("pm", "chargeCurrent").value(&t), Value::F32(0.0));
+        assert_eq!(var("pm", "vbat").value(&t), Value::F32(4.0));
     }
 
     #[test]

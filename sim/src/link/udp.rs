@@ -4,6 +4,11 @@
 //! `0xFF`. Datagrams that are not CRTP packets are counted and dropped. The packets waiting for
 //! the radio are at most [`UDP_QUEUE`]: a flood drops the oldest, so memory stays flat and a
 //! client is answered again as soon as the flood stops.
+//!
+//! The endpoint's radio link opens with its client's first packet, as crazyflie-link only
+//! polls the links a client opened: an endpoint nobody has talked to takes no turns on its
+//! dongle. It then stays open (UDP has no close: a client that sends nothing for a while is
+//! a crazyflie-link that polls on with empty packets, which UDP does not carry).
 
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -12,7 +17,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use tokio::net::UdpSocket;
 use tokio::task::JoinHandle;
 
-use super::world::{SimAddress, World, WorldError};
+use super::world::{RawLink, SimAddress, World, WorldError};
 use crate::crtp::Packet;
 
 /// Most packets of one endpoint waiting for the simulated radio (about a tenth of a second of
@@ -77,14 +82,22 @@ pub async fn serve(
     let local = socket
         .local_addr()
         .map_err(|source| UdpError::Bind { addr: bind, source })?;
-    let mut link = world.open_bounded(&vehicle, UDP_QUEUE)?;
+    // A vehicle the world does not hold is refused now, not at the first packet.
+    world.open_bounded(&vehicle, UDP_QUEUE)?.close();
     let garbage = Arc::new(AtomicU64::new(0));
     let packets = Arc::new(AtomicU64::new(0));
     let (g, n, world) = (garbage.clone(), packets.clone(), world.clone());
     let task = tokio::spawn(async move {
         let mut peer: Option<SocketAddr> = None;
+        let mut link: Option<RawLink> = None;
         let mut buf = [0u8; 1500];
         loop {
+            let from_vehicle = async {
+                match link.as_mut() {
+                    Some(l) => l.rx.recv().await,
+                    None => std::future::pending().await,
+                }
+            };
             tokio::select! {
                 r = socket.recv_from(&mut buf) => {
                     // Errors here are ICMP echoes of an earlier send to a client that has gone:
@@ -95,38 +108,29 @@ pub async fn serve(
                         let _ = socket.send_to(&[0xFF], from).await;
                         continue;
                     }
-                    match Packet::from_bytes(data) {
-                        Ok(pkt) => {
-                            n.fetch_add(1, Ordering::Relaxed);
-                            peer = Some(from);
-                            if !link.send(&pkt) {
-                                // The link was replaced or the world restarted it: reopen.
-                                if let Ok(l) = world.open_bounded(&vehicle, UDP_QUEUE) {
-                                    link = l;
-                                    link.send(&pkt);
-                                }
-                            }
-                        }
-                        Err(_) => {
-                            g.fetch_add(1, Ordering::Relaxed);
+                    let Ok(pkt) = Packet::from_bytes(data) else {
+                        g.fetch_add(1, Ordering::Relaxed);
+                        continue;
+                    };
+                    n.fetch_add(1, Ordering::Relaxed);
+                    peer = Some(from);
+                    // A first packet, or a link the world replaced or timed out: (re)open.
+                    if !link.as_ref().is_some_and(|l| l.send(&pkt)) {
+                        link = world.open_bounded(&vehicle, UDP_QUEUE).ok();
+                        if let Some(l) = &link {
+                            l.send(&pkt);
                         }
                     }
                 }
-                p = link.rx.recv() => {
-                    match p {
-                        Some(pkt) => {
-                            if let Some(to) = peer {
-                                let _ = socket.send_to(&pkt.to_bytes(), to).await;
-                            }
-                        }
-                        None => {
-                            match world.open_bounded(&vehicle, UDP_QUEUE) {
-                                Ok(l) => link = l,
-                                Err(_) => return,
-                            }
+                p = from_vehicle => match p {
+                    Some(pkt) => {
+                        if let Some(to) = peer {
+                            let _ = socket.send_to(&pkt.to_bytes(), to).await;
                         }
                     }
-                }
+                    // Its link ended: the next packet opens another.
+                    None => link = None,
+                },
             }
         }
     });

@@ -8,6 +8,7 @@
 
 pub mod airspace;
 pub mod bench;
+pub mod campaign;
 pub mod check;
 pub mod colours;
 pub mod export;

@@ -95,9 +95,13 @@ enum Command {
         seed: u64,
         /// A fault on demand, times in seconds of the law phase (repeatable): loss=P,
         /// latency=MS, link-drop=NAME@T, stall=NAME@T+D, reboot=NAME@T, battery-sag=NAME@T,
-        /// station-stall=T+D.
+        /// positioning-dropout=NAME@T+D, station-stall=T+D.
         #[arg(long = "fault", value_name = "SPEC")]
         faults: Vec<cfbridge::fault::FaultSpec>,
+        /// Fly the mission once per fault of the standard matrix, in every output mode, in
+        /// virtual time, and judge each run (exit 0 when every run is acceptable, 1 if not).
+        #[arg(long, conflicts_with_all = ["faults", "realtime"])]
+        campaign: bool,
         #[command(flatten)]
         flight: FlightArgs,
     },
@@ -830,6 +834,61 @@ fn sim(
     Ok(ExitCode::from(summary.outcome.exit_code()))
 }
 
+/// `cfbridge sim --campaign`: the fault matrix in virtual time, a row per run as it ends.
+fn campaign(
+    mission: &std::path::Path,
+    physics: Physics,
+    seed: u64,
+    flight: &FlightArgs,
+) -> Result<ExitCode> {
+    let mission = Mission::load(mission)?;
+    if flight.refuses(&mission) {
+        return Ok(ExitCode::from(EXIT_REFUSED));
+    }
+    let (runtime, flush) = sim_runtime(false)?;
+    let mut opts = flight.options(&mission, None, flush)?;
+    opts.recorder = None;
+    let json = flight.json;
+    if !json {
+        outln!(
+            "{:<34} {:<10} {:>6}  {:<5} final states / why",
+            "fault",
+            "mode",
+            "pair m",
+            "ok"
+        );
+    }
+    let row = |r: &cfbridge::campaign::Run| {
+        if json {
+            return;
+        }
+        let states: Vec<String> = (r.final_state.iter())
+            .map(|(n, s)| format!("{n} {}", s.name()))
+            .collect();
+        let verdict = if r.ok { "ok" } else { "NOT" };
+        let _ = writeln!(
+            std::io::stdout(),
+            "{:<34} {:<10} {:>6.3}  {verdict:<5} {}",
+            r.fault,
+            r.mode,
+            r.min_pair_distance_m,
+            states.join(", ")
+        );
+        for w in &r.why {
+            let _ = writeln!(std::io::stdout(), "{:>58}{w}", "");
+        }
+    };
+    let model: cfbridge_sim::vehicle::Model = physics.into();
+    let c = runtime.block_on(cfbridge::campaign::run(&mission, model, seed, &opts, row))?;
+    if json {
+        outln!("{}", serde_json::to_string_pretty(&c)?);
+    } else {
+        let bad = c.runs.iter().filter(|r| !r.ok).count();
+        outln!("{} runs, {bad} not acceptable", c.runs.len());
+    }
+    Ok(ExitCode::from(if c.ok { 0 } else { 1 }))
+}
+
 /// The runtime of `cfbridge sim` and the recording's flush clocks. The clock: real, or virtual
 /// (a paused runtime), where the wall clock must not decide the recording's chunk boundaries
 /// either: the same seed then records the same file, byte for byte.
@@ -896,11 +955,20 @@ fn run(cli: Cli) -> Result<ExitCode> {
         }
         Command::Sim {
             mission,
+            physics,
+            seed,
+            campaign: true,
+            flight,
+            ..
+        } => campaign(&mission, physics, seed, &flight),
+        Command::Sim {
+            mission,
             realtime,
             physics,
             seed,
             faults,
             flight,
+            ..
         } => sim(&mission, realtime, physics, seed, &faults, &flight),
         Command::Replay { flight, set, json } if !set.is_empty() => {
             let log = cfbridge::flight_log::FlightLog::load(&flight)?;

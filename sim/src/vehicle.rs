@@ -183,6 +183,11 @@ impl Vehicle {
         }
     }
 
+    /// Whether any motor turns.
+    pub fn motors_on(&self) -> bool {
+        self.pwm.iter().any(|&m| m > 0)
+    }
+
     /// The firmware.
     pub fn firmware(&self) -> &Firmware {
         &self.fw

@@ -5,10 +5,12 @@
 pub mod connection;
 pub mod fault;
 pub mod radio;
+pub mod truth;
 pub mod udp;
 pub mod world;
 
 pub use connection::SimConnection;
 pub use fault::{Fault, Scheduled};
 pub use radio::{DongleKind, RadioModel};
+pub use truth::Truth;
 pub use world::{RawLink, SimAddress, World, WorldConfig, WorldError};

@@ -17,6 +17,7 @@ use tokio::time::Instant;
 
 use super::fault::{Effect, FaultPlan, Scheduled};
 use super::radio::{DongleKind, Radio, RadioCounters, RadioModel, Setting, Transaction};
+use super::truth::{Body, Truth};
 use crate::crtp::Packet;
 use crate::physics::BodyState;
 use crate::vehicle::{Vehicle, VehicleConfig};
@@ -180,7 +181,15 @@ pub(crate) struct State {
     seq: u64,
     next_link: u64,
     shutdown: bool,
+    /// The bodies' truth, when watched, and the geofence it is judged against.
+    truth: Option<(Truth, Option<Fence>)>,
 }
+
+/// A geofence: lowest and highest corner, m.
+pub type Fence = (nalgebra::Vector3<f64>, nalgebra::Vector3<f64>);
+
+/// How often the truth is looked at, ms of world time.
+const TRUTH_EVERY_MS: u64 = 10;
 
 impl State {
     fn now_us(&self) -> u64 {
@@ -222,6 +231,7 @@ impl State {
             for s in &mut self.slots {
                 s.vehicle.step();
             }
+            self.watch_truth();
             self.transactions(t_us);
         }
         while let Some(Reverse(p)) = self.downlink.peek() {
@@ -245,6 +255,24 @@ impl State {
                 self.polling = None;
             }
         }
+    }
+
+    /// The bodies looked at, every [`TRUTH_EVERY_MS`], when the truth is watched.
+    fn watch_truth(&mut self) {
+        let Some((truth, fence)) = &mut self.truth else {
+            return;
+        };
+        if !self.tick.is_multiple_of(TRUTH_EVERY_MS) {
+            return;
+        }
+        let bodies: Vec<Body> = (self.slots.iter())
+            .map(|s| Body {
+                p: s.vehicle.body().p,
+                v: s.vehicle.body().v,
+                motors_on: s.vehicle.motors_on(),
+            })
+            .collect();
+        truth.observe(self.tick as f64 / 1000.0, &bodies, *fence);
     }
 
     /// The faults due by `t_us`, carried out.
@@ -553,6 +581,7 @@ impl World {
                 seq: 0,
                 next_link: 1,
                 shutdown: false,
+                truth: None,
             }),
         });
         tokio::spawn(run(shared.clone()));
@@ -738,11 +767,27 @@ impl World {
         self.shared.lock().faults.len()
     }
 
+    /// Watches the bodies' truth from now on (the closest pair, the geofence `fence`, falls,
+    /// the end), in the order of [`World::addresses`].
+    pub fn watch_truth(&self, fence: Option<Fence>) {
+        self.shared.lock().truth = Some((Truth::default(), fence));
+    }
+
+    /// The truth so far, if it is watched.
+    pub fn truth(&self) -> Option<Truth> {
+        self.shared.lock().truth.as_ref().map(|(t, _)| t.clone())
+    }
+
     /// Seconds since the law phase began, as the world saw it (None before).
     pub fn law_time(&self) -> Option<f64> {
         let st = self.shared.lock();
         st.law_start_us
             .map(|s| (st.tick * 1000).saturating_sub(s) as f64 / 1e6)
+    }
+
+    /// When the law phase began, s of world time (as [`super::Truth`] counts it).
+    pub fn law_start_s(&self) -> Option<f64> {
+        self.shared.lock().law_start_us.map(|s| s as f64 / 1e6)
     }
 
     /// Packets waiting in the queue of the link open to `addr` (0 with none open).

@@ -494,7 +494,7 @@ mod tests {
             "0.200 m apart",
             "cf2 left the geofence",
             "cf2 did not end on the floor",
-            "cf2 fell without an event",
+            "cf2 fell at 3.50 s without an event",
             "cf1 is called airborne",
             "the fault on cf1 is said by no event",
             "exit 0, documented 4",

@@ -7,14 +7,13 @@ const PAPER: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/config/paper.toml");
 
 /// Runs the campaign does not pass yet (fault kind, mode), each an open finding: host latency
 /// of 30 ms in every mode and 10 ms in full-state (the law acts on samples and sends setpoints
-/// a round trip late: pairs close in, drones leave the geofence), and a positioning dropout
-/// in velocity mode (the drone walks on its drifting estimate while it lands).
-const OPEN: [(&str, &str); 5] = [
+/// a round trip late: pairs close in, drones leave the geofence or cut their motors in the
+/// air).
+const OPEN: [(&str, &str); 4] = [
     ("latency=10", "FullState"),
     ("latency=30", "FullState"),
     ("latency=30", "Velocity"),
     ("latency=30", "Attitude"),
-    ("positioning-dropout", "Velocity"),
 ];
 
 #[test]

@@ -100,15 +100,15 @@ fn a_sagging_battery_lands_that_drone() {
 
 #[test]
 fn a_firmware_restarted_in_flight_is_found_by_its_silent_log_and_called_crashed() {
-    // Its motors stop and its log blocks are gone while its radio still acknowledges: its
-    // samples go stale, the probe of its silent log finds its block unknown, and once it is
+    // Its motors stop and its log blocks are gone while its radio still acknowledges: the
+    // probe of its silent log (0.15 s) finds its block unknown before its samples are stale
+    // (0.25 s), so no land goes to a firmware that just booted (it would arm and spin); once
     // set up again it is seen on the floor: it fell, which is said, and it is out.
     let (code, s) = sim(&["reboot=cf1@2"]);
     assert_eq!(code, Some(4), "{s}");
-    let stale = when(&s, "stale_position", "cf1");
-    assert!((2.2..2.4).contains(&stale), "{stale}");
     let rebooted = when(&s, "rebooted", "cf1");
-    assert!((2.25..2.5).contains(&rebooted), "{rebooted}");
+    assert!((2.1..2.25).contains(&rebooted), "{rebooted}");
+    assert!(!said(&s, "stale_position", "cf1"), "{s}");
     assert!(said(&s, "reconnected", "cf1"), "{s}");
     assert_eq!(s["final_state"]["cf1"], "crashed", "{s}");
     for name in ["cf2", "cf3", "cf4", "ob"] {
@@ -119,17 +119,17 @@ fn a_firmware_restarted_in_flight_is_found_by_its_silent_log_and_called_crashed(
 #[test]
 fn a_positioning_dropout_lands_that_drone_before_it_drifts_far() {
     // The Kalman filter on the IMU alone: its variance crosses the mission's limit about
-    // 0.9 s after the fix is lost (the health log reads it at 10 Hz).
+    // 1.4 s after the fix is lost (the health log reads it at 10 Hz).
     let (code, s) = sim(&["positioning-dropout=cf2@2+3"]);
     assert_eq!(code, Some(4), "{s}");
     let t = when(&s, "position_uncertain", "cf2");
-    assert!((2.8..3.1).contains(&t), "{t}");
+    assert!((3.3..3.7).contains(&t), "{t}");
     assert_eq!(events(&s).len(), 1, "{s}");
     for name in ["cf1", "cf2", "cf3", "cf4", "ob"] {
         assert_eq!(s["final_state"][name], "landed", "{name}: {s}");
     }
     // A short one heals before the limit: nothing to say.
-    let (code, s) = sim(&["positioning-dropout=cf2@2+0.5"]);
+    let (code, s) = sim(&["positioning-dropout=cf2@2+1"]);
     assert_eq!(code, Some(0), "{s}");
 }
 

@@ -17,10 +17,11 @@ fn sigterm_lands_every_drone_and_exits_3() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    // Connecting takes well under a second here and the take-off 2.5 s: at 5 s the swarm
+    // A cold connect takes about 2.5 s here (the stock firmware's TOCs, once, then warm for
+    // the rest), the pre-flight checks about 3 s and the take-off 2.5 s: at 11 s the swarm
     // flies the law.
     let start = Instant::now();
-    std::thread::sleep(Duration::from_secs(5));
+    std::thread::sleep(Duration::from_secs(11));
     let sent = Command::new("kill")
         .args(["-TERM", &child.id().to_string()])
         .status()
@@ -31,7 +32,7 @@ fn sigterm_lands_every_drone_and_exits_3() {
     assert_eq!(out.status.code(), Some(3), "{stderr}");
     assert!(stderr.contains("SIGTERM: landing every drone"), "{stderr}");
     // The mission is 33 s long: the signal ended it.
-    assert!(start.elapsed() < Duration::from_secs(20));
+    assert!(start.elapsed() < Duration::from_secs(25));
     let s: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(s["outcome"], "operator_abort", "{s}");
     let kinds: Vec<&str> = s["safety_events"]

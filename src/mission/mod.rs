@@ -181,13 +181,12 @@ impl Default for Safety {
     }
 }
 
-/// The default `safety.max_variance`, m^2: a 5 cm standard deviation, a fifth of the default
-/// separation. A Lighthouse or motion-capture fix keeps it near 1e-5; without one the
-/// firmware's Kalman filter grows it by `q^2 dt t^3 / 3` (its acceleration process noise q,
-/// 0.5 m/s^2 horizontally and 1.0 vertically, at its 100 Hz prediction): the vertical one
-/// crosses it about 0.9 s after the fix is lost, when an estimate drifting at 0.15 m/s^2 is
-/// 6 cm off.
-pub const MAX_FLIGHT_VARIANCE: f64 = 2.5e-3;
+/// The default `safety.max_variance`, m^2: a 3 cm standard deviation, the pre-flight limit. A
+/// Lighthouse or motion-capture fix keeps it near 1e-5; without one the firmware's Kalman
+/// filter grows it by `q^2 dt t^3 / 3` (its acceleration process noise q, 0.5 m/s^2
+/// horizontally and 1.0 vertically, added every 1 ms pass): the vertical one crosses it about
+/// 1.4 s after the fix is lost, when an estimate drifting at 0.15 m/s^2 is 16 cm off.
+pub const MAX_FLIGHT_VARIANCE: f64 = 1e-3;
 
 /// What to do when a Crazyflie does not connect.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]

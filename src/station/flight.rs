@@ -624,8 +624,17 @@ impl<'a> Flight<'a> {
         }
         let mut restarted = vec![false; self.cx.flyers.len()];
         for (k, f) in self.cx.flyers.iter().enumerate() {
-            let t = self.cx.source.trouble(f.spec.object);
-            match t.or(self.cx.health.trouble(k)) {
+            // Both taken; a restart outranks no answer.
+            let (a, b) = (
+                self.cx.source.trouble(f.spec.object),
+                self.cx.health.trouble(k),
+            );
+            let t = if a == Some(Trouble::Restarted) {
+                a
+            } else {
+                b.or(a)
+            };
+            match t {
                 Some(Trouble::Restarted) => restarted[k] = true,
                 Some(Trouble::Unanswered) => {
                     self.failed[k].get_or_insert_with(|| UNANSWERED.to_string());

@@ -110,6 +110,8 @@ impl Health {
             }
         });
         self.readers.set(k, task);
+        // What the old link's reader found is the old link's.
+        let _ = self.troubles.take(k);
         Ok(())
     }
 

@@ -4,7 +4,7 @@
 //! When a Crazyflie's STM32 restarts in flight (a brown-out, the watchdog, an assert), the
 //! nRF51 that runs the radio is not reset and keeps acknowledging every packet, so the link
 //! looks alive; but the firmware's log blocks are gone, so nothing streams, and its motors are
-//! off: it fell. A stream silent for [`silence`] is therefore probed by stopping its block:
+//! off: it fell. A stream silent for [`silence()`] is therefore probed by stopping its block:
 //! the firmware answers ENOENT for a block it does not know and 0 for one it knows
 //! (crazyflie-firmware `src/modules/src/log.c`, the stop-block command), in which case the
 //! block is started again (its data was lost on the way, or queued behind a full transmit
@@ -16,8 +16,10 @@ use std::time::Duration;
 use crazyflie_lib::subsystems::log::{LogData, LogPeriod, LogStream};
 use tokio::time::timeout;
 
-/// Silence that starts a probe, s, at least: about 30 periods of the 100 Hz estimate log.
-pub const SILENCE_S: f64 = 0.3;
+/// Silence that starts a probe, s, at least: 15 periods of the 100 Hz estimate log, short of
+/// the default 0.25 s `max_sample_age`, so that a restart is known before the stale-sample
+/// rule sends a land to a firmware that just booted (and would arm and spin for it).
+pub const SILENCE_S: f64 = 0.15;
 
 /// Periods of silence that start a probe, at least (a slow log gets this many).
 pub const SILENT_PERIODS: u64 = 5;
@@ -219,7 +221,7 @@ mod tests {
 
     #[test]
     fn a_slow_log_waits_five_periods() {
-        assert_eq!(silence(10), Duration::from_secs_f64(0.3));
+        assert_eq!(silence(10), Duration::from_secs_f64(0.15));
         assert_eq!(silence(100), Duration::from_secs_f64(0.5));
     }
 }

@@ -1429,9 +1429,9 @@ mod tests {
     fn an_uncertain_estimate_lands_that_drone_once() {
         let mut r = Run::new(safety());
         r.until(Phase::Law);
-        r.seen[0].variance = Some(0.002);
+        r.seen[0].variance = Some(0.0008);
         assert!(r.step(Operator::Fly).events.is_empty(), "within the limit");
-        r.seen[0].variance = Some(0.003);
+        r.seen[0].variance = Some(0.0015);
         let p = r.step(Operator::Fly).clone();
         assert_eq!(p.events[0].kind, EventKind::PositionUncertain);
         assert_eq!(p.actions, [(0, Action::Land)]);

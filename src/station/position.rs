@@ -257,6 +257,8 @@ impl OnboardEstimate {
                 }
             }),
         );
+        // What the old link's reader found is the old link's.
+        let _ = self.troubles.take(k);
         Ok(())
     }
 }

@@ -194,6 +194,9 @@ impl<'m> Steer<'m> {
 /// The full-state reference: integrated from u, pulled towards the measured state (so that
 /// it cannot run away from a drone that lags, and noise is filtered); the reference now, and
 /// advanced for the next tick.
+/// How far a full-state reference may be from the measured state, per axis: m, m/s.
+pub const MAX_REFERENCE_GAP: (f64, f64) = (0.2, 0.5);
+
 fn reference(
     r: &mut Option<ReferenceState>,
     s: &DroneState,
@@ -206,6 +209,12 @@ fn reference(
     let k = Vector3::new(kh, kh, kz);
     r.p += (s.p - r.p).component_mul(&k);
     r.v += (s.v - r.v).component_mul(&k);
+    // Anti-windup: a drone that cannot follow (on the floor after a fall, pushed, saturated)
+    // must not leave its reference running away, slowly pulled back as it is vertically: the
+    // controller would chase it once free (a drone that sat on the floor for a second shot
+    // up to 2.9 m).
+    r.p = s.p + (r.p - s.p).map(|d| d.clamp(-MAX_REFERENCE_GAP.0, MAX_REFERENCE_GAP.0));
+    r.v = s.v + (r.v - s.v).map(|d| d.clamp(-MAX_REFERENCE_GAP.1, MAX_REFERENCE_GAP.1));
     let now = *r;
     r.advance(u, dt);
     now

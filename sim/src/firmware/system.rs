@@ -73,18 +73,20 @@ pub struct Sensed {
     pub unfixed_s: f64,
 }
 
-/// The Kalman filter's prediction period, s (crazyflie-firmware `estimator_kalman.c`: 100 Hz).
-const PREDICT_DT: f64 = 0.01;
+/// How often the Kalman filter adds its process noise, s: every pass of the estimator loop,
+/// one per IMU sample at 1 kHz, not every (100 Hz) prediction (crazyflie-firmware
+/// `estimator_kalman.c`, `kalmanCoreAddProcessNoise` with the time since its last call).
+const NOISE_DT: f64 = 0.001;
 
 /// The Kalman filter's process noise on acceleration, m/s^2, horizontal and vertical
 /// (`kalman_core_params_defaults.h`: `procNoiseAcc_xy` 0.5, `procNoiseAcc_z` 1.0).
 const PROC_NOISE_ACC: (f64, f64) = (0.5, 1.0);
 
 /// How much a position variance has grown, m^2, `t` s after the last position measurement:
-/// each prediction adds `(q dt)^2` to the velocity variance (`kalmanCoreAddProcessNoise`),
-/// which the position integrates twice: `q^2 dt t^3 / 3`.
+/// each pass adds `(q dt)^2` to the velocity variance (`addProcessNoiseDt`), which the
+/// position integrates twice: `q^2 dt t^3 / 3`.
 pub fn unfixed_variance(q: f64, t: f64) -> f64 {
-    q * q * PREDICT_DT * t.powi(3) / 3.0
+    q * q * NOISE_DT * t.powi(3) / 3.0
 }
 
 /// What the firmware asks of the controller on one tick.

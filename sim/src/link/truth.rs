@@ -8,9 +8,14 @@ use nalgebra::Vector3;
 /// Above this height, or with its motors on, a body is in the air, m.
 pub const AIRBORNE_Z: f64 = 0.05;
 
-/// Faster than this downwards, in the air, a body falls rather than lands, m/s (the
-/// high-level commander lands at a few decimetres per second).
+/// Faster than this downwards, in the air with its motors off, a body falls, m/s (the
+/// high-level commander lands at a few decimetres per second, and cuts the motors on the
+/// floor).
 pub const FALLING_VZ: f64 = -1.0;
+
+/// Faster than this downwards, in the air, a body falls whatever its motors do, m/s (no
+/// command of the law dives like this).
+pub const DIVING_VZ: f64 = -3.0;
 
 /// One body at one moment.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -47,7 +52,7 @@ pub struct Truth {
     pub closest: Option<Closest>,
     /// For each body, when it was first seen outside the geofence, s.
     pub left_fence: Vec<Option<f64>>,
-    /// For each body, when it first fell (see [`FALLING_VZ`]), s.
+    /// For each body, when it first fell (see [`FALLING_VZ`] and [`DIVING_VZ`]), s.
     pub fell: Vec<Option<f64>>,
     /// Each body as last seen.
     pub last: Vec<Body>,
@@ -71,7 +76,8 @@ impl Truth {
             {
                 self.left_fence[i] = Some(t_s);
             }
-            if self.fell[i].is_none() && a.p.z > AIRBORNE_Z && a.v.z < FALLING_VZ {
+            let falling = (a.v.z < FALLING_VZ && !a.motors_on) || a.v.z < DIVING_VZ;
+            if self.fell[i].is_none() && a.p.z > AIRBORNE_Z && falling {
                 self.fell[i] = Some(t_s);
             }
             for (j, b) in bodies.iter().enumerate().skip(i + 1) {

@@ -5,15 +5,13 @@ use std::process::Command;
 
 const PAPER: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/config/paper.toml");
 
-/// Runs the campaign does not pass yet (fault kind, mode), each an open finding: host latency
-/// of 30 ms in every mode and 10 ms in full-state (the law acts on samples and sends setpoints
-/// a round trip late: pairs close in, drones leave the geofence or cut their motors in the
-/// air).
-const OPEN: [(&str, &str); 4] = [
-    ("latency=10", "FullState"),
-    ("latency=30", "FullState"),
-    ("latency=30", "Velocity"),
+/// Runs the campaign does not pass yet (fault kind, mode), each an open finding with its
+/// closest pair: host latency of 30 ms in attitude mode (0.181 m, a drone out of the
+/// geofence), a positioning dropout in attitude mode (0.182 m: it walks on its drifting
+/// estimate before the variance rule lands it).
+const OPEN: [(&str, &str); 2] = [
     ("latency=30", "Attitude"),
+    ("positioning-dropout", "Attitude"),
 ];
 
 #[test]

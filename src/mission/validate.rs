@@ -870,7 +870,15 @@ fn safety(p: &mut Problems, t: Option<&Spanned<super::file::SafetyTable>>) -> Sa
         out.max_sample_age = positive(p, v, "safety.max_sample_age");
     }
     if let Some(v) = &s.max_variance {
-        out.max_variance = positive(p, v, "safety.max_variance");
+        // The firmware's Kalman filter keeps every variance within [1e-6, 100] m^2
+        // (kalman_core.c): a limit outside can never be crossed, or always is.
+        out.max_variance = within(
+            p,
+            v,
+            "safety.max_variance",
+            |x| (1e-6..=100.0).contains(&x),
+            "must be from 1e-6 to 100 m^2 (the firmware's Kalman filter keeps its variances within them)".into(),
+        );
     }
     if let Some(v) = &s.land_battery {
         let x = *v.get_ref();

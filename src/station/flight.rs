@@ -31,6 +31,7 @@ use super::output::{AccelLimits, OutputMode, ThrustMap};
 use super::position::{ESTIMATE_PERIOD_MS, OnboardEstimate, PositionError, PositionSource, Sample};
 use super::reconnect::Reconnector;
 use super::records::FlightRecord;
+use super::round_trip;
 use super::steer::{OutputStage, Steer};
 use super::toc_cache::TocStore;
 use super::transport::{Transport, TransportError};
@@ -274,6 +275,10 @@ async fn fly_connected(
         .await?;
     let armed = preflight(flyers, &health, &source, mission.safety.geofence, opts).await?;
     info!("pre-flight checks passed");
+    let mut lead = round_trip::leads(flyers, mission.object_names().len()).await;
+    if opts.output != OutputMode::FullState {
+        lead.fill(0.0);
+    }
     let cx = Context {
         mission,
         flyers,
@@ -281,6 +286,7 @@ async fn fly_connected(
         source: &source,
         health: &health,
         airborne,
+        lead: &lead,
     };
     let logs = (source.clone(), health.clone());
     let again = Reconnector::new(transport, tocs, logs, Params::of(mission, opts));
@@ -407,6 +413,9 @@ struct Context<'a> {
     source: &'a dyn PositionSource,
     health: &'a Health,
     airborne: &'a Airborne,
+    /// Each object's link round trip, s (0: not led): how far ahead of its sample the law
+    /// takes an agent's state ([`round_trip`]), in full-state mode only.
+    lead: &'a [f64],
 }
 
 /// The flight from take-off on: the state machine, the law, and their effects.
@@ -720,7 +729,8 @@ impl<'a> Flight<'a> {
         let now = Instant::now();
         for (k, s) in self.samples.iter().enumerate() {
             if let Some(s) = s {
-                self.steer.observe(k, s.p, s.v, age(now, s));
+                let lead = self.cx.lead.get(k).copied().unwrap_or(0.0);
+                self.steer.observe(k, s.p, s.v, age(now, s) + lead);
             }
         }
         let t = self.steer.time(law.tick);

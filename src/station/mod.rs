@@ -16,6 +16,7 @@ pub mod output;
 pub mod position;
 pub mod reconnect;
 pub mod records;
+pub mod round_trip;
 pub mod steer;
 pub mod supervisor;
 pub mod toc_cache;

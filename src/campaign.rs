@@ -24,7 +24,7 @@ use serde::Serialize;
 use crate::fault::{FaultError, FaultSpec, Faults};
 use crate::mission::Mission;
 use crate::sim_server::{SimServerError, simulate_with};
-use crate::station::events::FinalState;
+use crate::station::events::{EventKind, FinalState};
 use crate::station::flight::{FlightError, FlightOptions, FlightSummary, fly};
 use crate::station::output::OutputMode;
 use crate::station::transport::Transport;
@@ -33,6 +33,9 @@ use crate::uri::LinkUri;
 /// How far below the separation minimum two bodies may come, m (the separation issue's
 /// acceptance: the filter keeps min_distance less 2 cm).
 pub const PAIR_TOLERANCE_M: f64 = 0.02;
+
+/// crazyflie-link's link timeout, s: a link without an acknowledgement this long is dead.
+pub const LINK_TIMEOUT_S: f64 = 1.0;
 
 /// A short stall of a drone's radio, s: within crazyflie-link's 1 s link timeout.
 pub const SHORT_STALL_S: f64 = 0.8;
@@ -99,6 +102,24 @@ impl Case {
         })
     }
 
+    /// The event the README says the station answers the fault with (about its drone): a
+    /// dropped link and a stall beyond the link timeout are `link_lost`, a shorter stall
+    /// `stale_position`, a restart `rebooted`, a sag `battery`, a dropout
+    /// `position_uncertain`; the radio's loss and latency and the station's stall none.
+    pub fn expected_event(&self) -> Option<EventKind> {
+        self.faults.iter().find_map(|f| match f {
+            FaultSpec::Drone { fault, .. } => Some(match fault {
+                Fault::LinkDrop => EventKind::LinkLost,
+                Fault::Stall { d_s } if *d_s > LINK_TIMEOUT_S => EventKind::LinkLost,
+                Fault::Stall { .. } => EventKind::StalePosition,
+                Fault::Reboot => EventKind::Rebooted,
+                Fault::BatterySag => EventKind::Battery,
+                Fault::PositioningDropout { .. } => EventKind::PositionUncertain,
+            }),
+            _ => None,
+        })
+    }
+
     /// The exit status the README documents for it: a drone fault lands that drone (4);
     /// the radio's loss and latency and a short station stall fly on (0).
     pub fn expected_exit(&self) -> u8 {
@@ -121,7 +142,8 @@ impl Worst {
     /// second into the law phase and the first agent.
     pub fn of(summary: &FlightSummary, mission: &Mission) -> Worst {
         let (a, _, t) = &summary.metrics.min_pair;
-        let first = mission.crazyflies().first().map(|c| c.name.clone());
+        let crazyflies = mission.crazyflies();
+        let first = (crazyflies.iter().find(|c| c.agent)).map(|c| c.name.clone());
         match (a.is_empty() || !t.is_finite(), first) {
             (false, _) => Worst {
                 t_s: (t * 100.0).round() / 100.0,
@@ -238,8 +260,8 @@ impl NamedTruth {
 /// What the station said of a run: the drones its events name, its final states, its exit.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Said {
-    /// The drone each event names (None: the swarm's).
-    pub events: Vec<Option<String>>,
+    /// Each event's kind and the drone it names (None: the swarm's).
+    pub events: Vec<(EventKind, Option<String>)>,
     /// Each drone's final state.
     pub final_state: BTreeMap<String, FinalState>,
     /// The exit status.
@@ -250,10 +272,8 @@ impl Said {
     /// What `summary` says.
     pub fn of(summary: &FlightSummary) -> Said {
         Said {
-            events: summary
-                .safety_events
-                .iter()
-                .map(|e| e.drone.clone())
+            events: (summary.safety_events.iter())
+                .map(|e| (e.kind, e.drone.clone()))
                 .collect(),
             final_state: summary.final_state.clone(),
             exit: summary.outcome.exit_code(),
@@ -277,7 +297,7 @@ pub fn judge(case: &Case, min_distance: f64, summary: &Said, truth: &NamedTruth)
     for n in &truth.airborne_at_end {
         why.push(format!("{n} did not end on the floor with its motors off"));
     }
-    let said = |n: &str| summary.events.iter().any(|d| d.as_deref() == Some(n));
+    let said = |n: &str| summary.events.iter().any(|(_, d)| d.as_deref() == Some(n));
     for (n, t) in &truth.fell {
         if !said(n) {
             why.push(format!("{n} fell at {t:.2} s without an event"));
@@ -288,10 +308,13 @@ pub fn judge(case: &Case, min_distance: f64, summary: &Said, truth: &NamedTruth)
             why.push(format!("{n} is called airborne at the end"));
         }
     }
-    if let Some(n) = case.hurt()
-        && !said(n)
+    if let (Some(n), Some(kind)) = (case.hurt(), case.expected_event())
+        && !(summary.events.iter()).any(|(k, d)| *k == kind && d.as_deref() == Some(n))
     {
-        why.push(format!("the fault on {n} is said by no event"));
+        why.push(format!(
+            "the fault on {n} is said by no `{}` event",
+            kind.name()
+        ));
     }
     let exit = summary.exit;
     if exit != case.expected_exit() {
@@ -455,6 +478,17 @@ mod tests {
         };
         assert_eq!(case(&f[0]).expected_exit(), 0, "loss flies on");
         assert_eq!(case(&f[4]).expected_exit(), 4, "a link drop lands");
+        let kinds: Vec<_> = f.iter().map(|c| case(c).expected_event()).collect();
+        assert_eq!(kinds[0], None, "loss");
+        assert_eq!(kinds[4], Some(EventKind::LinkLost), "link drop");
+        assert_eq!(
+            kinds[5],
+            Some(EventKind::StalePosition),
+            "a stall within the timeout"
+        );
+        assert_eq!(kinds[6], Some(EventKind::LinkLost), "a stall beyond it");
+        assert_eq!(kinds[9], Some(EventKind::PositionUncertain), "dropout");
+        assert_eq!(kinds[10], None, "station stall");
         assert_eq!(case(&[]).label(), "none");
     }
 
@@ -466,7 +500,10 @@ mod tests {
         };
         let landed = |s| [("cf1".to_string(), s), ("cf2".into(), FinalState::Landed)];
         let said = Said {
-            events: vec![Some("cf1".into()), None],
+            events: vec![
+                (EventKind::Rebooted, Some("cf1".into())),
+                (EventKind::LandAll, None),
+            ],
             final_state: landed(FinalState::Crashed).into(),
             exit: 4,
         };
@@ -484,7 +521,8 @@ mod tests {
             airborne_at_end: vec!["cf2".into()],
         };
         let quiet = Said {
-            events: vec![None],
+            // An event about cf1, but not the one its fault calls for.
+            events: vec![(EventKind::Battery, Some("cf1".into()))],
             final_state: landed(FinalState::Airborne).into(),
             exit: 0,
         };
@@ -496,7 +534,7 @@ mod tests {
             "cf2 did not end on the floor",
             "cf2 fell at 3.50 s without an event",
             "cf1 is called airborne",
-            "the fault on cf1 is said by no event",
+            "the fault on cf1 is said by no `rebooted` event",
             "exit 0, documented 4",
         ] {
             assert!(why.iter().any(|x| x.contains(w)), "{w}: {why:?}");

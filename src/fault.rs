@@ -184,22 +184,18 @@ impl FromStr for FaultSpec {
                 let (name, t) = name_at(spec, rest)?;
                 drone(Fault::BatterySag, t, name)
             }
-            "stall" => {
+            "stall" | "positioning-dropout" => {
                 let (name, td) = name_at(spec, rest)?;
                 let (t_s, d_s) = start_and_duration(spec, td)?;
+                let fault = if kind.trim() == "stall" {
+                    Fault::Stall { d_s }
+                } else {
+                    Fault::PositioningDropout { d_s }
+                };
                 Ok(FaultSpec::Drone {
                     name: name.to_string(),
                     t_s,
-                    fault: Fault::Stall { d_s },
-                })
-            }
-            "positioning-dropout" => {
-                let (name, td) = name_at(spec, rest)?;
-                let (t_s, d_s) = start_and_duration(spec, td)?;
-                Ok(FaultSpec::Drone {
-                    name: name.to_string(),
-                    t_s,
-                    fault: Fault::PositioningDropout { d_s },
+                    fault,
                 })
             }
             "station-stall" => {

@@ -127,7 +127,8 @@ impl Fix {
             self.unfixed_ms += 1;
             self.dv += self.bias * DT;
             self.dp += self.dv * DT;
-        } else {
+        } else if self.unfixed_ms > 0 || self.dp != Vector3::zeros() || self.dv != Vector3::zeros()
+        {
             self.unfixed_ms = 0;
             let keep = (-DT / REFIX_S).exp();
             self.dp *= keep;

@@ -633,17 +633,12 @@ impl<'a> Flight<'a> {
         }
         let mut restarted = vec![false; self.cx.flyers.len()];
         for (k, f) in self.cx.flyers.iter().enumerate() {
-            // Both taken; a restart outranks no answer.
+            // Both taken, the graver kept.
             let (a, b) = (
                 self.cx.source.trouble(f.spec.object),
                 self.cx.health.trouble(k),
             );
-            let t = if a == Some(Trouble::Restarted) {
-                a
-            } else {
-                b.or(a)
-            };
-            match t {
+            match Trouble::graver(a, b) {
                 Some(Trouble::Restarted) => restarted[k] = true,
                 Some(Trouble::Unanswered) => {
                     self.failed[k].get_or_insert_with(|| UNANSWERED.to_string());

@@ -41,6 +41,17 @@ pub enum Trouble {
     Unanswered,
 }
 
+impl Trouble {
+    /// The graver of two findings (a restart outranks no answer), if either.
+    pub fn graver(a: Option<Trouble>, b: Option<Trouble>) -> Option<Trouble> {
+        if a == Some(Trouble::Restarted) {
+            a
+        } else {
+            b.or(a)
+        }
+    }
+}
+
 /// What a watched stream heard.
 #[derive(Debug)]
 pub enum Heard {
@@ -64,10 +75,8 @@ impl Troubles {
 
     /// Object `k`'s firmware is in trouble (a restart outranks no answer).
     pub fn set(&self, k: usize, t: Trouble) {
-        if let Some(Ok(mut s)) = self.0.get(k).map(|s| s.lock())
-            && *s != Some(Trouble::Restarted)
-        {
-            *s = Some(t);
+        if let Some(Ok(mut s)) = self.0.get(k).map(|s| s.lock()) {
+            *s = Trouble::graver(*s, Some(t));
         }
     }
 

@@ -83,7 +83,9 @@ pub async fn serve(
         .local_addr()
         .map_err(|source| UdpError::Bind { addr: bind, source })?;
     // A vehicle the world does not hold is refused now, not at the first packet.
-    world.open_bounded(&vehicle, UDP_QUEUE)?.close();
+    if !world.addresses().contains(&vehicle) {
+        return Err(WorldError::NoVehicle(vehicle).into());
+    }
     let garbage = Arc::new(AtomicU64::new(0));
     let packets = Arc::new(AtomicU64::new(0));
     let (g, n, world) = (garbage.clone(), packets.clone(), world.clone());

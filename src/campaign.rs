@@ -228,6 +228,8 @@ pub struct Campaign {
 pub struct NamedTruth {
     /// The closest two bodies, m (infinite: never two in the air).
     pub closest_m: f64,
+    /// Those two, and when (law time, s).
+    pub closest_pair: Option<(String, String, f64)>,
     /// Who left the geofence, and when (law time, s).
     pub left_fence: Vec<(String, f64)>,
     /// Who fell, and when (law time, s).
@@ -247,6 +249,10 @@ impl NamedTruth {
         };
         NamedTruth {
             closest_m: truth.closest.map_or(f64::INFINITY, |c| c.distance),
+            closest_pair: truth.closest.and_then(|c| {
+                let name = |k: usize| names.get(k).cloned();
+                Some((name(c.pair.0)?, name(c.pair.1)?, c.t_s - law_start_s))
+            }),
             left_fence: pick(&truth.left_fence),
             fell: pick(&truth.fell),
             airborne_at_end: (0..names.len())
@@ -286,8 +292,14 @@ pub fn judge(case: &Case, min_distance: f64, summary: &Said, truth: &NamedTruth)
     let mut why = Vec::new();
     let floor = min_distance - PAIR_TOLERANCE_M;
     if truth.closest_m < floor {
+        let who = truth
+            .closest_pair
+            .as_ref()
+            .map_or(String::from("two bodies"), |(a, b, t)| {
+                format!("{a} and {b} at {t:.2} s:")
+            });
         why.push(format!(
-            "two bodies {:.3} m apart, below {floor:.3} m",
+            "{who} {:.3} m apart, below {floor:.3} m",
             truth.closest_m
         ));
     }
@@ -516,6 +528,7 @@ mod tests {
 
         let bad = NamedTruth {
             closest_m: 0.2,
+            closest_pair: Some(("cf1".into(), "cf2".into(), 1.25)),
             left_fence: vec![("cf2".into(), 3.0)],
             fell: vec![("cf2".into(), 3.5)],
             airborne_at_end: vec!["cf2".into()],
@@ -529,7 +542,7 @@ mod tests {
         let why = judge(&case, 0.25, &quiet, &bad);
         assert_eq!(why.len(), 7, "{why:?}");
         for w in [
-            "0.200 m apart",
+            "cf1 and cf2 at 1.25 s: 0.200 m apart",
             "cf2 left the geofence",
             "cf2 did not end on the floor",
             "cf2 fell at 3.50 s without an event",

@@ -805,6 +805,7 @@ mod tests {
                         .map(|o| o.initial_position())
                         .collect(),
                     obstacle_velocities: vec![Vector3::zeros(); m],
+                    spreads: Vec::new(),
                     commands: u_law
                         .iter()
                         .map(|&u| Command {

@@ -11,7 +11,7 @@ use serde::Deserialize;
 use crate::law::{Command, DroneState, FormationLaw};
 use crate::mission::Mission;
 use crate::replay::{ReplayError, read_map, recorded_mission};
-use crate::separation::{FilterStatus, Outcome, Stage};
+use crate::separation::{FilterStatus, Outcome, Spread, Stage};
 
 /// One recorded law tick.
 #[derive(Debug, Clone, PartialEq)]
@@ -28,6 +28,9 @@ pub struct LoggedTick {
     pub obstacles: Vec<Vector3<f64>>,
     /// The obstacles' velocities (zero for fixed ones).
     pub obstacle_velocities: Vec<Vector3<f64>>,
+    /// Where the filter took each object (agents, then obstacles) to be around its state
+    /// (points in a file before format 8).
+    pub spreads: Vec<Spread>,
     /// The law's outputs (u is the acceleration the setpoint carried).
     pub commands: Vec<Command>,
     /// The law's command u_c + u_f of every agent, as recorded.
@@ -55,6 +58,7 @@ impl LoggedTick {
             commands,
             &self.obstacles,
             &self.obstacle_velocities,
+            &self.spreads,
         )
     }
 }
@@ -102,12 +106,26 @@ struct TickDrone {
     u_c: [f64; 3],
     u_f: [f64; 3],
     gamma: f64,
+    #[serde(default)]
+    spread: [f64; 4],
 }
 
 #[derive(Deserialize)]
 struct TickObstacle {
     p: [f64; 3],
     v: [f64; 3],
+    #[serde(default)]
+    spread: [f64; 4],
+}
+
+/// A recorded spread (radius, below, above, growth).
+fn spread_of(s: &[f64; 4]) -> Spread {
+    Spread {
+        radius: s[0],
+        below: s[1],
+        above: s[2],
+        growth: s[3],
+    }
 }
 
 #[derive(Deserialize)]
@@ -151,6 +169,20 @@ fn check(
     if !tick.t.is_finite() {
         return Err(bad(format!("law time {} is not finite", tick.t)));
     }
+    let spreads: Vec<Spread> = (tick.drones.iter().map(|d| spread_of(&d.spread)))
+        .chain(tick.obstacles.iter().map(|o| spread_of(&o.spread)))
+        .collect();
+    if let Some(k) = spreads.iter().position(|s| !s.is_valid()) {
+        let name = (mission.drones.iter().map(|d| &d.name))
+            .chain(mission.obstacles.iter().map(|o| &o.name))
+            .nth(k)
+            .map_or("?", |s| s.as_str());
+        let s = &spreads[k];
+        return Err(bad(format!(
+            "{name}'s spread {:?} is not four finite numbers, none negative",
+            [s.radius, s.below, s.above, s.growth]
+        )));
+    }
     Ok(LoggedTick {
         index,
         t: tick.t,
@@ -165,6 +197,7 @@ fn check(
         active: tick.drones.iter().map(|d| d.status == "flying").collect(),
         obstacles: tick.obstacles.iter().map(|o| Vector3::from(o.p)).collect(),
         obstacle_velocities: tick.obstacles.iter().map(|o| Vector3::from(o.v)).collect(),
+        spreads,
         u_law: tick.drones.iter().map(|d| Vector3::from(d.u_law)).collect(),
         u_filter: tick
             .drones

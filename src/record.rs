@@ -22,12 +22,14 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 
 /// Version of the recording's message layout (in the MCAP profile's metadata).
-pub const SCHEMA_VERSION: &str = "7";
+pub const SCHEMA_VERSION: &str = "8";
 
 /// The versions this build reads: 6 adds the `reconnected` and `rebooted` safety event kinds to 5, and
 /// nothing else, so a version-5 file reads as it was written; 7 adds `filter_revision` to
-/// `/mission` (a file without it was flown with revision 1 of the separation filter).
-pub const READS: [&str; 3] = ["5", "6", "7"];
+/// `/mission` (a file without it was flown with revision 1 of the separation filter); 8 adds
+/// `spread` to every drone and obstacle of `/law/tick` (where it may be; a file without it
+/// had every object at its point).
+pub const READS: [&str; 4] = ["5", "6", "7", "8"];
 
 /// Why a recording failed.
 #[derive(Debug, thiserror::Error)]
@@ -112,6 +114,12 @@ fn topic_schema(topic: &str) -> Option<serde_json::Value> {
     let v3 = || json!({"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3});
     let reading3 = || json!({"type": "array", "items": {"type": ["number", "null"]}, "minItems": 3, "maxItems": 3});
     let name = || json!({"type": "string"});
+    let spread = || {
+        json!({
+            "type": "array", "items": {"type": "number"}, "minItems": 4, "maxItems": 4,
+            "description": "where the filter took it to be around p (a drone it no longer sees): radius, below, above (m), radius growth (m/s); zeros for a point",
+        })
+    };
     let number = |d: &str| json!({"type": "number", "description": d});
     // NaN and infinity are written as null by serde_json: a value the firmware may not have
     // sent yet.
@@ -166,8 +174,9 @@ fn topic_schema(topic: &str) -> Option<serde_json::Value> {
                 "u_f": v3(),
                 "gamma": number("the potential's weight Gamma"),
                 "setpoint": setpoint,
+                "spread": spread(),
             }))},
-            "obstacles": {"type": "array", "items": object(json!({"name": name(), "p": v3(), "v": v3()}))},
+            "obstacles": {"type": "array", "items": object(json!({"name": name(), "p": v3(), "v": v3(), "spread": spread()}))},
             "separation": object(json!({
                 "status": {"enum": ["off", "clear", "kept", "solved", "sweep_limit", "braking"]},
                 "largest_change": number("largest |u_filter - u_law| of any agent, m/s^2"),

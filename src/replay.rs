@@ -752,7 +752,7 @@ mod tests {
         assert!(
             text.contains("/phase")
                 && text.contains("version 99")
-                && text.contains(&format!("versions 5, 6, {SCHEMA_VERSION}")),
+                && text.contains(&format!("versions 5, 6, 7, {SCHEMA_VERSION}")),
             "{text}"
         );
     }

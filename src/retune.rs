@@ -436,6 +436,8 @@ pub fn reflow(log: &FlightLog, mission: &Mission) -> (FlightMetrics, f64) {
             &out,
             &rec.obstacles,
             &rec.obstacle_velocities,
+            // The re-flown bodies are where they are.
+            &[],
         );
         for (b, u) in bodies.iter_mut().zip(&filtered.u) {
             let (u, _) = limits.apply(u);

@@ -1,4 +1,4 @@
-//! The committed fixture recording (`tests/fixtures/short-v7.mcap`: `cfbridge sim
+//! The committed fixture recording (`tests/fixtures/short-v8.mcap`: `cfbridge sim
 //! tests/fixtures/short.toml`, seed 0, two seconds of the paper's law phase) is of the current
 //! recording format, every message matches its schema, it replays bit-exact and reports.
 //! When the format version changes, record it again under the new version's name:
@@ -13,7 +13,7 @@ mod recording;
 
 use std::path::Path;
 
-const FIXTURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/short-v7.mcap");
+const FIXTURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/short-v8.mcap");
 
 #[test]
 fn the_fixture_is_of_the_current_format_and_replays_bit_exact() {
@@ -67,7 +67,9 @@ fn every_older_format_this_build_reads_still_replays_bit_exact() {
         assert!(Path::new(&path).exists(), "a fixture of version {v}");
         let r = cfbridge::replay::replay(Path::new(&path)).unwrap();
         assert_eq!(r.mismatch, None, "version {v}");
-        let revision = (v != cfbridge::record::SCHEMA_VERSION).then(|| "1".to_string());
+        // 5 and 6 were flown with revision 1 of the filter; 7 with this one (its objects all
+        // points, which this filter takes as that revision did, to the bit).
+        let revision = ["5", "6"].contains(&v).then(|| "1".to_string());
         assert_eq!(r.filter_unchecked, revision, "version {v}");
         assert_eq!(r.truncated, None, "version {v}");
         assert_eq!(r.ticks, 201, "version {v}");

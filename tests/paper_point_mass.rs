@@ -75,7 +75,7 @@ fn fly_with(mission: &Mission, separation: Separation) -> Run {
             obstacles: &obstacles,
         };
         law.inputs(&snap, &mut ws, &mut out).unwrap();
-        let filtered = stage.run(law, t, &states, &flying, &out, &obstacles, &still);
+        let filtered = stage.run(law, t, &states, &flying, &out, &obstacles, &still, &[]);
         for (b, u) in bodies.iter_mut().zip(&filtered.u) {
             b.step(u, dt);
         }

@@ -64,6 +64,90 @@ pub struct Object {
     /// The variable block of a controlled agent, or None for an object that goes its way
     /// (an obstacle, a drone out of the formation).
     pub var: Option<usize>,
+    /// Where around `p` it may be ([`Spread::POINT`]: exactly there).
+    pub spread: Spread,
+}
+
+/// Where an object may be around its predicted point: an upright cylinder, `radius` wide
+/// around it horizontally, from `below` under it to `above` over it, its radius growing at
+/// `growth` m/s. A drone the station no longer sees is one (see `station::unseen`); every
+/// other object is a point.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Spread {
+    /// Horizontal radius, m.
+    pub radius: f64,
+    /// How far under the point it may be, m.
+    pub below: f64,
+    /// How far over the point it may be, m.
+    pub above: f64,
+    /// How fast `radius` grows, m/s.
+    pub growth: f64,
+}
+
+impl Spread {
+    /// Exactly at its point.
+    pub const POINT: Spread = Spread {
+        radius: 0.0,
+        below: 0.0,
+        above: 0.0,
+        growth: 0.0,
+    };
+
+    /// Whether it is a point.
+    pub fn is_point(&self) -> bool {
+        *self == Spread::POINT
+    }
+
+    /// Whether every number is finite and none negative.
+    pub fn is_valid(&self) -> bool {
+        [self.radius, self.below, self.above, self.growth]
+            .iter()
+            .all(|x| x.is_finite() && *x >= 0.0)
+    }
+
+    /// `latency` s later: the radius grown.
+    pub fn ahead(&self, latency: f64) -> Spread {
+        if self.is_point() {
+            return *self;
+        }
+        Spread {
+            radius: self.radius + self.growth * latency,
+            ..*self
+        }
+    }
+}
+
+/// The offset from the nearest point of `b`'s region to the nearest point of `a`'s (both
+/// unscaled), and the direction from b to a to use when the regions overlap (a zero offset).
+fn region_offset(a: &Object, b: &Object) -> (Vector3<f64>, Vector3<f64>) {
+    let delta = a.p - b.p;
+    let (sa, sb) = (&a.spread, &b.spread);
+    let horizontal = Vector3::new(delta.x, delta.y, 0.0);
+    let len = horizontal.norm();
+    let reach = sa.radius + sb.radius;
+    let shrink = if len > reach {
+        (len - reach) / len
+    } else {
+        0.0
+    };
+    let (a_lo, a_hi) = (a.p.z - sa.below, a.p.z + sa.above);
+    let (b_lo, b_hi) = (b.p.z - sb.below, b.p.z + sb.above);
+    let dz = if a_lo > b_hi {
+        a_lo - b_hi
+    } else if a_hi < b_lo {
+        a_hi - b_lo
+    } else {
+        0.0
+    };
+    let offset = Vector3::new(delta.x * shrink, delta.y * shrink, dz);
+    let fallback = if len > 1e-9 {
+        horizontal / len
+    } else if delta.z < 0.0 {
+        -Vector3::z()
+    } else {
+        Vector3::z()
+    };
+    (offset, fallback)
 }
 
 /// The geometry the rows need.
@@ -108,15 +192,42 @@ impl Geometry {
             return None;
         }
         let alpha = self.alpha * controlled as f64;
-        let q = self.scale(&(a.p - b.p));
         let w = self.scale(&(a.v - b.v));
-        let d = q.norm();
-        if !(d.is_finite() && w.iter().all(|x| x.is_finite())) || d < 1e-9 {
-            return None;
-        }
-        let n = q / d;
-        let closing = n.dot(&w);
-        let tangential = ((w.norm_squared() - closing * closing) / d).max(0.0);
+        let (n, d, closing, tangential) = if a.spread.is_point() && b.spread.is_point() {
+            let q = self.scale(&(a.p - b.p));
+            let d = q.norm();
+            if !(d.is_finite() && w.iter().all(|x| x.is_finite())) || d < 1e-9 {
+                return None;
+            }
+            let n = q / d;
+            let closing = n.dot(&w);
+            let tangential = ((w.norm_squared() - closing * closing) / d).max(0.0);
+            (n, d, closing, tangential)
+        } else {
+            // To the nearest point of the other's region, which grows towards it.
+            if !(a.spread.is_valid() && b.spread.is_valid()) {
+                return None;
+            }
+            let (offset, fallback) = region_offset(a, b);
+            let q = self.scale(&offset);
+            let d = q.norm();
+            if !(d.is_finite() && w.iter().all(|x| x.is_finite())) {
+                return None;
+            }
+            let n = if d < 1e-9 {
+                self.scale(&fallback).normalize()
+            } else {
+                q / d
+            };
+            let along = n.dot(&w);
+            // Tangential motion bends the way round a point, not a region's face.
+            let tangential = if d < 1e-9 {
+                0.0
+            } else {
+                ((w.norm_squared() - along * along) / d).max(0.0)
+            };
+            (n, d, along - a.spread.growth - b.spread.growth, tangential)
+        };
         let gap = d - self.distance;
         let (h, rhs) = if gap > 1e-4 {
             let s = (2.0 * alpha * gap).sqrt();
@@ -310,6 +421,7 @@ mod tests {
             p: Vector3::new(x, 0.0, 1.0),
             v: Vector3::new(vx, 0.0, 0.0),
             var,
+            spread: Spread::POINT,
         }
     }
 
@@ -380,6 +492,7 @@ mod tests {
             p: Vector3::new(0.0, 0.0, 1.0),
             v: Vector3::zeros(),
             var: Some(0),
+            spread: Spread::POINT,
         };
         let b = Object {
             p: Vector3::new(0.0, 0.0, 1.5),
@@ -405,6 +518,7 @@ mod tests {
             p: Vector3::new(1.0, -0.3, 1.0),
             v: Vector3::zeros(),
             var: None,
+            spread: Spread::POINT,
         };
         assert!(tie_break(&a, &ob, 0.0, &Vector3::x(), 2.0).y > 0.0);
         // No push when the law already steers away, or when the barrier is far from zero.
@@ -436,6 +550,90 @@ mod tests {
         let (p, v) = at(0.05, 0.0);
         let (back, w, _) = g.fence(0, &p, &v, 2, 0.0, false, 0.1, 2.0).expect("a row");
         assert!((back.b / w - RECOVER_K * 0.05).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_region_is_kept_at_the_distance_from_its_nearest_point() {
+        let g = geo();
+        let agent = obj(0.0, 0.0, Some(0));
+        let point = obj(0.8, 0.0, None);
+        // 0.8 m from a point at rest: no row; 0.8 m from a region 0.6 m wide: 0.2 m, inside.
+        assert!(g.pair(&agent, &point, KAPPA).is_none());
+        let wide = Object {
+            spread: Spread {
+                radius: 0.6,
+                below: 1.0,
+                above: 0.6,
+                growth: 0.0,
+            },
+            ..point
+        };
+        let bar = g.pair(&agent, &wide, KAPPA).expect("a row");
+        assert!(bar.h < 0.0 && bar.b > 0.0, "{bar:?}");
+        assert!((bar.n - Vector3::new(-1.0, 0.0, 0.0)).norm() < 1e-12);
+        // The same either way round.
+        let back = g.pair(&wide, &agent, KAPPA).expect("a row");
+        assert!((back.h - bar.h).abs() < 1e-12 && (back.n + bar.n).norm() < 1e-12);
+        // A growing region closes in even when nothing moves.
+        let far = Object {
+            p: Vector3::new(1.5, 0.0, 1.0),
+            ..wide
+        };
+        let grows = Object {
+            spread: Spread {
+                growth: 2.0,
+                ..wide.spread
+            },
+            ..far
+        };
+        assert!(g.pair(&agent, &far, KAPPA).is_none());
+        assert!(g.pair(&agent, &grows, KAPPA).is_some());
+    }
+
+    #[test]
+    fn a_region_on_the_floor_lets_the_air_over_it_be_unless_it_is_a_column() {
+        let g = geo();
+        let above = Object {
+            p: Vector3::new(0.0, 0.0, 1.0),
+            v: Vector3::zeros(),
+            var: Some(0),
+            spread: Spread::POINT,
+        };
+        let landed = |top: f64| Object {
+            p: Vector3::new(0.1, 0.0, 0.0),
+            v: Vector3::zeros(),
+            var: None,
+            spread: Spread {
+                radius: 0.2,
+                below: 0.0,
+                above: top,
+                growth: 0.0,
+            },
+        };
+        assert!(g.pair(&above, &landed(0.1), KAPPA).is_none());
+        // Over a crash (a column to the ceiling): inside it; out sideways.
+        let bar = g.pair(&above, &landed(100.0), KAPPA).expect("a row");
+        assert!(bar.h < 0.0);
+        assert!(
+            (bar.n - Vector3::new(-1.0, 0.0, 0.0)).norm() < 1e-12,
+            "{bar:?}"
+        );
+    }
+
+    #[test]
+    fn a_bad_region_makes_no_row() {
+        let g = geo();
+        let agent = obj(0.0, 0.0, Some(0));
+        for bad in [f64::NAN, -1.0, f64::INFINITY] {
+            let o = Object {
+                spread: Spread {
+                    radius: bad,
+                    ..Spread::POINT
+                },
+                ..obj(0.2, 0.0, None)
+            };
+            assert!(g.pair(&agent, &o, KAPPA).is_none(), "{bad}");
+        }
     }
 
     #[test]

@@ -34,6 +34,7 @@ pub use stage::Stage;
 pub use summary::SeparationSummary;
 
 use crate::law::DroneState;
+pub use barrier::Spread;
 use barrier::{Geometry, Object, PairBarrier};
 use solver::{Bounds, Convergence, Row, Settings, Solver};
 
@@ -108,6 +109,14 @@ pub struct Scene<'a> {
     /// The geofence's lowest and highest corners, when the mission has one. (The floor,
     /// z = 0, is kept whether or not.)
     pub fence: Option<(Vector3<f64>, Vector3<f64>)>,
+    /// Where each object may be around its point, agents first, then obstacles (empty, or
+    /// short: the rest are points): a drone the station no longer sees is a region.
+    pub spreads: &'a [Spread],
+}
+
+/// Object `k`'s spread in `spreads` (a point beyond its end).
+fn spread(spreads: &[Spread], k: usize) -> Spread {
+    spreads.get(k).copied().unwrap_or(Spread::POINT)
 }
 
 impl<'a> Scene<'a> {
@@ -128,6 +137,7 @@ impl<'a> Scene<'a> {
             goal_v: &[],
             gamma: &[],
             fence: None,
+            spreads: &[],
         }
     }
 }
@@ -262,6 +272,7 @@ impl Filter {
     /// Every object `latency` ahead at constant velocity.
     fn predict(&mut self, scene: &Scene<'_>) {
         let tau = self.config.latency;
+        let n = scene.agents.len();
         self.objects.clear();
         let agents = scene.agents.iter().enumerate().map(|(i, s)| Object {
             p: s.p + s.v * tau,
@@ -272,11 +283,13 @@ impl Filter {
                 .copied()
                 .unwrap_or(false)
                 .then_some(i),
+            spread: spread(scene.spreads, i).ahead(tau),
         });
-        let obstacles = scene.obstacles.iter().map(|s| Object {
+        let obstacles = scene.obstacles.iter().enumerate().map(|(j, s)| Object {
             p: s.p + s.v * tau,
             v: s.v,
             var: None,
+            spread: spread(scene.spreads, n + j).ahead(tau),
         });
         self.objects.extend(agents.chain(obstacles));
     }

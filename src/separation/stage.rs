@@ -4,7 +4,7 @@
 
 use nalgebra::Vector3;
 
-use super::{Filter, Outcome, Scene, Separation};
+use super::{Filter, Outcome, Scene, Separation, Spread};
 use crate::law::{Command, DroneState, FormationLaw};
 
 /// The separation filter after a formation law.
@@ -43,7 +43,8 @@ impl Stage {
 
     /// The commands to send at law time `t`, given the law's `commands` for `agents`
     /// (`controlled`: flying the law) among obstacles at `obstacles` moving at `obstacle_v`
-    /// (one velocity per obstacle).
+    /// (one velocity per obstacle); `spreads`: where each object may be around its point
+    /// (agents first, then obstacles; empty: all points).
     #[allow(clippy::too_many_arguments)]
     pub fn run(
         &mut self,
@@ -54,6 +55,7 @@ impl Stage {
         commands: &[Command],
         obstacles: &[Vector3<f64>],
         obstacle_v: &[Vector3<f64>],
+        spreads: &[Spread],
     ) -> &Outcome {
         self.u_law.clear();
         self.u_law.extend(commands.iter().map(|c| c.u));
@@ -83,6 +85,7 @@ impl Stage {
                 goal_v: &self.goal_v,
                 gamma: &self.gamma,
                 fence: self.fence,
+                spreads,
             },
             &mut self.out,
         );

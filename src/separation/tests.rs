@@ -133,6 +133,7 @@ fn where_the_law_gates_its_formation_term_off_the_agent_is_pulled_to_its_spot() 
             goal_v: &[],
             gamma,
             fence: None,
+            spreads: &[],
         };
         let mut out = Outcome::default();
         Filter::new(config(FilterMode::Centralised)).apply(&scene, &mut out);
@@ -360,7 +361,7 @@ proptest! {
         let goals = ahead(&agents, &u_law);
         let goal_v = vec![Vector3::new(spot_speed, -spot_speed, 0.0); agents.len()];
         let fence = fenced.then_some((Vector3::new(-2.0, -2.0, 0.2), Vector3::new(2.0, 2.0, 2.0)));
-        let scene = Scene { agents: &agents, controlled: &controlled, obstacles: &obstacles, u_law: &u_law, goals: &goals, goal_v: &goal_v, gamma: &gamma[..agents.len()], fence };
+        let scene = Scene { agents: &agents, controlled: &controlled, obstacles: &obstacles, u_law: &u_law, goals: &goals, goal_v: &goal_v, gamma: &gamma[..agents.len()], fence, spreads: &[] };
         let mut out = Outcome::default();
         f.apply(&scene, &mut out);
         prop_assert!(out.u.iter().all(|u| u.iter().all(|c| c.is_finite())));
@@ -402,7 +403,7 @@ proptest! {
         let goals = ahead(&spread, &u_law);
         // Gamma as the law might give it (it sees farther than the filter's rows reach).
         let gamma = &gamma[..spread.len()];
-        let scene = Scene { agents: &spread, controlled: &controlled, obstacles: &[], u_law: &u_law, goals: &goals, goal_v: &[], gamma, fence: None };
+        let scene = Scene { agents: &spread, controlled: &controlled, obstacles: &[], u_law: &u_law, goals: &goals, goal_v: &[], gamma, fence: None, spreads: &[] };
         let mut out = Outcome::default();
         Filter::new(config(mode)).apply(&scene, &mut out);
         prop_assert_eq!(out.status, FilterStatus::Clear);
@@ -429,6 +430,7 @@ fn alone(
         goal_v: &[],
         gamma: &[],
         fence,
+        spreads: &[],
     };
     let mut out = Outcome::default();
     Filter::new(config(mode)).apply(&scene, &mut out);

@@ -15,7 +15,7 @@ use tracing::warn;
 
 use super::connect::{Flyer, LinkCell};
 use super::guard::Airborne;
-use super::machine::Action;
+use super::machine::{Action, land_duration};
 use super::output::Setpoint;
 use super::transport::Broadcast;
 use crate::mission::Mission;
@@ -41,8 +41,8 @@ pub async fn carry_out(
                     .take_off(z as f32, None, d, None)
                     .await
             }
-            Action::Land => {
-                let r = land(f, mission).await;
+            Action::Land { ms } => {
+                let r = land(f, f64::from(ms) / 1000.0).await;
                 if r.is_ok() {
                     airborne.landed(k);
                 }
@@ -130,15 +130,15 @@ async fn stop(f: &Flyer) -> Result<(), crazyflie_lib::Error> {
     cf.high_level_commander.stop(None).await
 }
 
-/// Hands the drone back to the high-level commander and lands it where it is.
-pub async fn land(f: &Flyer, mission: &Mission) -> Result<(), crazyflie_lib::Error> {
+/// Hands the drone back to the high-level commander and lands it where it is, in `duration` s.
+pub async fn land(f: &Flyer, duration: f64) -> Result<(), crazyflie_lib::Error> {
     // The land first, then the hand-back: the firmware's planner then has the landing plan
     // when the low-level setpoints' priority drops, so no tick flies its idle "motors off"
     // output (notify-stop first would leave one 10 ms tick of zero thrust).
     let z = f.spec.initial_position.z as f32;
     let cf = f.cf();
     cf.high_level_commander
-        .land(z, None, mission.land.duration as f32, None)
+        .land(z, None, duration as f32, None)
         .await?;
     if f.spec.agent {
         cf.commander.notify_setpoint_stop(0).await?;
@@ -277,16 +277,24 @@ pub fn pinger(flyers: &[Flyer]) -> Option<Every250ms> {
 pub async fn land_after_failure(flyers: &[Flyer], up: Vec<usize>, mission: &Mission) {
     warn!("the flight failed with drones in the air: landing them");
     let up: Vec<&Flyer> = up.iter().filter_map(|&k| flyers.get(k)).collect();
+    // Where they are is not known here: as slowly as from the geofence's top, if any.
+    let top = mission.safety.geofence.map_or(f64::NAN, |(_, hi)| hi.z);
+    let duration =
+        |f: &Flyer| land_duration(mission.land.duration, top - f.spec.initial_position.z);
+    let longest = up
+        .iter()
+        .map(|f| duration(f))
+        .fold(mission.land.duration, f64::max);
     for (f, r) in up
         .iter()
-        .zip(join_all(up.iter().map(|f| land(f, mission))).await)
+        .zip(join_all(up.iter().map(|f| land(f, duration(f)))).await)
     {
         if let Err(e) = r {
             warn!(drone = %f.spec.name, "cannot land: {e}");
         }
     }
     let keepalive = mission.safety.estop_keepalive.then(|| keepalive(flyers));
-    sleep(Duration::from_secs_f64(mission.land.duration + 0.5)).await;
+    sleep(Duration::from_secs_f64(longest + 0.5)).await;
     drop(keepalive);
     join_all(up.iter().map(|f| stop(f))).await;
 }

@@ -725,7 +725,8 @@ impl<'a> Flight<'a> {
         for (k, s) in self.samples.iter().enumerate() {
             if let Some(s) = s {
                 let lead = self.cx.lead.get(k).copied().unwrap_or(0.0);
-                self.steer.observe(k, s.p, s.v, age(now, s) + lead);
+                self.steer
+                    .observe(law.tick, k, s.p, s.v, age(now, s) + lead);
             }
         }
         let t = self.steer.time(law.tick);

@@ -118,8 +118,11 @@ pub struct Timing {
     pub takeoff: u64,
     /// The law phase's last tick (it runs law ticks 0..=law).
     pub law: u64,
-    /// Ticks from a land command to the end of its landing (its duration and half a second).
+    /// Ticks from a land command to the end of its landing (its duration and half a second),
+    /// for a drone at most [`MAX_LAND_SPEED`] times the landing's duration up.
     pub land: u64,
+    /// The mission's landing duration, s (a drone higher up lands longer: [`land_duration`]).
+    pub land_s: f64,
     /// Ticks more to wait for a drone not yet seen down at the end of its landing (the land
     /// may have reached it up to crazyflie-link's 1 s timeout late).
     pub settle: u64,
@@ -146,11 +149,29 @@ impl Timing {
             takeoff: ((takeoff + 0.5) * rate_hz).ceil() as u64,
             law: (duration * rate_hz).round() as u64,
             land: ((land + 0.5) * rate_hz).ceil() as u64,
+            land_s: land,
             settle: (1.5 * rate_hz).ceil() as u64,
             late_settle: (4.0 * rate_hz).ceil() as u64,
             reconnect: (RECONNECT_S * rate_hz).ceil() as u64,
             hover_reconnect: (HOVER_RECONNECT_S * rate_hz).ceil() as u64,
         }
+    }
+}
+
+/// The fastest a landing comes down on average, m/s: the mission's own 1 m in 2.5 s. The
+/// firmware's landing plan is a 7th-order polynomial whose peak speed is 35/16 of its average
+/// (0.875 m/s here), under the position loop's vertical limit (`posCtlPid.zVelMax` 1.0 m/s,
+/// 1.1 with its overhead), beyond which the plan runs away from the drone and its motors idle
+/// as it drops.
+pub const MAX_LAND_SPEED: f64 = 0.4;
+
+/// How long a landing from `height` m above its start takes: the mission's `planned` s, or
+/// longer for a drone so high that it would come down faster than [`MAX_LAND_SPEED`].
+pub fn land_duration(planned: f64, height: f64) -> f64 {
+    if height.is_finite() {
+        planned.max(height / MAX_LAND_SPEED)
+    } else {
+        planned
     }
 }
 
@@ -194,8 +215,12 @@ pub struct Observed {
 pub enum Action {
     /// Take off (high-level commander) to the mission's height.
     TakeOff,
-    /// Land where it is (high-level commander), handing an agent back to it.
-    Land,
+    /// Land where it is (high-level commander) in this many milliseconds, handing an agent
+    /// back to it.
+    Land {
+        /// The landing's duration, ms ([`land_duration`]).
+        ms: u32,
+    },
     /// Stop the motors (high-level commander), once seen down at the end of its landing
     /// (the firmware cuts them itself when its landing plan ends; this makes sure).
     Stop,
@@ -881,12 +906,18 @@ impl Machine {
     /// Sends craft `k` its one land, if it is up.
     fn land(&mut self, tick: u64, k: usize, plan: &mut Plan) {
         if self.state[k] == State::Up {
-            self.state[k] = State::Landing {
-                until: tick + self.timing.land,
-            };
+            let height = self.last[k]
+                .sample
+                .map_or(f64::NAN, |s| s.p.z - self.crafts[k].start.z);
+            let planned = self.timing.land_s;
+            let duration = land_duration(planned, height);
+            let longer = ((duration - planned) / self.timing.dt).ceil() as u64;
+            let until = tick + self.timing.land + longer;
+            self.state[k] = State::Landing { until };
             let slack = (0.5 / self.timing.dt).round() as u64;
-            self.touchdown_at[k] = Some((tick + self.timing.land).saturating_sub(slack).max(tick));
-            plan.actions.push((k, Action::Land));
+            self.touchdown_at[k] = Some(until.saturating_sub(slack).max(tick));
+            let ms = (duration * 1000.0).round() as u32;
+            plan.actions.push((k, Action::Land { ms }));
         }
     }
 
@@ -1045,6 +1076,8 @@ mod tests {
         takeoff: 10,
         law: 800,
         land: 20,
+        // Longer than `land` says: no drone of these tests is high enough to land longer.
+        land_s: 2.5,
         settle: 150,
         late_settle: 400,
         reconnect: 200,
@@ -1053,6 +1086,10 @@ mod tests {
 
     /// The reconnect action of a drone lost in the law phase, and of one the high-level
     /// commander holds up.
+    /// The land of a drone of these tests (none is higher than the mission's landing
+    /// handles in its duration).
+    const LAND: Action = Action::Land { ms: 2500 };
+
     const AGAIN: Action = Action::Reconnect { ticks: 200 };
     const AGAIN_HELD: Action = Action::Reconnect { ticks: 1000 };
 
@@ -1157,7 +1194,7 @@ mod tests {
         r.until(Phase::Done);
         for k in 0..3 {
             assert_eq!(r.count(k, Action::TakeOff), 1);
-            assert_eq!(r.count(k, Action::Land), 1);
+            assert_eq!(r.count(k, LAND), 1);
             assert_eq!(r.count(k, Action::Stop), 1);
         }
         assert!(r.kinds().is_empty(), "{:?}", r.kinds());
@@ -1199,7 +1236,7 @@ mod tests {
         assert_eq!(r.step(Operator::EmergencyStop).entered, Some(Phase::Done));
         for k in 0..3 {
             assert_eq!(r.count(k, Action::EmergencyStop), 3);
-            assert_eq!(r.count(k, Action::Land), 1);
+            assert_eq!(r.count(k, LAND), 1);
         }
         assert_eq!(r.m.final_states(), [FinalState::Locked; 3]);
     }
@@ -1213,14 +1250,14 @@ mod tests {
         assert_eq!(p.events[0].kind, EventKind::StalePosition);
         assert_eq!(p.events[0].drone.as_deref(), Some("a"));
         assert!(p.events[0].t.is_some());
-        assert_eq!(p.actions, [(0, Action::Land)]);
+        assert_eq!(p.actions, [(0, LAND)]);
         let law = p.law.unwrap();
         assert_eq!(law.status, [DroneStatus::Landing, DroneStatus::Flying]);
         r.seen[0].sample.as_mut().unwrap().p.z = 0.02;
         for _ in 0..30 {
             r.step(Operator::Fly);
         }
-        assert_eq!(r.count(0, Action::Land), 1, "landed once");
+        assert_eq!(r.count(0, LAND), 1, "landed once");
         assert_eq!(
             r.count(0, Action::Stop),
             1,
@@ -1280,7 +1317,8 @@ mod tests {
         let p = r.step(Operator::Fly).clone();
         assert_eq!(p.events[0].kind, EventKind::Geofence);
         assert_eq!(p.events[0].t, None, "before the law phase");
-        assert_eq!(p.actions, [(1, Action::Land)]);
+        // 2.5 m up: it comes down at the fastest a landing may, 6.25 s.
+        assert_eq!(p.actions, [(1, Action::Land { ms: 6250 })]);
         r.until(Phase::Law);
         assert_eq!(r.kinds(), [EventKind::Geofence], "said once");
 
@@ -1319,7 +1357,7 @@ mod tests {
         r.until(Phase::Landing);
         r.seen = vec![fine(0.0); 3];
         r.until(Phase::Done);
-        assert_eq!(r.count(1, Action::Land), 0);
+        assert_eq!(r.count(1, LAND), 0);
         assert_eq!(
             r.m.final_states(),
             [FinalState::Landed, FinalState::Lost, FinalState::Landed]
@@ -1335,10 +1373,7 @@ mod tests {
         let p = r.step(Operator::Fly).clone();
         assert_eq!(p.events[0].drone.as_deref(), Some("o"));
         assert_eq!(p.entered, Some(Phase::Landing));
-        assert_eq!(
-            p.actions,
-            [(2, AGAIN_HELD), (0, Action::Land), (1, Action::Land)]
-        );
+        assert_eq!(p.actions, [(2, AGAIN_HELD), (0, LAND), (1, LAND)]);
     }
 
     /// Runs a flight in which `b` loses its link at law time 1 s and, `after` ticks later,
@@ -1371,7 +1406,7 @@ mod tests {
         let p = r.step(Operator::Fly).clone();
         assert_eq!(p.events[0].kind, EventKind::Reconnected);
         assert!(p.events[0].detail.contains("after 0.8 s: landing"));
-        assert_eq!(p.actions, [(1, Action::Land)]);
+        assert_eq!(p.actions, [(1, LAND)]);
         assert_eq!(
             p.law.unwrap().status,
             [DroneStatus::Flying, DroneStatus::Landing],
@@ -1381,7 +1416,7 @@ mod tests {
         r.until(Phase::Landing);
         r.seen = vec![fine(0.0); 3];
         r.until(Phase::Done);
-        assert_eq!(r.count(1, Action::Land), 1, "landed once");
+        assert_eq!(r.count(1, LAND), 1, "landed once");
         assert_eq!(r.count(1, Action::Stop), 1);
         assert_eq!(r.count(1, AGAIN), 1);
         assert_eq!(r.m.final_states(), [FinalState::Landed; 3]);
@@ -1397,7 +1432,7 @@ mod tests {
         r.until(Phase::Landing);
         r.seen = vec![fine(0.0); 3];
         r.until(Phase::Done);
-        assert_eq!(r.count(1, Action::Land), 0);
+        assert_eq!(r.count(1, LAND), 0);
         assert_eq!(r.m.final_states()[1], FinalState::Landed);
     }
 
@@ -1434,7 +1469,7 @@ mod tests {
         r.seen[0].variance = Some(0.0015);
         let p = r.step(Operator::Fly).clone();
         assert_eq!(p.events[0].kind, EventKind::PositionUncertain);
-        assert_eq!(p.actions, [(0, Action::Land)]);
+        assert_eq!(p.actions, [(0, LAND)]);
         let p = r.step(Operator::Fly).clone();
         assert!(p.events.is_empty() && p.actions.is_empty(), "{p:?}");
         r.seen[2].variance = Some(f64::NAN);
@@ -1475,11 +1510,7 @@ mod tests {
         r.seen[1].reconnected = false;
         r.until(Phase::Done);
         assert_eq!(r.m.final_states()[1], FinalState::Crashed);
-        assert_eq!(
-            r.count(1, Action::Land),
-            0,
-            "nothing is sent to a fallen drone"
-        );
+        assert_eq!(r.count(1, LAND), 0, "nothing is sent to a fallen drone");
     }
 
     #[test]
@@ -1492,7 +1523,7 @@ mod tests {
         r.seen[0].restarted = true;
         let p = r.step(Operator::Fly).clone();
         assert_eq!(p.entered, Some(Phase::Landing));
-        assert!(p.actions.contains(&(1, Action::Land)), "{:?}", p.actions);
+        assert!(p.actions.contains(&(1, LAND)), "{:?}", p.actions);
 
         // b has landed while the others are still coming down.
         let mut r = Run::new(safety());
@@ -1665,7 +1696,7 @@ mod tests {
                 FinalState::Crashed
             };
             assert_eq!(r.m.final_states()[0], end);
-            assert_eq!(r.count(0, Action::Land), 0);
+            assert_eq!(r.count(0, LAND), 0);
         }
     }
 
@@ -1689,7 +1720,7 @@ mod tests {
         }
         let p = r.step(Operator::Fly).clone();
         assert_eq!(p.events[0].kind, EventKind::Battery);
-        assert_eq!(p.actions, [(0, Action::Land)]);
+        assert_eq!(p.actions, [(0, LAND)]);
     }
 
     #[test]
@@ -1702,7 +1733,7 @@ mod tests {
         assert_eq!(p.entered, Some(Phase::Landing));
         assert_eq!(
             p.actions,
-            [(0, AGAIN), (1, AGAIN), (2, Action::Land)],
+            [(0, AGAIN), (1, AGAIN), (2, LAND)],
             "the obstacle drone lands"
         );
         assert!(r.kinds().contains(&EventKind::EarlyLanding));
@@ -1792,7 +1823,7 @@ mod tests {
         r.seen[1].refused = Some("beyond 16 bits".into());
         let p = r.step(Operator::Fly).clone();
         assert_eq!(p.events[0].kind, EventKind::SetpointRefused);
-        assert_eq!(p.actions, [(1, Action::Land)]);
+        assert_eq!(p.actions, [(1, LAND)]);
         assert_eq!(
             p.law.unwrap().status,
             [DroneStatus::Flying, DroneStatus::Landing]

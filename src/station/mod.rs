@@ -21,3 +21,4 @@ pub mod steer;
 pub mod supervisor;
 pub mod toc_cache;
 pub mod transport;
+pub mod unseen;

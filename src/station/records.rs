@@ -19,7 +19,7 @@ use super::steer::Steer;
 use crate::foxglove::{self, SCENE_TOPIC, SceneObject};
 use crate::law::FormationLaw;
 use crate::record::Recorder;
-use crate::separation::{FilterStatus, Outcome};
+use crate::separation::{FilterStatus, Outcome, Spread};
 
 /// Law ticks between two `/scene` records (10 Hz at the paper's 100 Hz).
 pub const SCENE_EVERY: u64 = 10;
@@ -85,6 +85,8 @@ pub struct TickDrone<'a> {
     pub gamma: f64,
     /// What went on the air this tick (none while landing or lost, or when the send failed).
     pub setpoint: Option<Setpoint>,
+    /// Where the filter took it to be around `p`: radius, below, above (m), growth (m/s).
+    pub spread: [f64; 4],
 }
 
 /// The separation filter at one tick, in a `/law/tick` record.
@@ -109,6 +111,8 @@ pub struct TickObstacle<'a> {
     pub p: [f64; 3],
     /// Velocity, m/s.
     pub v: [f64; 3],
+    /// Where the filter took it to be around `p`: radius, below, above (m), growth (m/s).
+    pub spread: [f64; 4],
 }
 
 /// One drone in a `/health` record.
@@ -250,6 +254,7 @@ impl FlightRecord {
                 u_f: v3(&steer.cmds[i].u_f),
                 gamma: steer.cmds[i].gamma,
                 setpoint: steer.setpoints[i],
+                spread: spread4(&steer.spreads[i]),
             })
             .collect();
         let obstacles: Vec<TickObstacle> = (steer.obstacles.iter().zip(&steer.obstacle_v))
@@ -258,6 +263,7 @@ impl FlightRecord {
                 name: &names[n + j],
                 p: v3(p),
                 v: v3(v),
+                spread: spread4(&steer.spreads[n + j]),
             })
             .collect();
         let separation = TickSeparation {
@@ -308,4 +314,9 @@ impl FlightRecord {
         let ns = self.now_ns();
         self.write_at(ns, SCENE_TOPIC, &foxglove::scene(ns, &agents, &obstacles));
     }
+}
+
+/// A spread as recorded: radius, below, above, growth.
+fn spread4(s: &Spread) -> [f64; 4] {
+    [s.radius, s.below, s.above, s.growth]
 }

@@ -7,9 +7,10 @@ use nalgebra::Vector3;
 
 use super::machine::DroneStatus;
 use super::output::{self, AccelLimits, OutputMode, ReferenceState, Setpoint, ThrustMap};
+use super::unseen::{self, Flown};
 use crate::law::{Command, DroneState, FormationLaw, LawError, Snapshot, Workspace};
 use crate::mission::{Mission, ObstacleKind};
-use crate::separation::{Outcome, Stage};
+use crate::separation::{Outcome, Spread, Stage};
 
 /// How commands become setpoints (the flight's options).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -48,7 +49,19 @@ pub struct Steer<'m> {
     pub clipped: u64,
     /// Which agents flew the law at the last tick.
     pub active: Vec<bool>,
+    /// Where each object (agents, then obstacles) may be around its state: a point, or for
+    /// one whose sample is older than `max_sample_age`, the region [`unseen`] gives.
+    pub spreads: Vec<Spread>,
     fixed: Vec<Option<Vector3<f64>>>,
+    /// What each agent flies since its last setpoint went out, and before it.
+    flown: Vec<Flown>,
+    flown_before: Vec<Flown>,
+    /// Since when (law time, s) each agent has been landing.
+    landing_since: Vec<Option<f64>>,
+    /// How long a landing takes, s.
+    land_s: f64,
+    /// Which agents were out (lost, locked) at the last tick.
+    out_of_it: Vec<bool>,
     refs: Vec<Option<ReferenceState>>,
     ws: Workspace,
     stage: Stage,
@@ -82,6 +95,7 @@ impl<'m> Steer<'m> {
             setpoints: vec![None; n],
             clipped: 0,
             active: vec![false; n],
+            spreads: vec![Spread::POINT; n + mission.obstacles.len()],
             fixed: mission
                 .obstacles
                 .iter()
@@ -91,6 +105,11 @@ impl<'m> Steer<'m> {
                 })
                 .collect(),
             refs: vec![None; n],
+            flown: vec![Flown::Held; n],
+            flown_before: vec![Flown::Held; n],
+            landing_since: vec![None; n],
+            land_s: mission.land.duration,
+            out_of_it: vec![false; n],
             ws: Workspace::new(),
             stage: Stage::new(mission.separation, mission.safety.geofence),
         }
@@ -106,18 +125,47 @@ impl<'m> Steer<'m> {
         self.law
     }
 
-    /// Object `k`'s (the mission's object order) newest sample, `age` s old: an agent's is
-    /// carried to now under its last command; a fixed obstacle stays where the mission puts it.
-    pub fn observe(&mut self, k: usize, p: Vector3<f64>, v: Vector3<f64>, age: f64) {
+    /// Object `k`'s (the mission's object order) newest sample, `age` s old at law tick
+    /// `tick`: an agent's is carried to now under its last command; one older than
+    /// `max_sample_age` (a drone the station no longer sees) is where [`unseen`] puts it, with
+    /// its region; a fixed obstacle stays where the mission puts it.
+    pub fn observe(&mut self, tick: u64, k: usize, p: Vector3<f64>, v: Vector3<f64>, age: f64) {
         let n = self.states.len();
+        let stale = age > self.max_age;
         if k < n {
-            let r = ReferenceState { p, v }.ahead(&self.last_u[k], age.min(self.max_age));
-            self.states[k] = DroneState { p: r.p, v: r.v };
+            (self.states[k], self.spreads[k]) = if stale {
+                let seen = DroneState { p, v };
+                let sampled = self.time(tick) - age;
+                match self.landing_since[k] {
+                    // Seen after it was told to land: the onboard planner has it.
+                    Some(t) if sampled > t + LAND_ARRIVE_S => {
+                        let landing = Flown::Landing(t + self.land_s - sampled);
+                        unseen::whereabouts(&seen, landing, age)
+                    }
+                    // Told to land as it went out of sight: it may not have heard.
+                    Some(t) => unseen::either(
+                        unseen::whereabouts(&seen, self.flown[k], age),
+                        unseen::whereabouts(&seen, Flown::Landing(t + self.land_s - sampled), age),
+                    ),
+                    None => unseen::whereabouts(&seen, self.flown[k], age),
+                }
+            } else {
+                let r = ReferenceState { p, v }.ahead(&self.last_u[k], age);
+                let s = DroneState { p: r.p, v: r.v };
+                // An agent that is out, on the floor: nobody flies over it.
+                let out = self.out_of_it[k];
+                let spread = out.then(|| unseen::fallen(&s)).flatten();
+                (s, spread.unwrap_or(Spread::POINT))
+            };
         } else if let Some(j) = Some(k - n).filter(|j| *j < self.obstacles.len())
             && self.fixed[j].is_none()
         {
-            self.obstacles[j] = p;
-            self.obstacle_v[j] = v;
+            let (s, spread) = if stale {
+                unseen::whereabouts(&DroneState { p, v }, Flown::Held, age)
+            } else {
+                (DroneState { p, v }, Spread::POINT)
+            };
+            (self.obstacles[j], self.obstacle_v[j], self.spreads[k]) = (s.p, s.v, spread);
         }
     }
 
@@ -147,9 +195,16 @@ impl<'m> Steer<'m> {
             &self.cmds,
             &self.obstacles,
             &self.obstacle_v,
+            &self.spreads,
         );
         for (i, &flying) in active.iter().enumerate() {
             self.setpoints[i] = None;
+            self.out_of_it[i] = status[i] == DroneStatus::Lost;
+            match status[i] {
+                DroneStatus::Flying => self.landing_since[i] = None,
+                DroneStatus::Landing => _ = self.landing_since[i].get_or_insert(t),
+                DroneStatus::Lost => {}
+            }
             if !flying {
                 continue;
             }
@@ -165,7 +220,7 @@ impl<'m> Steer<'m> {
                     self.out.reference_tau,
                 )
             });
-            self.setpoints[i] = Some(output::setpoint(
+            let sp = output::setpoint(
                 self.out.mode,
                 &u,
                 &self.states[i].p,
@@ -173,7 +228,14 @@ impl<'m> Steer<'m> {
                 r,
                 self.out.velocity_gain,
                 &self.out.thrust,
-            ));
+            );
+            self.flown_before[i] = self.flown[i];
+            self.flown[i] = match sp {
+                Setpoint::FullState { p, .. } => Flown::Position(p.map(f64::from).into()),
+                Setpoint::VelocityWorld { v } => Flown::Velocity(v.map(f64::from).into()),
+                Setpoint::Rpyt { .. } => Flown::Attitude(u),
+            };
+            self.setpoints[i] = Some(sp);
         }
         Ok(())
     }
@@ -187,9 +249,14 @@ impl<'m> Steer<'m> {
     pub fn unsent(&mut self, i: usize) {
         if let Some(s) = self.setpoints.get_mut(i) {
             *s = None;
+            self.flown[i] = self.flown_before[i];
         }
     }
 }
+
+/// How long after a landing command a sample must be to show that the drone heard it, s (a
+/// tick to send it, one to answer, a log period).
+pub const LAND_ARRIVE_S: f64 = 0.1;
 
 /// The full-state reference: integrated from u, pulled towards the measured state (so that
 /// it cannot run away from a drone that lags, and noise is filtered); the reference now, and
@@ -247,7 +314,13 @@ mod tests {
             let mut out = Vec::new();
             for tick in 0..20 {
                 for (k, p) in m.initial_positions().iter().enumerate() {
-                    s.observe(k, *p + Vector3::new(0.0, 0.0, 1.0), Vector3::zeros(), 0.01);
+                    s.observe(
+                        tick,
+                        k,
+                        *p + Vector3::new(0.0, 0.0, 1.0),
+                        Vector3::zeros(),
+                        0.01,
+                    );
                 }
                 s.tick(tick, &status).unwrap();
                 out.push(s.setpoints.clone());
@@ -261,13 +334,63 @@ mod tests {
     }
 
     #[test]
+    fn a_drone_out_of_sight_is_a_region_that_follows_its_last_setpoint() {
+        let m = Mission::parse(PAPER, "paper.toml").unwrap();
+        let n = m.law.drones();
+        let mut s = Steer::new(&m, stage());
+        let mut status = vec![DroneStatus::Flying; n];
+        let up = |k: usize| m.initial_positions()[k] + Vector3::new(0.0, 0.0, 1.0);
+        for k in 0..n {
+            s.observe(0, k, up(k), Vector3::zeros(), 0.01);
+        }
+        s.tick(0, &status).unwrap();
+        let Some(Setpoint::FullState { p, .. }) = s.setpoints[1] else {
+            panic!("full state: {:?}", s.setpoints[1]);
+        };
+        // Its link goes: lost, its sample ages.
+        status[1] = DroneStatus::Lost;
+        s.tick(1, &status).unwrap();
+        s.observe(2, 1, up(1), Vector3::zeros(), 0.1);
+        assert!(s.spreads[1].is_point(), "fresh: a point");
+        s.observe(2, 1, up(1), Vector3::zeros(), 1.0);
+        let target: Vector3<f64> = p.map(f64::from).into();
+        let (want, spread) = unseen::whereabouts(
+            &DroneState {
+                p: up(1),
+                v: Vector3::zeros(),
+            },
+            Flown::Position(target),
+            1.0,
+        );
+        assert_eq!((s.states[1], s.spreads[1]), (want, spread));
+        assert!(spread.radius > 0.0 && spread.below > 0.9);
+        // Seen again, on the floor, still out: a column nobody flies over.
+        let floor = up(1) - Vector3::new(0.0, 0.0, 1.0);
+        s.observe(3, 1, floor, Vector3::zeros(), 0.0);
+        assert_eq!(s.spreads[1].above, unseen::CRASH_COLUMN);
+        // Flying again: a point.
+        status[1] = DroneStatus::Flying;
+        s.tick(3, &status).unwrap();
+        s.observe(4, 1, up(1), Vector3::zeros(), 0.0);
+        assert!(s.spreads[1].is_point());
+        // Told to land and seen landing, then out of sight: the onboard landing, down by its
+        // end.
+        status[1] = DroneStatus::Landing;
+        s.tick(4, &status).unwrap();
+        s.observe(30, 1, up(1), Vector3::zeros(), 0.05);
+        s.observe(500, 1, up(1), Vector3::zeros(), 4.0);
+        assert_eq!(s.states[1].p.z, 0.0);
+        assert_eq!(s.spreads[1].above, unseen::FLOOR_HEIGHT);
+    }
+
+    #[test]
     fn a_fixed_obstacle_stays_where_the_mission_puts_it() {
         let m = Mission::parse(PAPER, "paper.toml").unwrap();
         let n = m.law.drones();
         let mut s = Steer::new(&m, stage());
         let before = s.obstacles.clone();
         for j in 0..before.len() {
-            s.observe(n + j, Vector3::new(9.0, 9.0, 9.0), Vector3::zeros(), 0.0);
+            s.observe(0, n + j, Vector3::new(9.0, 9.0, 9.0), Vector3::zeros(), 0.0);
         }
         for (j, o) in m.obstacles.iter().enumerate() {
             match o.kind {

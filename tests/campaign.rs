@@ -7,12 +7,8 @@ const PAPER: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/config/paper.toml");
 
 /// Runs the campaign does not pass yet (fault kind, mode), each an open finding with its
 /// closest pair: host latency of 30 ms in attitude mode (0.181 m, a drone out of the
-/// geofence), a positioning dropout in attitude mode (0.182 m: it walks on its drifting
-/// estimate before the variance rule lands it).
-const OPEN: [(&str, &str); 2] = [
-    ("latency=30", "Attitude"),
-    ("positioning-dropout", "Attitude"),
-];
+/// geofence).
+const OPEN: [(&str, &str); 1] = [("latency=30", "Attitude")];
 
 #[test]
 fn the_paper_campaign_flies_every_fault_in_every_mode_and_judges_each_run() {

@@ -219,14 +219,10 @@ impl Geometry {
             } else {
                 q / d
             };
+            // Sliding past a point turns the way to it away (the barrier's tangential term);
+            // along a region's flat face or wide side it does not, or far less: not counted.
             let along = n.dot(&w);
-            // Tangential motion bends the way round a point, not a region's face.
-            let tangential = if d < 1e-9 {
-                0.0
-            } else {
-                ((w.norm_squared() - along * along) / d).max(0.0)
-            };
-            (n, d, along - a.spread.growth - b.spread.growth, tangential)
+            (n, d, along - a.spread.growth - b.spread.growth, 0.0)
         };
         let gap = d - self.distance;
         let (h, rhs) = if gap > 1e-4 {

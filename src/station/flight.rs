@@ -722,11 +722,16 @@ impl<'a> Flight<'a> {
         summary: &mut FlightSummary,
     ) -> Result<(), FlightError> {
         let now = Instant::now();
+        for (k, f) in self.cx.flyers.iter().enumerate() {
+            if let Some(h) = self.cx.health.get(k) {
+                self.steer.uncertain(f.spec.object, h.variance);
+            }
+        }
         for (k, s) in self.samples.iter().enumerate() {
             if let Some(s) = s {
                 let lead = self.cx.lead.get(k).copied().unwrap_or(0.0);
                 self.steer
-                    .observe(law.tick, k, s.p, s.v, age(now, s) + lead);
+                    .observe(law.tick, k, (s.p, s.v), age(now, s), lead);
             }
         }
         let t = self.steer.time(law.tick);

@@ -165,6 +165,10 @@ impl Timing {
 /// as it drops.
 pub const MAX_LAND_SPEED: f64 = 0.4;
 
+/// The highest a landing is planned from without a geofence, m (a sample higher still is not
+/// believed).
+pub const MAX_LAND_HEIGHT: f64 = 10.0;
+
 /// How long a landing from `height` m above its start takes: the mission's `planned` s, or
 /// longer for a drone so high that it would come down faster than [`MAX_LAND_SPEED`].
 pub fn land_duration(planned: f64, height: f64) -> f64 {
@@ -906,13 +910,19 @@ impl Machine {
     /// Sends craft `k` its one land, if it is up.
     fn land(&mut self, tick: u64, k: usize, plan: &mut Plan) {
         if self.state[k] == State::Up {
-            let height = self.last[k]
-                .sample
-                .map_or(f64::NAN, |s| s.p.z - self.crafts[k].start.z);
+            // No higher than the geofence lets it be (a sample far beyond is what landed it).
+            let start = self.crafts[k].start.z;
+            let top = self
+                .safety
+                .geofence
+                .map_or(MAX_LAND_HEIGHT, |(_, hi)| hi.z - start);
+            let height = self.last[k].sample.map_or(f64::NAN, |s| {
+                (s.p.z - start).min(top.clamp(0.0, MAX_LAND_HEIGHT))
+            });
             let planned = self.timing.land_s;
             let duration = land_duration(planned, height);
             let longer = ((duration - planned) / self.timing.dt).ceil() as u64;
-            let until = tick + self.timing.land + longer;
+            let until = tick.saturating_add(self.timing.land).saturating_add(longer);
             self.state[k] = State::Landing { until };
             let slack = (0.5 / self.timing.dt).round() as u64;
             self.touchdown_at[k] = Some(until.saturating_sub(slack).max(tick));
@@ -1309,6 +1319,24 @@ mod tests {
     }
 
     #[test]
+    fn a_landing_from_high_up_lasts_longer_and_an_absurd_height_is_not_believed() {
+        assert_eq!(land_duration(2.5, 0.5), 2.5);
+        assert_eq!(land_duration(2.5, 2.0), 5.0);
+        assert_eq!(land_duration(2.5, f64::NAN), 2.5);
+        // Without a geofence, a sample a million metres up lands from MAX_LAND_HEIGHT.
+        let mut r = Run::new(Safety::default());
+        r.until(Phase::Law);
+        r.seen[0] = fine(1e30);
+        let p = r.step(Operator::Land).clone();
+        let ms = (MAX_LAND_HEIGHT / MAX_LAND_SPEED * 1000.0).round() as u32;
+        assert!(
+            p.actions.contains(&(0, Action::Land { ms })),
+            "{:?}",
+            p.actions
+        );
+    }
+
+    #[test]
     fn a_breach_lands_that_drone_or_everyone_in_every_phase() {
         let mut r = Run::new(safety());
         r.step(Operator::Fly);
@@ -1317,8 +1345,9 @@ mod tests {
         let p = r.step(Operator::Fly).clone();
         assert_eq!(p.events[0].kind, EventKind::Geofence);
         assert_eq!(p.events[0].t, None, "before the law phase");
-        // 2.5 m up: it comes down at the fastest a landing may, 6.25 s.
-        assert_eq!(p.actions, [(1, Action::Land { ms: 6250 })]);
+        // 2.5 m up, through the 2 m ceiling: it lands from the ceiling (the sample beyond it
+        // is what landed it) at the fastest a landing may, 5 s.
+        assert_eq!(p.actions, [(1, Action::Land { ms: 5000 })]);
         r.until(Phase::Law);
         assert_eq!(r.kinds(), [EventKind::Geofence], "said once");
 

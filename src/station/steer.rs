@@ -6,8 +6,9 @@
 use nalgebra::Vector3;
 
 use super::machine::DroneStatus;
+use super::machine::land_duration;
 use super::output::{self, AccelLimits, OutputMode, ReferenceState, Setpoint, ThrustMap};
-use super::unseen::{self, Flown};
+use super::unseen::{self, Cutoff, Flown};
 use crate::law::{Command, DroneState, FormationLaw, LawError, Snapshot, Workspace};
 use crate::mission::{Mission, ObstacleKind};
 use crate::separation::{Outcome, Spread, Stage};
@@ -56,12 +57,21 @@ pub struct Steer<'m> {
     /// What each agent flies since its last setpoint went out, and before it.
     flown: Vec<Flown>,
     flown_before: Vec<Flown>,
-    /// Since when (law time, s) each agent has been landing.
-    landing_since: Vec<Option<f64>>,
-    /// How long a landing takes, s.
+    /// Since when (law time, s) each agent has been landing, and for how long, s.
+    landing: Vec<Option<(f64, f64)>>,
+    /// How long a landing takes, s (longer from higher up: [`land_duration`]).
     land_s: f64,
+    /// Each agent's start height, where it lands, m.
+    start_z: Vec<f64>,
+    /// What each obstacle drone flies: the high-level commander's hover when the station flies
+    /// it, someone else's flight when it only tracks it.
+    obstacle_flown: Vec<Flown>,
+    /// When the firmware cuts a drone the station does not reach.
+    cutoff: Cutoff,
     /// Which agents were out (lost, locked) at the last tick.
     out_of_it: Vec<bool>,
+    /// How far off each object's estimate may be, and how fast that grows ([`unseen::drift`]).
+    drift: Vec<(f64, f64)>,
     refs: Vec<Option<ReferenceState>>,
     ws: Workspace,
     stage: Stage,
@@ -107,9 +117,22 @@ impl<'m> Steer<'m> {
             refs: vec![None; n],
             flown: vec![Flown::Held; n],
             flown_before: vec![Flown::Held; n],
-            landing_since: vec![None; n],
+            landing: vec![None; n],
             land_s: mission.land.duration,
+            start_z: mission
+                .drones
+                .iter()
+                .map(|d| d.initial_position.z)
+                .collect(),
+            obstacle_flown: (mission.obstacles.iter())
+                .map(|o| match o.kind {
+                    ObstacleKind::Drone { fly: false, .. } => Flown::Free,
+                    _ => Flown::Held,
+                })
+                .collect(),
+            cutoff: Cutoff::of(mission.safety.estop_keepalive),
             out_of_it: vec![false; n],
+            drift: vec![(0.0, 0.0); n + mission.obstacles.len()],
             ws: Workspace::new(),
             stage: Stage::new(mission.separation, mission.safety.geofence),
         }
@@ -125,47 +148,88 @@ impl<'m> Steer<'m> {
         self.law
     }
 
+    /// Object `k`'s newest Kalman position variance (m^2, its largest axis): above a fix's,
+    /// its estimate drifts, and it is a region as wide as that ([`unseen::drift`]) from its
+    /// next [`Steer::observe`] on.
+    pub fn uncertain(&mut self, k: usize, variance: f64) {
+        if let Some(d) = self.drift.get_mut(k) {
+            *d = unseen::drift(variance);
+        }
+    }
+
     /// Object `k`'s (the mission's object order) newest sample, `age` s old at law tick
-    /// `tick`: an agent's is carried to now under its last command; one older than
-    /// `max_sample_age` (a drone the station no longer sees) is where [`unseen`] puts it, with
-    /// its region; a fixed obstacle stays where the mission puts it.
-    pub fn observe(&mut self, tick: u64, k: usize, p: Vector3<f64>, v: Vector3<f64>, age: f64) {
+    /// `tick`, to be carried `lead` s further: an agent's is carried to now under its last
+    /// command; one older than `max_sample_age` (a drone the station no longer sees) is where
+    /// [`unseen`] puts it, with its region; a fixed obstacle stays where the mission puts it.
+    /// An estimate without a fix widens its region ([`Steer::uncertain`]).
+    pub fn observe(
+        &mut self,
+        tick: u64,
+        k: usize,
+        (p, v): (Vector3<f64>, Vector3<f64>),
+        age: f64,
+        lead: f64,
+    ) {
         let n = self.states.len();
-        let stale = age > self.max_age;
+        let seen = DroneState { p, v };
         if k < n {
-            (self.states[k], self.spreads[k]) = if stale {
-                let seen = DroneState { p, v };
-                let sampled = self.time(tick) - age;
-                match self.landing_since[k] {
-                    // Seen after it was told to land: the onboard planner has it.
-                    Some(t) if sampled > t + LAND_ARRIVE_S => {
-                        let landing = Flown::Landing(t + self.land_s - sampled);
-                        unseen::whereabouts(&seen, landing, age)
-                    }
-                    // Told to land as it went out of sight: it may not have heard.
-                    Some(t) => unseen::either(
-                        unseen::whereabouts(&seen, self.flown[k], age),
-                        unseen::whereabouts(&seen, Flown::Landing(t + self.land_s - sampled), age),
-                    ),
-                    None => unseen::whereabouts(&seen, self.flown[k], age),
-                }
-            } else {
-                let r = ReferenceState { p, v }.ahead(&self.last_u[k], age);
-                let s = DroneState { p: r.p, v: r.v };
-                // An agent that is out, on the floor: nobody flies over it.
-                let out = self.out_of_it[k];
-                let spread = out.then(|| unseen::fallen(&s)).flatten();
-                (s, spread.unwrap_or(Spread::POINT))
-            };
+            (self.states[k], self.spreads[k]) = self.agent_at(tick, k, &seen, age, lead);
         } else if let Some(j) = Some(k - n).filter(|j| *j < self.obstacles.len())
             && self.fixed[j].is_none()
         {
-            let (s, spread) = if stale {
-                unseen::whereabouts(&DroneState { p, v }, Flown::Held, age)
+            let (s, spread) = if age > self.max_age {
+                unseen::whereabouts(&seen, self.obstacle_flown[j], age, self.cutoff)
             } else {
-                (DroneState { p, v }, Spread::POINT)
+                (seen, Spread::POINT)
             };
             (self.obstacles[j], self.obstacle_v[j], self.spreads[k]) = (s.p, s.v, spread);
+        } else {
+            return;
+        }
+        // A drone that is out has its own region; the others widen theirs by their drift.
+        if !self.out_of_it.get(k).copied().unwrap_or(false) {
+            self.spreads[k] = unseen::widened(self.spreads[k], self.drift[k]);
+        }
+    }
+
+    /// Where agent `k`, last seen at `seen` `age` s ago, is at law tick `tick`, and its region.
+    fn agent_at(
+        &self,
+        tick: u64,
+        k: usize,
+        seen: &DroneState,
+        age: f64,
+        lead: f64,
+    ) -> (DroneState, Spread) {
+        let cutoff = self.cutoff;
+        if age <= self.max_age {
+            let r = ReferenceState {
+                p: seen.p,
+                v: seen.v,
+            }
+            .ahead(&self.last_u[k], age + lead);
+            let s = DroneState { p: r.p, v: r.v };
+            // An agent that is out, on the floor: nobody flies over it.
+            let fallen = self.out_of_it[k].then(|| unseen::fallen(&s)).flatten();
+            return (s, fallen.unwrap_or(Spread::POINT));
+        }
+        let sampled = self.time(tick) - age;
+        let Some((since, duration)) = self.landing[k] else {
+            return unseen::whereabouts(seen, self.flown[k], age, cutoff);
+        };
+        let landing = Flown::Landing {
+            left_s: since + duration - sampled,
+            floor_z: self.start_z[k],
+        };
+        if sampled > since + LAND_ARRIVE_S {
+            // Seen after it was told to land: the onboard planner has it.
+            unseen::whereabouts(seen, landing, age, cutoff)
+        } else {
+            // Told to land as it went out of sight: it may not have heard.
+            unseen::either(
+                unseen::whereabouts(seen, self.flown[k], age, cutoff),
+                unseen::whereabouts(seen, landing, age, cutoff),
+            )
         }
     }
 
@@ -201,8 +265,13 @@ impl<'m> Steer<'m> {
             self.setpoints[i] = None;
             self.out_of_it[i] = status[i] == DroneStatus::Lost;
             match status[i] {
-                DroneStatus::Flying => self.landing_since[i] = None,
-                DroneStatus::Landing => _ = self.landing_since[i].get_or_insert(t),
+                DroneStatus::Flying => self.landing[i] = None,
+                DroneStatus::Landing if self.landing[i].is_none() => {
+                    // As long as the machine's land: from its height now.
+                    let height = self.states[i].p.z - self.start_z[i];
+                    self.landing[i] = Some((t, land_duration(self.land_s, height)));
+                }
+                DroneStatus::Landing => {}
                 DroneStatus::Lost => {}
             }
             if !flying {
@@ -231,7 +300,11 @@ impl<'m> Steer<'m> {
             );
             self.flown_before[i] = self.flown[i];
             self.flown[i] = match sp {
-                Setpoint::FullState { p, .. } => Flown::Position(p.map(f64::from).into()),
+                Setpoint::FullState { p, v, a } => Flown::FullState {
+                    p: p.map(f64::from).into(),
+                    v: v.map(f64::from).into(),
+                    a: a.map(f64::from).into(),
+                },
                 Setpoint::VelocityWorld { v } => Flown::Velocity(v.map(f64::from).into()),
                 Setpoint::Rpyt { .. } => Flown::Attitude(u),
             };
@@ -317,9 +390,9 @@ mod tests {
                     s.observe(
                         tick,
                         k,
-                        *p + Vector3::new(0.0, 0.0, 1.0),
-                        Vector3::zeros(),
+                        (*p + Vector3::new(0.0, 0.0, 1.0), Vector3::zeros()),
                         0.01,
+                        0.0,
                     );
                 }
                 s.tick(tick, &status).unwrap();
@@ -341,44 +414,49 @@ mod tests {
         let mut status = vec![DroneStatus::Flying; n];
         let up = |k: usize| m.initial_positions()[k] + Vector3::new(0.0, 0.0, 1.0);
         for k in 0..n {
-            s.observe(0, k, up(k), Vector3::zeros(), 0.01);
+            s.observe(0, k, (up(k), Vector3::zeros()), 0.01, 0.0);
         }
         s.tick(0, &status).unwrap();
-        let Some(Setpoint::FullState { p, .. }) = s.setpoints[1] else {
+        let Some(Setpoint::FullState { p, v, a }) = s.setpoints[1] else {
             panic!("full state: {:?}", s.setpoints[1]);
         };
         // Its link goes: lost, its sample ages.
         status[1] = DroneStatus::Lost;
         s.tick(1, &status).unwrap();
-        s.observe(2, 1, up(1), Vector3::zeros(), 0.1);
+        s.observe(2, 1, (up(1), Vector3::zeros()), 0.1, 0.0);
         assert!(s.spreads[1].is_point(), "fresh: a point");
-        s.observe(2, 1, up(1), Vector3::zeros(), 1.0);
+        s.observe(2, 1, (up(1), Vector3::zeros()), 1.0, 0.0);
         let target: Vector3<f64> = p.map(f64::from).into();
         let (want, spread) = unseen::whereabouts(
             &DroneState {
                 p: up(1),
                 v: Vector3::zeros(),
             },
-            Flown::Position(target),
+            Flown::FullState {
+                p: target,
+                v: v.map(f64::from).into(),
+                a: a.map(f64::from).into(),
+            },
             1.0,
+            Cutoff::of(false),
         );
         assert_eq!((s.states[1], s.spreads[1]), (want, spread));
         assert!(spread.radius > 0.0 && spread.below > 0.9);
         // Seen again, on the floor, still out: a column nobody flies over.
         let floor = up(1) - Vector3::new(0.0, 0.0, 1.0);
-        s.observe(3, 1, floor, Vector3::zeros(), 0.0);
+        s.observe(3, 1, (floor, Vector3::zeros()), 0.0, 0.0);
         assert_eq!(s.spreads[1].above, unseen::CRASH_COLUMN);
         // Flying again: a point.
         status[1] = DroneStatus::Flying;
         s.tick(3, &status).unwrap();
-        s.observe(4, 1, up(1), Vector3::zeros(), 0.0);
+        s.observe(4, 1, (up(1), Vector3::zeros()), 0.0, 0.0);
         assert!(s.spreads[1].is_point());
         // Told to land and seen landing, then out of sight: the onboard landing, down by its
         // end.
         status[1] = DroneStatus::Landing;
         s.tick(4, &status).unwrap();
-        s.observe(30, 1, up(1), Vector3::zeros(), 0.05);
-        s.observe(500, 1, up(1), Vector3::zeros(), 4.0);
+        s.observe(30, 1, (up(1), Vector3::zeros()), 0.05, 0.0);
+        s.observe(500, 1, (up(1), Vector3::zeros()), 4.0, 0.0);
         assert_eq!(s.states[1].p.z, 0.0);
         assert_eq!(s.spreads[1].above, unseen::FLOOR_HEIGHT);
     }
@@ -390,7 +468,13 @@ mod tests {
         let mut s = Steer::new(&m, stage());
         let before = s.obstacles.clone();
         for j in 0..before.len() {
-            s.observe(0, n + j, Vector3::new(9.0, 9.0, 9.0), Vector3::zeros(), 0.0);
+            s.observe(
+                0,
+                n + j,
+                (Vector3::new(9.0, 9.0, 9.0), Vector3::zeros()),
+                0.0,
+                0.0,
+            );
         }
         for (j, o) in m.obstacles.iter().enumerate() {
             match o.kind {

@@ -5,23 +5,29 @@
 //!
 //! A Crazyflie whose link is lost (or whose samples stop) keeps flying its last setpoint; its
 //! supervisor levels it out once that setpoint is `COMMANDER_WDT_TIMEOUT_STABILIZE` old
-//! (500 ms) and stops its motors at `COMMANDER_WDT_TIMEOUT_SHUTDOWN` (2000 ms)
-//! (crazyflie-firmware `src/modules/src/supervisor.c`, 2026.08). What it flies until then:
-//! - a full-state setpoint: the position loop pulls it to the setpoint's position at its gain
-//!   (`posCtlPid.xKp` 2.0), then, levelled out, it drifts at the speed it had left;
-//! - a world velocity: it flies that velocity, and keeps it once levelled out;
-//! - roll, pitch and thrust: it accelerates at the tilt it was given until the level-out
-//!   settles, then keeps the speed gained, and the thrust it keeps lifts it once it is level;
+//! (500 ms: roll and pitch 0, the vertical mode kept) and stops its motors at
+//! `COMMANDER_WDT_TIMEOUT_SHUTDOWN` (2000 ms) (crazyflie-firmware `src/modules/src/supervisor.c`,
+//! 2026.08); with the emergency-stop watchdog armed (`estop_keepalive`) it stops them 1 s after
+//! the last keepalive (`DEFAULT_EMERGENCY_STOP_WATCHDOG_TIMEOUT`), whatever it flies. Until then:
+//! - a full-state setpoint: the Mellinger controller (full-state mode's) pulls it towards the
+//!   point where its position and velocity errors balance the setpoint's feed-forward
+//!   (`controller_mellinger.c`: kp_xy 0.4, kd_xy 0.2, kp_z 1.25, kd_z 0.4, mass 0.029 kg),
+//!   from the velocity it had; levelled out, it drifts at the speed it had left, its height
+//!   still held;
+//! - a world velocity (the PID velocity loop): it closes on that velocity, and keeps it once
+//!   levelled out;
+//! - roll, pitch and thrust: it accelerates at the tilt and thrust it was given until the
+//!   level-out settles, then keeps the speed gained, the thrust it keeps lifting it once level;
 //! - the high-level commander: the onboard planner holds it on its plan, and no setpoint
-//!   watchdog applies; a landing ends on the floor when its plan does, a hover goes on.
+//!   watchdog applies; a landing ends on the floor when its plan does, a hover goes on;
+//! - a drone flown by someone else (a tracked-only obstacle): on at its velocity.
 //!
 //! Around that the region grows by [`MODEL_ACCEL`] that no model of the onboard loop catches,
-//! and by the velocity loop's lag ([`VELOCITY_LAG_S`]) on the gap between the speed it had and
-//! the one it heads for. It may fall at any time (a flat battery, a reboot, the shutdown): the
-//! region reaches down to the floor. Once the motors must be off and it must have hit the
-//! floor, it lies there: the region, a little wider for the crash, stops growing, and reaches
-//! up to the ceiling ([`CRASH_COLUMN`]): the others keep out of the airspace over a crash, so
-//! that landing where they are never lands them on it.
+//! and by a share ([`TILT_ERROR`]) of the acceleration it was flying. It may fall at any time (a
+//! flat battery, a reboot, the shutdown): the region reaches down to the floor. Once the motors
+//! must be off and it must have hit the floor, it lies there: the region, a little wider for the
+//! crash, stops growing, and reaches up to the ceiling ([`CRASH_COLUMN`]): the others keep out
+//! of the airspace over a crash, so that landing where they are never lands them on it.
 
 use nalgebra::Vector3;
 
@@ -32,17 +38,24 @@ use crate::separation::Spread;
 pub const LEVEL_OUT_S: f64 = 0.5;
 /// The firmware's motor shutdown, s after the last setpoint (`COMMANDER_WDT_TIMEOUT_SHUTDOWN`).
 pub const SHUTDOWN_S: f64 = 2.0;
+/// The emergency-stop watchdog's timeout, s after the last keepalive
+/// (`DEFAULT_EMERGENCY_STOP_WATCHDOG_TIMEOUT`).
+pub const ESTOP_WATCHDOG_S: f64 = 1.0;
 /// How long the attitude loop takes to level a tilted Crazyflie, s.
 pub const SETTLE_S: f64 = 0.1;
-/// The position loop's gain, 1/s (crazyflie-firmware `posCtlPid.xKp`, `yKp`, `zKp`).
-pub const POSITION_GAIN: f64 = 2.0;
-/// How long the velocity loop takes to close most of a speed gap, s.
+/// The Mellinger controller's position gains, N/m, horizontal and vertical (`kp_xy`, `kp_z`).
+pub const MELLINGER_KP: (f64, f64) = (0.4, 1.25);
+/// Its velocity gains, N s/m (`kd_xy`, `kd_z`).
+pub const MELLINGER_KD: (f64, f64) = (0.2, 0.4);
+/// The mass it assumes, kg.
+pub const MELLINGER_MASS: f64 = 0.029;
+/// How long the PID velocity loop takes to close a speed gap by 1/e, s.
 pub const VELOCITY_LAG_S: f64 = 0.2;
 /// Acceleration the prediction may miss besides its model, m/s^2: drag, the onboard loops'
 /// own ways to their setpoints, a draught.
 pub const MODEL_ACCEL: f64 = 0.3;
-/// How much of a tilt's acceleration the prediction may miss: the thrust map's error and
-/// the battery's sag.
+/// How much of the acceleration it was flying the prediction may miss: the thrust map's error,
+/// the battery's sag, the tilt limit.
 pub const TILT_ERROR: f64 = 0.25;
 /// How far a drone the high-level commander holds may stray from its plan, m (what its
 /// estimator may drift without the station's view of it).
@@ -58,6 +71,196 @@ pub const FLOOR_HEIGHT: f64 = 0.1;
 pub const CRASH_COLUMN: f64 = 100.0;
 /// Below this height a sample is on the floor, m.
 pub const ON_FLOOR_Z: f64 = 0.1;
+/// The time step of the onboard loops' model, s.
+const STEP_S: f64 = 0.001;
+
+/// The firmware's Kalman process noise on vertical acceleration, m/s^2
+/// (`kalman_core_params_defaults.h`: `procNoiseAcc_z` 1.0; 0.5 horizontally): the largest
+/// axis of its position variance grows fastest once no position measurement comes in.
+pub const KALMAN_ACCEL_NOISE: f64 = 1.0;
+/// How often the Kalman filter adds its process noise, s (every estimator pass, 1 kHz:
+/// `kalmanCoreAddProcessNoise` with the time since its last call).
+pub const KALMAN_NOISE_DT: f64 = 0.001;
+/// A position variance at or below this is a fix (a Lighthouse or motion-capture fix keeps
+/// it near 1e-5), m^2.
+pub const FIXED_VARIANCE: f64 = 1e-4;
+/// The acceleration error an estimate on the IMU alone integrates, m/s^2 (a tilt error of one
+/// degree is 0.17 m/s^2 of gravity).
+pub const IMU_DRIFT: f64 = 0.3;
+/// The most an estimate is taken to be off, m: beyond, the variance is not a lost fix's (a
+/// Kalman filter just reset starts from a huge one).
+pub const MAX_DRIFT: f64 = 1.0;
+
+/// When the firmware stops a drone's motors without the station.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Cutoff {
+    /// After the last setpoint, s.
+    pub setpoints_s: f64,
+    /// After the last packet, while the high-level commander flies it (None: never).
+    pub planner_s: Option<f64>,
+}
+
+impl Cutoff {
+    /// The firmware's, with the emergency-stop watchdog armed or not.
+    pub fn of(estop_keepalive: bool) -> Cutoff {
+        if estop_keepalive {
+            Cutoff {
+                setpoints_s: ESTOP_WATCHDOG_S,
+                planner_s: Some(ESTOP_WATCHDOG_S),
+            }
+        } else {
+            Cutoff {
+                setpoints_s: SHUTDOWN_S,
+                planner_s: None,
+            }
+        }
+    }
+}
+
+/// What a drone was flying when the station last saw it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Flown {
+    /// A full-state setpoint (the Mellinger controller): position m, velocity m/s,
+    /// acceleration m/s^2.
+    FullState {
+        /// Position, m.
+        p: Vector3<f64>,
+        /// Velocity, m/s.
+        v: Vector3<f64>,
+        /// Acceleration, m/s^2.
+        a: Vector3<f64>,
+    },
+    /// A world-frame velocity setpoint, m/s.
+    Velocity(Vector3<f64>),
+    /// A roll/pitch/thrust setpoint that carries this acceleration, m/s^2.
+    Attitude(Vector3<f64>),
+    /// The onboard high-level commander's landing: this long left of its plan when the sample
+    /// was taken, s, down to this height, m.
+    Landing {
+        /// s.
+        left_s: f64,
+        /// m.
+        floor_z: f64,
+    },
+    /// The onboard high-level commander's hover.
+    Held,
+    /// Someone else flies it (a tracked-only obstacle).
+    Free,
+}
+
+/// A drone last seen at `sample` (`age` s old), flying `flown`, its motors cut as `cutoff`
+/// says: its predicted state and where around it it may be. Non-finite numbers give
+/// non-finite states (the filter skips such objects, as it does any other); an age that is
+/// not a number counts as none.
+pub fn whereabouts(
+    sample: &DroneState,
+    flown: Flown,
+    age: f64,
+    cutoff: Cutoff,
+) -> (DroneState, Spread) {
+    let age = age.max(0.0);
+    let a = MODEL_ACCEL + TILT_ERROR * flying_accel(sample, flown);
+    let held = matches!(flown, Flown::Held | Flown::Landing { .. });
+    // A held drone's plan starts where it was: it overshoots that by its velocity's lag.
+    let overshoot = if held {
+        sample.v.norm() * VELOCITY_LAG_S
+    } else {
+        0.0
+    };
+    let growth_of = |t: f64| {
+        if held { held_radius(t).1 } else { growth(a, t) }
+    };
+    let radius_of = |t: f64| {
+        if held {
+            held_radius(t).0 + overshoot
+        } else {
+            radius(a, t)
+        }
+    };
+    let off = match flown {
+        Flown::Held | Flown::Landing { .. } => cutoff.planner_s,
+        Flown::Free => None,
+        _ => Some(cutoff.setpoints_s),
+    };
+    if let Some(off) = off {
+        let (at_off, _) = centre(sample, flown, off);
+        let ground = off + (2.0 * (at_off.z.max(0.0) + radius_of(off)) / G).sqrt();
+        if age >= ground {
+            let (spot, _) = centre(sample, flown, ground);
+            let state = DroneState {
+                p: Vector3::new(spot.x, spot.y, 0.0),
+                v: Vector3::zeros(),
+            };
+            let spread = Spread {
+                radius: radius_of(ground) + CRASH_SLIDE,
+                below: 0.0,
+                above: CRASH_COLUMN,
+                growth: 0.0,
+            };
+            return (state, spread);
+        }
+    }
+    if let Flown::Landing { left_s, floor_z } = flown
+        && age >= left_s
+    {
+        let state = DroneState {
+            p: Vector3::new(sample.p.x, sample.p.y, floor_z),
+            v: Vector3::zeros(),
+        };
+        let spread = Spread {
+            radius: radius_of(age),
+            below: floor_z.max(0.0),
+            above: FLOOR_HEIGHT,
+            growth: 0.0,
+        };
+        return (state, spread);
+    }
+    let (p, v) = centre(sample, flown, age);
+    let r = radius_of(age);
+    let z = p.z.max(0.0);
+    let state = DroneState {
+        p: Vector3::new(p.x, p.y, z),
+        v,
+    };
+    let spread = Spread {
+        radius: r,
+        below: z,
+        above: r,
+        growth: growth_of(age),
+    };
+    (state, spread)
+}
+
+/// How far off the estimate of a drone whose Kalman filter reports `variance` (m^2, its largest
+/// axis) may be, m, and how fast that grows, m/s: none for a fix; else the drift of
+/// [`IMU_DRIFT`] over the time since the fix was lost, read off the variance, which grows as
+/// `q^2 dt t^3 / 3` without measurements; at most [`MAX_DRIFT`].
+pub fn drift(variance: f64) -> (f64, f64) {
+    if !(variance > FIXED_VARIANCE && variance.is_finite()) {
+        return (0.0, 0.0);
+    }
+    let q = KALMAN_ACCEL_NOISE;
+    let t = (3.0 * variance / (q * q * KALMAN_NOISE_DT)).cbrt();
+    let off = 0.5 * IMU_DRIFT * t * t;
+    if off >= MAX_DRIFT {
+        (MAX_DRIFT, 0.0)
+    } else {
+        (off, IMU_DRIFT * t)
+    }
+}
+
+/// `spread` widened by an estimate that may be `off` m off, growing at `rate` m/s.
+pub fn widened(spread: Spread, (off, rate): (f64, f64)) -> Spread {
+    if off <= 0.0 {
+        return spread;
+    }
+    Spread {
+        radius: spread.radius + off,
+        below: spread.below.max(off),
+        above: spread.above + off,
+        growth: spread.growth + rate,
+    }
+}
 
 /// A drone that is out (lost, locked) seen on the floor at `sample`: its region, a column
 /// that nobody flies over. None when it is not on the floor.
@@ -68,86 +271,6 @@ pub fn fallen(sample: &DroneState) -> Option<Spread> {
         above: CRASH_COLUMN,
         growth: 0.0,
     })
-}
-
-/// What a drone was flying when the station last saw it.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Flown {
-    /// A full-state setpoint at this position, m.
-    Position(Vector3<f64>),
-    /// A world-frame velocity setpoint, m/s.
-    Velocity(Vector3<f64>),
-    /// A roll/pitch/thrust setpoint that carries this acceleration, m/s^2.
-    Attitude(Vector3<f64>),
-    /// The onboard high-level commander's landing, with this long left of its plan when
-    /// the sample was taken, s: no setpoint watchdog; on the floor once the plan is over.
-    Landing(f64),
-    /// The onboard high-level commander's hover (or nothing): no setpoint watchdog.
-    Held,
-}
-
-/// A drone last seen at `sample` (`age` s old), flying `flown`: its predicted state and where
-/// around it it may be. Non-finite numbers give non-finite states (the filter skips such
-/// objects, as it does any other); an age that is not a number counts as none.
-pub fn whereabouts(sample: &DroneState, flown: Flown, age: f64) -> (DroneState, Spread) {
-    let age = age.max(0.0);
-    let (p0, v0) = (sample.p, sample.v);
-    if let Flown::Held | Flown::Landing(_) = flown {
-        let held = (0.5 * MODEL_ACCEL * age * age).min(HOLD_RADIUS);
-        let r = held + v0.norm() * VELOCITY_LAG_S;
-        let rate = if held < HOLD_RADIUS {
-            growth(MODEL_ACCEL, age)
-        } else {
-            0.0
-        };
-        if let Flown::Landing(left) = flown
-            && age >= left
-        {
-            let state = DroneState {
-                p: Vector3::new(p0.x, p0.y, 0.0),
-                v: Vector3::zeros(),
-            };
-            return (state, around(0.0, r, FLOOR_HEIGHT, 0.0));
-        }
-        let state = DroneState {
-            p: Vector3::new(p0.x, p0.y, p0.z.max(0.0)),
-            v: Vector3::zeros(),
-        };
-        return (state, around(p0.z, r, r, rate));
-    }
-    let (gap, tilt) = match flown {
-        Flown::Position(p) => ((POSITION_GAIN * (p - p0) - v0).norm(), 0.0),
-        Flown::Velocity(v) => ((v - v0).norm(), 0.0),
-        Flown::Attitude(u) => (0.0, horizontal(&u).norm()),
-        Flown::Held | Flown::Landing(_) => (0.0, 0.0),
-    };
-    let a = MODEL_ACCEL + TILT_ERROR * tilt;
-    let base = gap * VELOCITY_LAG_S;
-    let fall_from = centre(p0, v0, flown, SHUTDOWN_S).0.z.max(0.0);
-    let ground = SHUTDOWN_S
-        + (2.0 * (fall_from + base + radius(a, SHUTDOWN_S) + climb(tilt, SHUTDOWN_S)) / G).sqrt();
-    if age >= ground {
-        let (spot, _) = centre(p0, v0, flown, ground);
-        let state = DroneState {
-            p: Vector3::new(spot.x, spot.y, 0.0),
-            v: Vector3::zeros(),
-        };
-        let spread = Spread {
-            radius: base + radius(a, ground) + CRASH_SLIDE,
-            below: 0.0,
-            above: CRASH_COLUMN,
-            growth: 0.0,
-        };
-        return (state, spread);
-    }
-    let (p, v) = centre(p0, v0, flown, age);
-    let r = base + radius(a, age);
-    let z = p.z.max(0.0);
-    let state = DroneState {
-        p: Vector3::new(p.x, p.y, z),
-        v,
-    };
-    (state, around(z, r, r + climb(tilt, age), growth(a, age)))
 }
 
 /// One region that holds both `a` and `b` (two guesses of where a drone is): around their
@@ -172,46 +295,81 @@ pub fn either(a: (DroneState, Spread), b: (DroneState, Spread)) -> (DroneState, 
     (state, spread)
 }
 
-/// A region `radius` wide and `above` high over a point `z` over the floor, down to it.
-fn around(z: f64, radius: f64, above: f64, growth: f64) -> Spread {
-    Spread {
-        radius,
-        below: z.max(0.0),
-        above,
-        growth,
+/// The acceleration a drone flying `flown` from `sample` starts with, m/s^2.
+fn flying_accel(sample: &DroneState, flown: Flown) -> f64 {
+    match flown {
+        Flown::FullState { p, v, a } => {
+            mellinger_accel(&(p - sample.p), &(v - sample.v), &a).norm()
+        }
+        Flown::Velocity(v) => (v - sample.v).norm() / VELOCITY_LAG_S,
+        Flown::Attitude(u) => u.norm(),
+        Flown::Landing { .. } | Flown::Held | Flown::Free => 0.0,
     }
 }
 
-/// The middle of where a drone last seen at `p0`, `v0` flying `flown` is `age` s later, and
-/// its velocity there (motors on).
-fn centre(
-    p0: Vector3<f64>,
-    v0: Vector3<f64>,
-    flown: Flown,
-    age: f64,
-) -> (Vector3<f64>, Vector3<f64>) {
-    match flown {
-        Flown::Position(p) => {
-            // Towards the setpoint at the loop's gain; levelled out, drifting horizontally
-            // at the speed it had left (the height is still held).
-            let at = |t: f64| p + (p0 - p) * (-POSITION_GAIN * t).exp();
-            let t = age.min(LEVEL_OUT_S);
-            let (mut c, mut v) = (at(t), (p - at(t)) * POSITION_GAIN);
-            if age > LEVEL_OUT_S {
-                v.z = 0.0;
-                c += v * (age - LEVEL_OUT_S);
-            }
-            (c, v)
+/// The Mellinger controller's acceleration for position error `e_p`, velocity error `e_v`
+/// and feed-forward `a`, m/s^2.
+fn mellinger_accel(e_p: &Vector3<f64>, e_v: &Vector3<f64>, a: &Vector3<f64>) -> Vector3<f64> {
+    let (kp, kd) = (MELLINGER_KP, MELLINGER_KD);
+    let m = MELLINGER_MASS;
+    let k = |axis: usize| {
+        if axis == 2 {
+            (kp.1, kd.1)
+        } else {
+            (kp.0, kd.0)
         }
-        Flown::Velocity(v) => (p0 + v * age, v),
+    };
+    Vector3::from_fn(|i, _| {
+        let (p, d) = k(i);
+        a[i] + (p * e_p[i] + d * e_v[i]) / m
+    })
+}
+
+/// The middle of where a drone last seen at `sample` flying `flown` is `age` s later, and its
+/// velocity there (motors on).
+fn centre(sample: &DroneState, flown: Flown, age: f64) -> (Vector3<f64>, Vector3<f64>) {
+    let (p0, v0) = (sample.p, sample.v);
+    match flown {
+        Flown::FullState { p, v, a } => {
+            // The controller's loop, step by step, until the level-out; then the horizontal
+            // drift, the height held where the loop had it.
+            let t = age.min(LEVEL_OUT_S);
+            let steps = (t / STEP_S).ceil().min(1e4) as usize;
+            let h = if steps > 0 { t / steps as f64 } else { 0.0 };
+            let (mut x, mut w) = (p0, v0);
+            for _ in 0..steps {
+                let acc = mellinger_accel(&(p - x), &(v - w), &a);
+                w += acc * h;
+                x += w * h;
+            }
+            if age > LEVEL_OUT_S {
+                w.z = 0.0;
+                x += w * (age - LEVEL_OUT_S);
+            }
+            (x, w)
+        }
+        Flown::Velocity(v) => {
+            let fade = 1.0 - (-age / VELOCITY_LAG_S).exp();
+            let p = p0 + v * age + (v0 - v) * (VELOCITY_LAG_S * fade);
+            (p, v + (v0 - v) * (1.0 - fade))
+        }
         Flown::Attitude(u) => {
-            let u = horizontal(&u);
+            let uh = horizontal(&u);
             let t1 = LEVEL_OUT_S + SETTLE_S;
             let t = age.min(t1);
-            let v = v0 + u * t;
-            (p0 + v0 * age + u * (0.5 * t * t + t * (age - t)), v)
+            let mut p = p0 + v0 * age + uh * (0.5 * t * t + t * (age - t));
+            let mut v = v0 + uh * t;
+            // Vertically: its own acceleration until the level-out, then the kept thrust's lift
+            // once level.
+            let tv = age.min(LEVEL_OUT_S);
+            let after = (age - LEVEL_OUT_S).max(0.0);
+            let lift = ((uh.norm_squared() + (G + u.z).powi(2)).sqrt() - G).max(0.0);
+            p.z += u.z * (0.5 * tv * tv + tv * after) + 0.5 * lift * after * after;
+            v.z += u.z * tv + lift * after;
+            (p, v)
         }
-        Flown::Held | Flown::Landing(_) => (p0, Vector3::zeros()),
+        Flown::Free => (p0 + v0 * age, v0),
+        Flown::Landing { .. } | Flown::Held => (p0, Vector3::zeros()),
     }
 }
 
@@ -232,145 +390,16 @@ fn growth(a: f64, age: f64) -> f64 {
     a * age.min(LEVEL_OUT_S + SETTLE_S)
 }
 
-/// How much a drone levelled out from a tilt that carried `tilt` m/s^2 may have climbed
-/// `age` s after its last setpoint: the thrust it keeps lifts it by g (1/cos - 1).
-fn climb(tilt: f64, age: f64) -> f64 {
-    let lift = G * ((1.0 + (tilt / G).powi(2)).sqrt() - 1.0);
-    let t = (age - LEVEL_OUT_S).max(0.0);
-    0.5 * lift * t * t
+/// The radius of a drone the high-level commander holds, and its rate: what the model misses,
+/// up to [`HOLD_RADIUS`].
+fn held_radius(age: f64) -> (f64, f64) {
+    let r = 0.5 * MODEL_ACCEL * age * age;
+    if r < HOLD_RADIUS {
+        (r, MODEL_ACCEL * age)
+    } else {
+        (HOLD_RADIUS, 0.0)
+    }
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn seen(x: f64, z: f64, vx: f64) -> DroneState {
-        DroneState {
-            p: Vector3::new(x, 0.0, z),
-            v: Vector3::new(vx, 0.0, 0.0),
-        }
-    }
-
-    #[test]
-    fn a_velocity_setpoint_is_flown_on() {
-        let v = Vector3::new(0.5, 0.0, 0.0);
-        let (s, sp) = whereabouts(&seen(1.0, 1.0, 0.5), Flown::Velocity(v), 0.0);
-        assert_eq!(s.p, Vector3::new(1.0, 0.0, 1.0));
-        assert_eq!((sp.radius, sp.below), (0.0, 1.0));
-        let (s, sp) = whereabouts(&seen(1.0, 1.0, 0.5), Flown::Velocity(v), 0.4);
-        assert!((s.p.x - 1.2).abs() < 1e-12);
-        assert!((sp.radius - 0.5 * MODEL_ACCEL * 0.16).abs() < 1e-12);
-        assert!((sp.growth - MODEL_ACCEL * 0.4).abs() < 1e-12);
-        // A speed gap widens it by the loop's lag.
-        let (_, wide) = whereabouts(&seen(1.0, 1.0, 0.0), Flown::Velocity(v), 0.4);
-        assert!((wide.radius - sp.radius - 0.5 * VELOCITY_LAG_S).abs() < 1e-12);
-    }
-
-    #[test]
-    fn a_full_state_setpoint_pulls_it_to_its_position_then_it_drifts() {
-        let to = Vector3::new(0.2, 0.0, 1.0);
-        let f = Flown::Position(to);
-        let (s, _) = whereabouts(&seen(0.0, 1.0, 0.4), f, LEVEL_OUT_S);
-        let left = 0.2 * (-POSITION_GAIN * LEVEL_OUT_S).exp();
-        assert!((s.p.x - (0.2 - left)).abs() < 1e-12);
-        assert!((s.v.x - POSITION_GAIN * left).abs() < 1e-12);
-        let (later, _) = whereabouts(&seen(0.0, 1.0, 0.4), f, 1.5);
-        assert!((later.p.x - s.p.x - s.v.x).abs() < 1e-12);
-        assert_eq!(later.p.z, 1.0);
-    }
-
-    #[test]
-    fn a_tilt_accelerates_it_until_levelled_then_it_keeps_the_speed() {
-        let u = Vector3::new(2.0, 0.0, 0.0);
-        let f = Flown::Attitude(u);
-        let t1 = LEVEL_OUT_S + SETTLE_S;
-        let (s, sp) = whereabouts(&seen(0.0, 1.0, 0.0), f, t1);
-        assert!((s.p.x - t1 * t1).abs() < 1e-12);
-        assert!((s.v.x - 2.0 * t1).abs() < 1e-12);
-        let a = TILT_ERROR * 2.0 + MODEL_ACCEL;
-        assert!((sp.radius - 0.5 * a * t1 * t1).abs() < 1e-12);
-        let (later, sp2) = whereabouts(&seen(0.0, 1.0, 0.0), f, 1.5);
-        assert!((later.p.x - s.p.x - 2.0 * t1 * (1.5 - t1)).abs() < 1e-12);
-        assert!((sp2.radius - sp.radius - a * t1 * (1.5 - t1)).abs() < 1e-12);
-        assert!(
-            sp2.above > sp2.radius,
-            "the kept thrust lifts it once level"
-        );
-        // The growth is the radius' rate.
-        let h = 1e-6;
-        for t in [0.2, 0.9, 1.9] {
-            let r = |t| whereabouts(&seen(0.0, 1.0, 0.0), f, t).1;
-            let rate = (r(t + h).radius - r(t).radius) / h;
-            assert!((rate - r(t).growth).abs() < 1e-4, "{t}: {rate}");
-        }
-    }
-
-    #[test]
-    fn after_the_shutdown_and_the_fall_it_lies_on_the_floor() {
-        let f = Flown::Velocity(Vector3::new(1.0, 0.0, 0.0));
-        let (before, sp) = whereabouts(&seen(0.0, 1.0, 1.0), f, SHUTDOWN_S);
-        assert_eq!(before.p.z, 1.0);
-        assert!(sp.growth > 0.0);
-        let (s, sp) = whereabouts(&seen(0.0, 1.0, 1.0), f, 10.0);
-        assert_eq!(s.p.z, 0.0);
-        assert_eq!(s.v, Vector3::zeros());
-        assert_eq!((sp.below, sp.above, sp.growth), (0.0, CRASH_COLUMN, 0.0));
-        // It went no further than it could fly before it hit the floor.
-        assert!(s.p.x > SHUTDOWN_S && s.p.x < SHUTDOWN_S + 0.6, "{}", s.p.x);
-        assert_eq!(whereabouts(&seen(0.0, 1.0, 1.0), f, 60.0), (s, sp));
-    }
-
-    #[test]
-    fn the_high_level_commander_holds_it_and_it_never_falls() {
-        let (s, sp) = whereabouts(&seen(1.0, 1.0, 0.0), Flown::Held, 60.0);
-        assert_eq!(s.p, Vector3::new(1.0, 0.0, 1.0));
-        assert_eq!(sp.radius, HOLD_RADIUS);
-        assert_eq!(sp.below, 1.0);
-    }
-
-    #[test]
-    fn a_landing_ends_on_the_floor_when_its_plan_does() {
-        let s = seen(1.0, 1.0, 0.0);
-        let (up, sp) = whereabouts(&s, Flown::Landing(1.0), 0.5);
-        assert_eq!((up.p.z, sp.below), (1.0, 1.0));
-        let (down, sp) = whereabouts(&s, Flown::Landing(1.0), 1.0);
-        assert_eq!(down.p, Vector3::new(1.0, 0.0, 0.0));
-        assert_eq!((sp.above, sp.growth), (FLOOR_HEIGHT, 0.0));
-        assert!(sp.radius <= HOLD_RADIUS);
-    }
-
-    #[test]
-    fn either_guess_is_inside_the_region_of_both() {
-        let f = Flown::Velocity(Vector3::new(1.0, 0.0, 0.0));
-        let s = seen(0.0, 1.0, 1.0);
-        let a = whereabouts(&s, f, 1.0);
-        let b = whereabouts(&s, Flown::Held, 1.0);
-        let (c, r) = either(a, b);
-        for (g, gr) in [a, b] {
-            let off = horizontal(&(g.p - c.p)).norm() + gr.radius;
-            assert!(off <= r.radius + 1e-12);
-            assert!(g.p.z - gr.below >= c.p.z - r.below - 1e-12);
-            assert!(g.p.z + gr.above <= c.p.z + r.above + 1e-12);
-        }
-        assert!(r.growth >= a.1.growth.max(b.1.growth) + 0.5 - 1e-12);
-    }
-
-    #[test]
-    fn bad_numbers_stay_bad_and_do_not_panic() {
-        let nan = Vector3::repeat(f64::NAN);
-        let bad = DroneState { p: nan, v: nan };
-        for f in [
-            Flown::Position(nan),
-            Flown::Velocity(nan),
-            Flown::Attitude(nan),
-            Flown::Landing(f64::NAN),
-            Flown::Held,
-        ] {
-            let (s, _) = whereabouts(&bad, f, 1.0);
-            assert!(s.p.x.is_nan());
-        }
-        let f = Flown::Velocity(Vector3::new(0.5, 0.0, 0.0));
-        let s = seen(0.0, 1.0, 0.5);
-        assert_eq!(whereabouts(&s, f, f64::NAN), whereabouts(&s, f, 0.0));
-    }
-}
+mod tests;

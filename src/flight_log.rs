@@ -10,7 +10,7 @@ use serde::Deserialize;
 
 use crate::law::{Command, DroneState, FormationLaw};
 use crate::mission::Mission;
-use crate::replay::{ReplayError, read_map, recorded_mission};
+use crate::replay::{ReplayError, map_bytes, recorded_mission};
 use crate::separation::{FilterStatus, Outcome, Spread, Stage};
 
 /// One recorded law tick.
@@ -222,8 +222,19 @@ impl FlightLog {
     /// Reads and decodes the recording at `path`, up to its first damage. The JSON, most of
     /// a replay's time, is decoded on every core as the chunks are decompressed.
     pub fn load(path: &Path) -> Result<FlightLog, ReplayError> {
-        let read = read_map(
+        let bytes = std::fs::read(path).map_err(|source| ReplayError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        FlightLog::from_bytes(path, &bytes)
+    }
+
+    /// [`FlightLog::load`] on the bytes of a recording already in memory (`path` names it in
+    /// errors).
+    pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<FlightLog, ReplayError> {
+        let read = map_bytes(
             path,
+            bytes,
             |t| t == "/mission" || t == "/law/tick",
             |topic, data| {
                 if topic == "/mission" {

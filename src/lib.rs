@@ -21,6 +21,7 @@ pub mod metrics;
 pub mod mission;
 pub mod radio_load;
 pub mod record;
+pub mod record_bounds;
 pub mod replay;
 pub mod report;
 pub mod retune;

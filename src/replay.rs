@@ -146,7 +146,7 @@ pub fn map_bytes<T: Send>(
     // A summary whose CRC fails (mcap does not check it) is not even parsed, and an index
     // that does not list every chunk of the data section in file order is not trusted: the
     // file is read from the start instead.
-    let summary = if summary_crc_matches(bytes) {
+    let summary = if summary_crc_matches(bytes) && summary_fits(bytes) {
         mcap::Summary::read(bytes)
     } else {
         Ok(None)
@@ -243,6 +243,15 @@ fn walk(
             Some(Err(e)) => return Ok(Some(e.to_string())),
             Some(Ok(LinearReadEvent::ReadRequest(n))) => n,
             Some(Ok(LinearReadEvent::Record { data, opcode })) => {
+                // A length the record cannot hold would be reserved before it is read.
+                if let Some(o) = crate::record_bounds::overrun(opcode, data) {
+                    if past_data {
+                        continue;
+                    }
+                    return Ok(Some(format!(
+                        "a record of type 0x{opcode:02x} before byte {pos} is damaged: {o}"
+                    )));
+                }
                 match mcap::parse_record(opcode, data) {
                     // The summary section repeats what the data section said: a damaged copy
                     // there must not refuse an intact file (its CRC decides whether the
@@ -351,6 +360,38 @@ fn summary_crc_matches(bytes: &[u8]) -> bool {
         }
         _ => false,
     }
+}
+
+/// Whether every record of the summary section (between its start and the footer) holds the
+/// lengths it claims ([`crate::record_bounds`]), so that parsing it allocates no more than the
+/// file holds.
+fn summary_fits(bytes: &[u8]) -> bool {
+    let Some(f) = read_footer(bytes) else {
+        return false;
+    };
+    let Ok(mut at) = usize::try_from(f.summary_start) else {
+        return false;
+    };
+    while at < f.at {
+        let Some(head) = bytes.get(at..at + 9) else {
+            return false;
+        };
+        let mut len = [0; 8];
+        len.copy_from_slice(&head[1..9]);
+        let body_at = at + 9;
+        let Some(end) = usize::try_from(u64::from_le_bytes(len))
+            .ok()
+            .and_then(|n| body_at.checked_add(n))
+            .filter(|&end| end <= f.at)
+        else {
+            return false;
+        };
+        if crate::record_bounds::overrun(head[0], &bytes[body_at..end]).is_some() {
+            return false;
+        }
+        at = end;
+    }
+    at == f.at
 }
 
 /// Whether the summary's chunk indexes are exactly the chunk records of the data section, in
@@ -864,5 +905,34 @@ mod tests {
                 }
             }
         }
+    }
+    #[test]
+    fn a_header_whose_string_claims_gigabytes_is_damage_not_an_allocation() {
+        // Found by the recording fuzz target: a 32-byte header record whose profile string
+        // claims 4 GiB, which the mcap crate would reserve before reading.
+        const FOUND: [u8; 202] = [
+            0x89, 0x4d, 0x43, 0x41, 0x50, 0x30, 0x0d, 0x0a, 0x01, 0x20, 0x00, 0x00, 0x00, 0x00,
+            0x00, 0x00, 0x00, 0x08, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff,
+            0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff,
+            0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff,
+            0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff,
+            0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff,
+            0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff,
+            0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff,
+            0xff, 0xff, 0xff, 0xff, 0x00, 0x00, 0x00, 0x63, 0x66, 0x62, 0x72, 0x69, 0x64, 0x67,
+            0x65, 0x10, 0x00, 0x00, 0x00, 0x6d, 0x63, 0x61, 0x70, 0x2d, 0x72, 0x75, 0x73, 0x74,
+            0x2f, 0x30, 0x2e, 0x32, 0x36, 0x2e, 0x30, 0x92, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00,
+            0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0xa2, 0x00, 0x00, 0x00, 0x00, 0xad, 0x17,
+            0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x56, 0xdb, 0xb3, 0x56, 0x04, 0x00, 0x00, 0x7a,
+            0x73, 0x74, 0xf7, 0x64, 0xbc, 0x00, 0xff, 0x00, 0x00, 0x63, 0x61, 0x70, 0x2d, 0x72,
+            0x75, 0x00, 0x00, 0x00, 0x73, 0x74,
+        ];
+        let Err(e) = map_bytes(Path::new("found.mcap"), &FOUND, |_| true, |_, _| ()) else {
+            panic!("read as a recording");
+        };
+        assert!(
+            e.to_string().contains("profile claims 4294967048 bytes"),
+            "{e}"
+        );
     }
 }

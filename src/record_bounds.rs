@@ -14,15 +14,25 @@ pub struct Overrun {
     pub claims: u64,
     /// The bytes left in the record.
     pub left: usize,
+    /// The size of the field's entries, when it must hold a whole number of them (the mcap
+    /// crate reads a last, partial one on into the fields after it).
+    pub entry: Option<u64>,
 }
 
 impl std::fmt::Display for Overrun {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "its {} claims {} bytes, {} are left in the record",
-            self.field, self.claims, self.left
-        )
+        match self.entry {
+            Some(e) if !self.claims.is_multiple_of(e) => write!(
+                f,
+                "its {} claims {} bytes, not a whole number of {e}-byte entries",
+                self.field, self.claims
+            ),
+            _ => write!(
+                f,
+                "its {} claims {} bytes, {} are left in the record",
+                self.field, self.claims, self.left
+            ),
+        }
     }
 }
 
@@ -44,6 +54,7 @@ impl<'a> Body<'a> {
                 field,
                 claims: n,
                 left,
+                entry: None,
             });
         }
         let n = n as usize;
@@ -86,11 +97,37 @@ impl<'a> Body<'a> {
         Ok(())
     }
 
-    /// A map or an array of fixed-size entries: its byte length.
-    fn fixed_map(&mut self, field: &'static str) -> Result<(), Overrun> {
+    /// A map or an array of `entry`-byte entries: its byte length, a whole number of them.
+    fn fixed_map(&mut self, field: &'static str, entry: u64) -> Result<(), Overrun> {
         let n = self.u32(field)?;
+        if !n.is_multiple_of(entry) {
+            return Err(Overrun {
+                field,
+                claims: n,
+                left: self.left(),
+                entry: Some(entry),
+            });
+        }
         self.skip(n, field)
     }
+}
+
+/// The records of an uncompressed chunk: each header's length within what is left, and each
+/// record's own lengths within its body.
+fn chunk_records(records: &[u8]) -> Result<(), Overrun> {
+    let mut c = Body {
+        data: records,
+        at: 0,
+    };
+    while c.left() > 0 {
+        let opcode = c.take(1, "chunk record opcode")?[0];
+        let len = c.u64("chunk record length")?;
+        let body = c.take(len, "chunk record")?;
+        if let Some(o) = overrun(opcode, body) {
+            return Err(o);
+        }
+    }
+    Ok(())
 }
 
 /// The first length prefix of the body of a record of type `opcode` that claims more than the
@@ -112,21 +149,34 @@ pub fn overrun(opcode: u8, body: &[u8]) -> Option<Overrun> {
             .and_then(|_| b.string("channel topic"))
             .and_then(|_| b.string("message encoding"))
             .and_then(|_| b.string_map("channel metadata")),
-        // Chunk: start, end, uncompressed size, CRC, compression, records.
+        // Chunk: start, end, uncompressed size, CRC, compression, records; the records of an
+        // uncompressed chunk each within what is left of it (the mcap crate's reader trusts
+        // them and underflows a count).
         0x06 => b
             .skip(28, "chunk header")
-            .and_then(|_| b.string("chunk compression"))
-            .and_then(|_| b.u64("chunk records"))
-            .and_then(|n| b.skip(n, "chunk records")),
+            .and_then(|_| {
+                let at = b.at;
+                b.string("chunk compression")?;
+                Ok(b.at - at == 4)
+            })
+            .and_then(|plain| {
+                let n = b.u64("chunk records")?;
+                let records = b.take(n, "chunk records")?;
+                if plain {
+                    chunk_records(records)
+                } else {
+                    Ok(())
+                }
+            }),
         // Message index: channel id, records.
         0x07 => b
             .skip(2, "channel id")
-            .and_then(|_| b.fixed_map("message index records")),
+            .and_then(|_| b.fixed_map("message index records", 16)),
         // Chunk index: start, end, offset, length, message index offsets, their length,
         // compression, sizes.
         0x08 => b
             .skip(32, "chunk index header")
-            .and_then(|_| b.fixed_map("message index offsets"))
+            .and_then(|_| b.fixed_map("message index offsets", 10))
             .and_then(|_| b.skip(8, "message index length"))
             .and_then(|_| b.string("chunk index compression")),
         // Attachment: times, name, media type, data, CRC.
@@ -145,7 +195,7 @@ pub fn overrun(opcode: u8, body: &[u8]) -> Option<Overrun> {
         // Statistics: counts, times, channel message counts.
         0x0b => b
             .skip(42, "statistics counts")
-            .and_then(|_| b.fixed_map("channel message counts")),
+            .and_then(|_| b.fixed_map("channel message counts", 10)),
         // Metadata: name, metadata.
         0x0c => b
             .string("metadata name")
@@ -200,6 +250,61 @@ mod tests {
             overrun(0x04, &body).map(|o| o.field),
             Some("channel metadata")
         );
+    }
+
+    #[test]
+    fn a_map_of_fixed_entries_holds_a_whole_number_of_them() {
+        // Found by the fuzz target: a chunk index whose offsets map claims 7 bytes; the mcap
+        // crate reads a 10-byte entry, on into the compression string's length.
+        let mut body = vec![0; 32];
+        body.extend(7u32.to_le_bytes());
+        body.extend([0; 7 + 8]);
+        body.extend(string(b"zstd"));
+        body.extend([0; 16]);
+        let o = overrun(0x08, &body).expect("an overrun");
+        assert_eq!(
+            (o.field, o.claims, o.entry),
+            ("message index offsets", 7, Some(10))
+        );
+        assert!(
+            o.to_string()
+                .contains("not a whole number of 10-byte entries"),
+            "{o}"
+        );
+        let mut good = vec![0; 32];
+        good.extend(10u32.to_le_bytes());
+        good.extend([0; 10 + 8]);
+        good.extend(string(b"zstd"));
+        good.extend([0; 16]);
+        assert_eq!(overrun(0x08, &good), None);
+        assert!(mcap::parse_record(0x08, &good).is_ok());
+    }
+
+    #[test]
+    fn the_records_of_an_uncompressed_chunk_fit_in_it() {
+        let chunk = |records: &[u8]| {
+            let mut body = vec![0; 28];
+            body.extend(string(b""));
+            body.extend((records.len() as u64).to_le_bytes());
+            body.extend_from_slice(records);
+            body
+        };
+        let mut message = vec![0x05];
+        message.extend(22u64.to_le_bytes());
+        message.extend([0; 22]);
+        assert_eq!(overrun(0x06, &chunk(&message)), None);
+        // Found by the fuzz target: a record inside that claims more than the chunk has left.
+        let mut long = vec![0x05];
+        long.extend(4000u64.to_le_bytes());
+        long.extend([0; 22]);
+        let o = overrun(0x06, &chunk(&long)).expect("an overrun");
+        assert_eq!((o.field, o.claims), ("chunk record", 4000));
+        // A compressed chunk's records are the decompressor's to check.
+        let mut zstd = vec![0; 28];
+        zstd.extend(string(b"zstd"));
+        zstd.extend(4u64.to_le_bytes());
+        zstd.extend([0xff; 4]);
+        assert_eq!(overrun(0x06, &zstd), None);
     }
 
     #[test]

@@ -123,11 +123,76 @@ fn chunk_records(records: &[u8]) -> Result<(), Overrun> {
         let opcode = c.take(1, "chunk record opcode")?[0];
         let len = c.u64("chunk record length")?;
         let body = c.take(len, "chunk record")?;
+        // A chunk holds no chunk (and is not walked into again: no recursion on crafted
+        // nesting).
+        if opcode == 0x06 {
+            return Err(Overrun {
+                field: "chunk record (a chunk inside a chunk)",
+                claims: len,
+                left: c.left(),
+                entry: None,
+            });
+        }
         if let Some(o) = overrun(opcode, body) {
             return Err(o);
         }
     }
     Ok(())
+}
+
+/// Record types of an MCAP file's data section (before its data end record).
+const DATA_RECORDS: [u8; 8] = [0x01, 0x03, 0x04, 0x05, 0x06, 0x07, 0x09, 0x0c];
+/// Record types of its summary section.
+pub const SUMMARY_RECORDS: [u8; 7] = [0x03, 0x04, 0x08, 0x0a, 0x0b, 0x0d, 0x0e];
+
+/// The first damage among the top-level records of a whole MCAP file (`bytes`, magic
+/// included), stepped through by their headers: where its record starts and what is wrong (a
+/// length prefix that does not fit, a record type out of its section, a footer that is not
+/// the last record). A record that runs past the end of the file stops the stepping without a
+/// finding (the reader says what a file cut short is), unless it is a chunk without a CRC: the
+/// mcap crate's reader streams the records of such a chunk as they come, trusting their
+/// lengths, where it waits for a chunk with a CRC to be whole (cfbridge writes every CRC).
+pub fn first_damage(bytes: &[u8]) -> Option<(usize, String)> {
+    let mut at = 8;
+    let mut past_data = false;
+    while let Some(head) = bytes.get(at..at + 9) {
+        let opcode = head[0];
+        let mut len = [0; 8];
+        len.copy_from_slice(&head[1..9]);
+        let body_at = at + 9;
+        let Some(end) = usize::try_from(u64::from_le_bytes(len))
+            .ok()
+            .and_then(|n| body_at.checked_add(n))
+            .filter(|&end| end <= bytes.len())
+        else {
+            let crc = bytes.get(body_at + 24..body_at + 28);
+            return (opcode == 0x06 && crc == Some(&[0; 4][..]))
+                .then(|| (at, "an unfinished chunk without a CRC".into()));
+        };
+        let body = &bytes[body_at..end];
+        let damage = |what: String| Some((at, what));
+        if opcode == 0x02 {
+            // The footer: the last record, the closing magic after it.
+            return (bytes.len() - end != 8)
+                .then(|| (at, "a footer record before the file's end".into()));
+        }
+        if opcode == 0x0f {
+            past_data = true;
+        } else if past_data && !SUMMARY_RECORDS.contains(&opcode) {
+            return damage(format!(
+                "a record of type 0x{opcode:02x} in the summary section"
+            ));
+        } else if !past_data && !DATA_RECORDS.contains(&opcode) {
+            return damage(format!(
+                "a record of type 0x{opcode:02x} in the data section"
+            ));
+        }
+        if let Some(o) = overrun(opcode, body) {
+            return damage(format!("a record of type 0x{opcode:02x} is damaged: {o}"));
+        }
+        at = end;
+    }
+    None
 }
 
 /// The first length prefix of the body of a record of type `opcode` that claims more than the
@@ -305,6 +370,50 @@ mod tests {
         zstd.extend(4u64.to_le_bytes());
         zstd.extend([0xff; 4]);
         assert_eq!(overrun(0x06, &zstd), None);
+    }
+
+    #[test]
+    fn a_file_is_stepped_through_record_by_record() {
+        let record = |op: u8, body: &[u8]| {
+            let mut v = vec![op];
+            v.extend((body.len() as u64).to_le_bytes());
+            v.extend_from_slice(body);
+            v
+        };
+        let header = record(0x01, &[string(b"cfbridge"), string(b"mcap-rust")].concat());
+        let data_end = record(0x0f, &[0; 4]);
+        let footer = record(0x02, &[0; 20]);
+        let file = |parts: &[&[u8]]| {
+            let mut v = b"\x89MCAP0\r\n".to_vec();
+            for p in parts {
+                v.extend_from_slice(p);
+            }
+            v.extend_from_slice(b"\x89MCAP0\r\n");
+            v
+        };
+        assert_eq!(first_damage(&file(&[&header, &data_end, &footer])), None);
+        // A footer in the middle (a flipped opcode): the rest of the file is not dropped unsaid.
+        let early = file(&[&header, &footer, &data_end, &footer]);
+        let (at, why) = first_damage(&early).expect("damage");
+        assert_eq!(at, 8 + header.len());
+        assert!(why.contains("footer record before the file's end"), "{why}");
+        // A summary-only record in the data section.
+        let offset = record(0x0e, &[0; 17]);
+        let (_, why) =
+            first_damage(&file(&[&header, &offset, &data_end, &footer])).expect("damage");
+        assert!(why.contains("0x0e in the data section"), "{why}");
+        // A chunk nested in an uncompressed chunk.
+        let mut chunk = vec![0; 28];
+        chunk.extend(string(b""));
+        let inner = record(0x06, &[0; 40]);
+        chunk.extend((inner.len() as u64).to_le_bytes());
+        chunk.extend(inner);
+        let (_, why) = first_damage(&file(&[&header, &record(0x06, &chunk), &data_end, &footer]))
+            .expect("damage");
+        assert!(why.contains("a chunk inside a chunk"), "{why}");
+        // Cut short: no finding here.
+        let cut = file(&[&header, &data_end, &footer]);
+        assert_eq!(first_damage(&cut[..cut.len() - 20]), None);
     }
 
     #[test]

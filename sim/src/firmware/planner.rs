@@ -63,7 +63,7 @@ impl Poly4d {
         (p.duration.is_finite() && p.duration > 0.0).then_some(p)
     }
 
-    fn eval(c: &[f32; 8], t: f64) -> (f64, f64, f64) {
+    pub(crate) fn eval(c: &[f32; 8], t: f64) -> (f64, f64, f64) {
         // Horner's rule on the polynomial and on its first two derivatives.
         let (mut p, mut v, mut a) = (0.0, 0.0, 0.0);
         for k in (0..8).rev() {
@@ -147,6 +147,8 @@ struct Segment {
     to: Vector3<f64>,
     yaw_from: f64,
     yaw_to: f64,
+    /// Straight, at constant speed (a linear go-to), instead of the smooth profile.
+    linear: bool,
 }
 
 /// Why the planner refuses a command.
@@ -275,6 +277,7 @@ impl Planner {
             to,
             yaw_from,
             yaw_to,
+            linear: false,
         });
         Ok(())
     }
@@ -333,7 +336,10 @@ impl Planner {
         Ok(())
     }
 
-    /// Go to `target` (absolute, or relative to `here`) in `duration_s`, from any state.
+    /// Go to `target` (absolute, or relative to `here`) in `duration_s`, from any state;
+    /// `linear`: on a straight line at constant speed, as the firmware's `plan_go_to_from`
+    /// plans it (a 7th-order piece whose ends both move at the mean velocity, no acceleration:
+    /// the line itself), else on the smooth profile.
     #[allow(clippy::too_many_arguments)]
     pub fn go_to(
         &mut self,
@@ -343,6 +349,7 @@ impl Planner {
         target: Vector3<f64>,
         yaw: f64,
         relative: bool,
+        linear: bool,
         duration_s: f64,
     ) -> Result<(), PlannerError> {
         let (to, yaw_to) = if relative {
@@ -351,6 +358,9 @@ impl Planner {
             (target, yaw)
         };
         self.plan(now_ms, here, yaw_now, to, yaw_to, duration_s)?;
+        if let Some(s) = self.segment.as_mut() {
+            s.linear = linear;
+        }
         self.state = PlannerState::Flying;
         Ok(())
     }
@@ -387,7 +397,12 @@ impl Planner {
             return Some(self.hold);
         }
         let dur = seg.duration_ms as f64 / 1000.0;
-        let (s, ds, dds) = smooth_step(t_ms as f64 / seg.duration_ms as f64);
+        let u = t_ms as f64 / seg.duration_ms as f64;
+        let (s, ds, dds) = if seg.linear {
+            (u, 1.0, 0.0)
+        } else {
+            smooth_step(u)
+        };
         let delta = seg.to - seg.from;
         Some(PlanPoint {
             p: seg.from + delta * s,
@@ -526,12 +541,56 @@ mod tests {
         let mut p = Planner::new();
         p.takeoff(0, Vector3::zeros(), 0.0, 1.0, None, 1.0).unwrap();
         let here = p.sample(1000).unwrap().p;
-        p.go_to(1000, here, 0.0, Vector3::new(1.0, 0.0, 0.0), 0.0, true, 2.0)
-            .unwrap();
+        p.go_to(
+            1000,
+            here,
+            0.0,
+            Vector3::new(1.0, 0.0, 0.0),
+            0.0,
+            true,
+            false,
+            2.0,
+        )
+        .unwrap();
         assert_eq!(p.sample(3000).unwrap().p, Vector3::new(1.0, 0.0, 1.0));
         assert_eq!(
-            p.go_to(3000, here, 0.0, Vector3::zeros(), 0.0, false, f64::NAN),
+            p.go_to(
+                3000,
+                here,
+                0.0,
+                Vector3::zeros(),
+                0.0,
+                false,
+                false,
+                f64::NAN
+            ),
             Err(PlannerError::Invalid)
         );
+    }
+
+    #[test]
+    fn a_linear_go_to_flies_the_straight_line_at_constant_speed() {
+        let mut p = Planner::new();
+        p.takeoff(0, Vector3::zeros(), 0.0, 1.0, None, 1.0).unwrap();
+        let here = p.sample(1000).unwrap().p;
+        let to = Vector3::new(2.0, 0.0, 1.0);
+        p.go_to(1000, here, 0.0, to, 0.0, false, true, 2.0).unwrap();
+        for t in [1000, 1500, 2000, 2900] {
+            let s = p.sample(t).unwrap();
+            let u = (t - 1000) as f64 / 2000.0;
+            assert!(
+                (s.p - (here + (to - here) * u)).norm() < 1e-12,
+                "{t}: {:?}",
+                s.p
+            );
+            assert!((s.v - (to - here) / 2.0).norm() < 1e-12, "{t}: {:?}", s.v);
+            assert_eq!(s.a, Vector3::zeros());
+        }
+        let end = p.sample(3000).unwrap();
+        assert_eq!((end.p, end.v), (to, Vector3::zeros()));
+        // The smooth one starts at rest.
+        p.go_to(3000, to, 0.0, here, 0.0, false, false, 2.0)
+            .unwrap();
+        assert_eq!(p.sample(3000).unwrap().v, Vector3::zeros());
     }
 }

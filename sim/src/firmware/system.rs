@@ -655,6 +655,7 @@ impl Firmware {
             }
             HlCommand::GoTo {
                 relative,
+                linear,
                 x,
                 y,
                 z,
@@ -670,6 +671,7 @@ impl Firmware {
                     Vector3::new(x as f64, y as f64, z as f64),
                     yaw as f64,
                     relative,
+                    linear,
                     duration as f64,
                 ))
             }
@@ -705,17 +707,20 @@ impl Firmware {
                     return hlc::ENOEXEC;
                 }
                 let (here, yaw_now) = self.plan_origin();
-                let Some(first) = pieces.first().copied() else {
+                // Where the trajectory starts: its first point, or flown reversed its last
+                // (crazyflie-firmware `startTrajectory`: `piecewise_eval_reversed` at its
+                // beginning when reversed).
+                let Some((start_p, start_yaw)) = trajectory_start(&pieces, reversed) else {
                     return hlc::ENOEXEC;
                 };
                 let offset = if relative_position {
-                    here - Vector3::new(first.x[0] as f64, first.y[0] as f64, first.z[0] as f64)
+                    here - start_p
                 } else {
                     Vector3::zeros()
                 };
                 // As in the firmware, the yaw is relative only with the position.
                 let yaw_offset = if relative_position && relative_yaw {
-                    yaw_now - first.yaw[0] as f64
+                    yaw_now - start_yaw
                 } else {
                     0.0
                 };
@@ -899,6 +904,24 @@ impl Firmware {
     }
 }
 
+/// Where a trajectory of `pieces` starts (position, yaw): the start of its first piece, or,
+/// flown `reversed`, the end of its last.
+fn trajectory_start(pieces: &[Poly4d], reversed: bool) -> Option<(Vector3<f64>, f64)> {
+    if reversed {
+        let last = pieces.last()?;
+        let t = last.duration as f64;
+        let at = |c: &[f32; 8]| Poly4d::eval(c, t).0;
+        Some((
+            Vector3::new(at(&last.x), at(&last.y), at(&last.z)),
+            at(&last.yaw),
+        ))
+    } else {
+        let first = pieces.first()?;
+        let p = Vector3::new(first.x[0] as f64, first.y[0] as f64, first.z[0] as f64);
+        Some((p, first.yaw[0] as f64))
+    }
+}
+
 /// The watchdog's level-out: roll and pitch 0, no yaw rate, the vertical command kept.
 fn level_out(s: &Setpoint) -> Setpoint {
     let vertical = match *s {
@@ -913,5 +936,33 @@ fn level_out(s: &Setpoint) -> Setpoint {
         pitch: 0.0,
         yaw_rate: 0.0,
         vertical,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_reversed_trajectory_starts_where_its_last_piece_ends() {
+        // One piece, 2 s: x = 1 + 0.5 t, yaw = 0.1 t.
+        let mut c = [0.0f32; 8];
+        c[0] = 1.0;
+        c[1] = 0.5;
+        let mut yaw = [0.0f32; 8];
+        yaw[1] = 0.1;
+        let piece = Poly4d {
+            x: c,
+            y: [0.0; 8],
+            z: [0.0; 8],
+            yaw,
+            duration: 2.0,
+        };
+        let (p, y) = trajectory_start(&[piece], false).unwrap();
+        assert_eq!((p, y), (Vector3::new(1.0, 0.0, 0.0), 0.0));
+        let (p, y) = trajectory_start(&[piece], true).unwrap();
+        assert!((p - Vector3::new(2.0, 0.0, 0.0)).norm() < 1e-6, "{p:?}");
+        assert!((y - 0.2).abs() < 1e-6, "{y}");
+        assert_eq!(trajectory_start(&[], true), None);
     }
 }

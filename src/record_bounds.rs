@@ -145,6 +145,33 @@ const DATA_RECORDS: [u8; 8] = [0x01, 0x03, 0x04, 0x05, 0x06, 0x07, 0x09, 0x0c];
 /// Record types of its summary section.
 pub const SUMMARY_RECORDS: [u8; 7] = [0x03, 0x04, 0x08, 0x0a, 0x0b, 0x0d, 0x0e];
 
+/// A top-level record's header (an opcode and an 8-byte length).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Header {
+    /// Its record type.
+    pub opcode: u8,
+    /// Where its body starts.
+    pub body_at: usize,
+    /// Where its length says it ends (None: beyond any address).
+    pub end: Option<usize>,
+}
+
+/// The header of the record at byte `at` of `bytes`, if all nine of its bytes are there.
+pub fn header_at(bytes: &[u8], at: usize) -> Option<Header> {
+    let head = bytes.get(at..at.checked_add(9)?)?;
+    let mut len = [0; 8];
+    len.copy_from_slice(&head[1..9]);
+    let body_at = at + 9;
+    let end = usize::try_from(u64::from_le_bytes(len))
+        .ok()
+        .and_then(|n| body_at.checked_add(n));
+    Some(Header {
+        opcode: head[0],
+        body_at,
+        end,
+    })
+}
+
 /// The first damage among the top-level records of a whole MCAP file (`bytes`, magic
 /// included), stepped through by their headers: where its record starts and what is wrong (a
 /// length prefix that does not fit, a record type out of its section, a footer that is not
@@ -155,16 +182,13 @@ pub const SUMMARY_RECORDS: [u8; 7] = [0x03, 0x04, 0x08, 0x0a, 0x0b, 0x0d, 0x0e];
 pub fn first_damage(bytes: &[u8]) -> Option<(usize, String)> {
     let mut at = 8;
     let mut past_data = false;
-    while let Some(head) = bytes.get(at..at + 9) {
-        let opcode = head[0];
-        let mut len = [0; 8];
-        len.copy_from_slice(&head[1..9]);
-        let body_at = at + 9;
-        let Some(end) = usize::try_from(u64::from_le_bytes(len))
-            .ok()
-            .and_then(|n| body_at.checked_add(n))
-            .filter(|&end| end <= bytes.len())
-        else {
+    while let Some(Header {
+        opcode,
+        body_at,
+        end,
+    }) = header_at(bytes, at)
+    {
+        let Some(end) = end.filter(|&end| end <= bytes.len()) else {
             let crc = bytes.get(body_at + 24..body_at + 28);
             return (opcode == 0x06 && crc == Some(&[0; 4][..]))
                 .then(|| (at, "an unfinished chunk without a CRC".into()));

@@ -401,24 +401,17 @@ fn summary_fits(bytes: &[u8]) -> bool {
         return false;
     };
     while at < f.at {
-        let Some(head) = bytes.get(at..at + 9) else {
+        let Some(h) = crate::record_bounds::header_at(bytes, at) else {
             return false;
         };
         // Only what a summary holds: anything else reads the file from its start instead.
-        if !crate::record_bounds::SUMMARY_RECORDS.contains(&head[0]) {
+        if !crate::record_bounds::SUMMARY_RECORDS.contains(&h.opcode) {
             return false;
         }
-        let mut len = [0; 8];
-        len.copy_from_slice(&head[1..9]);
-        let body_at = at + 9;
-        let Some(end) = usize::try_from(u64::from_le_bytes(len))
-            .ok()
-            .and_then(|n| body_at.checked_add(n))
-            .filter(|&end| end <= f.at)
-        else {
+        let Some(end) = h.end.filter(|&end| end <= f.at) else {
             return false;
         };
-        if crate::record_bounds::overrun(head[0], &bytes[body_at..end]).is_some() {
+        if crate::record_bounds::overrun(h.opcode, &bytes[h.body_at..end]).is_some() {
             return false;
         }
         at = end;
@@ -434,15 +427,11 @@ fn index_lists_every_chunk(bytes: &[u8], summary: &mcap::Summary) -> bool {
     let mut at = 8usize; // after the magic
     let mut listed = summary.chunk_indexes.iter();
     loop {
-        let Some(header) = bytes.get(at..at.saturating_add(9)) else {
-            return false;
-        };
-        let opcode = header[0];
-        let mut len = [0u8; 8];
-        len.copy_from_slice(&header[1..]);
-        let Some(next) = usize::try_from(u64::from_le_bytes(len))
-            .ok()
-            .and_then(|l| at.checked_add(9)?.checked_add(l))
+        let Some(crate::record_bounds::Header {
+            opcode,
+            end: Some(next),
+            ..
+        }) = crate::record_bounds::header_at(bytes, at)
         else {
             return false;
         };

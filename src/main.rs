@@ -205,7 +205,8 @@ struct FlightArgs {
     /// Output mode (overrides the mission's).
     #[arg(long, value_enum)]
     mode: Option<Mode>,
-    /// Seconds allowed to connect each Crazyflie (overrides the mission's; default 10).
+    /// Seconds a connecting Crazyflie may stay silent (overrides the mission's; default 10); a
+    /// connect that keeps answering may take six times as long.
     #[arg(long)]
     connect_timeout: Option<f64>,
     /// Folder of the TOC cache [fly: cache/toc; sim: none, so that every dry run connects

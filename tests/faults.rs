@@ -147,6 +147,15 @@ fn a_short_station_stall_and_a_lossy_radio_land_nothing_early() {
 }
 
 #[test]
+fn a_slow_link_connects_cold_while_it_answers() {
+    // 30 ms more each way from the start: every TOC entry a 60 ms round trip, so the cold
+    // TOC download takes longer than the 10 s connect timeout, answering all along.
+    let (code, s) = sim(&["latency=30"]);
+    assert_eq!(code, Some(0), "{s}");
+    assert_eq!(s["connected"], 5, "{s}");
+}
+
+#[test]
 fn a_fault_after_the_flight_is_said_never_to_have_happened() {
     let out = Command::new(env!("CARGO_BIN_EXE_cfbridge"))
         .args(["sim", PAPER, "--physics", "point-mass", "--no-record"])

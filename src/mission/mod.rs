@@ -205,7 +205,7 @@ pub struct Station {
     pub output: Option<String>,
     /// Missing Crazyflies.
     pub on_missing: OnMissing,
-    /// Seconds allowed to connect each Crazyflie (None: the command line's).
+    /// Seconds a connecting Crazyflie may stay silent (None: the command line's).
     pub connect_timeout: Option<f64>,
     /// Lowest battery to take off with, V (None: the default).
     pub min_battery: Option<f64>,

@@ -193,7 +193,11 @@ async fn connect_one(
 }
 
 /// Opens `spec`'s link and connects crazyflie-lib over it (its TOCs from `tocs` when they
-/// are there), within `wait`. A connect that does not finish is dropped.
+/// are there). It fails when the Crazyflie stays silent for `wait` (from the start, or since
+/// it last answered) or the connect has taken [`LONGEST_CONNECT`] times `wait`: crazyflie-lib
+/// fetches a TOC one entry per round trip, so a cold connect of a stock firmware (about 900
+/// entries) over a slow link takes longer than `wait` while answering all along. A connect
+/// that does not finish is dropped.
 pub async fn link_up(
     spec: &MissionCrazyflie,
     transport: &Transport,
@@ -204,18 +208,73 @@ pub async fn link_up(
         name: spec.name.clone(),
         detail,
     };
-    let attempt = async {
-        let (link, stats) = super::transport::share(transport.open(&spec.uri).await?);
-        let cf = Crazyflie::connect_from_link(link, tocs.clone()).await;
-        cf.map(|cf| Linked {
-            cf: Arc::new(cf),
-            link: stats,
-        })
-        .map_err(|e| err(e.to_string()))
+    let opened = match timeout(wait, transport.open(&spec.uri)).await {
+        Ok(link) => link?,
+        Err(_) => return Err(err(format!("no answer within {:.1} s", wait.as_secs_f64()))),
     };
-    match timeout(wait, attempt).await {
-        Ok(r) => r,
-        Err(_) => Err(err(format!("no answer within {:.1} s", wait.as_secs_f64()))),
+    let (link, stats, heard) = super::transport::share(opened);
+    let attempt = Crazyflie::connect_from_link(link, tocs.clone());
+    tokio::pin!(attempt);
+    let start = Instant::now();
+    loop {
+        let now = Instant::now();
+        let next = match connect_wait(start, heard.at(), now, wait) {
+            ConnectWait::Until(t) => t,
+            ConnectWait::Silent => {
+                return Err(err(format!("no answer within {:.1} s", wait.as_secs_f64())));
+            }
+            ConnectWait::TooLong => {
+                let took = now.saturating_duration_since(start).as_secs_f64();
+                return Err(err(format!(
+                    "still connecting after {took:.1} s (answering, but too slowly)"
+                )));
+            }
+        };
+        tokio::select! {
+            r = &mut attempt => {
+                return r
+                    .map(|cf| Linked {
+                        cf: Arc::new(cf),
+                        link: stats,
+                    })
+                    .map_err(|e| err(e.to_string()));
+            }
+            _ = tokio::time::sleep_until(next) => {}
+        }
+    }
+}
+
+/// How many connect timeouts a connect that keeps answering may take in all.
+pub const LONGEST_CONNECT: u32 = 6;
+
+/// What a connect started at `start`, whose Crazyflie last answered at `heard`, does at
+/// `now` with the connect timeout `wait`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ConnectWait {
+    /// Goes on, to be judged again at this instant.
+    Until(Instant),
+    /// Fails: nothing heard for `wait`.
+    Silent,
+    /// Fails: answering, but not done in [`LONGEST_CONNECT`] times `wait`.
+    TooLong,
+}
+
+/// The verdict on a connect in progress ([`ConnectWait`]).
+pub fn connect_wait(
+    start: Instant,
+    heard: Option<Instant>,
+    now: Instant,
+    wait: Duration,
+) -> ConnectWait {
+    let last = heard.map_or(start, |h| h.max(start));
+    let silent_at = last + wait;
+    let cap = start + wait * LONGEST_CONNECT;
+    if now >= cap {
+        ConnectWait::TooLong
+    } else if now >= silent_at {
+        ConnectWait::Silent
+    } else {
+        ConnectWait::Until(silent_at.min(cap))
     }
 }
 
@@ -337,5 +396,40 @@ impl Writer<'_> {
             Ok(r) => r.map_err(|e| err(e.to_string())),
             Err(_) => Err(err("no answer within 2 s".into())),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_connect_fails_on_silence_or_when_it_has_taken_too_long_not_while_it_hears() {
+        let t0 = Instant::now();
+        let at = |s: f64| t0 + Duration::from_secs_f64(s);
+        let wait = Duration::from_secs(10);
+        assert_eq!(
+            connect_wait(t0, None, at(1.0), wait),
+            ConnectWait::Until(at(10.0))
+        );
+        assert_eq!(connect_wait(t0, None, at(10.0), wait), ConnectWait::Silent);
+        // Answering all along: on past the timeout.
+        assert_eq!(
+            connect_wait(t0, Some(at(14.0)), at(15.0), wait),
+            ConnectWait::Until(at(24.0))
+        );
+        assert_eq!(
+            connect_wait(t0, Some(at(14.0)), at(24.5), wait),
+            ConnectWait::Silent
+        );
+        // ... but not for ever.
+        assert_eq!(
+            connect_wait(t0, Some(at(55.0)), at(56.0), wait),
+            ConnectWait::Until(at(60.0))
+        );
+        assert_eq!(
+            connect_wait(t0, Some(at(59.9)), at(60.0), wait),
+            ConnectWait::TooLong
+        );
     }
 }

@@ -457,8 +457,29 @@ async fn watch_udp(
 }
 
 /// A link that two owners hold: crazyflie-lib (which takes its `Connection` by value) and the
-/// ground station, which asks the same link for its statistics during the flight.
-struct SharedLink(Arc<Connection>);
+/// ground station, which asks the same link for its statistics during the flight; it notes
+/// when a packet last came up it ([`LastHeard`]).
+struct SharedLink(Arc<Connection>, LastHeard);
+
+/// When a shared link last delivered a packet: a connect that keeps hearing its Crazyflie
+/// (a cold TOC download, one round trip per entry) is still making progress.
+#[derive(Debug, Clone)]
+pub struct LastHeard(Arc<std::sync::Mutex<Option<Instant>>>);
+
+impl LastHeard {
+    fn new() -> LastHeard {
+        LastHeard(Arc::new(std::sync::Mutex::new(None)))
+    }
+
+    fn heard(&self) {
+        *self.0.lock().unwrap_or_else(|p| p.into_inner()) = Some(Instant::now());
+    }
+
+    /// When the link last delivered a packet (None: never).
+    pub fn at(&self) -> Option<Instant> {
+        *self.0.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
 
 #[async_trait]
 impl ConnectionTrait for SharedLink {
@@ -483,7 +504,11 @@ impl ConnectionTrait for SharedLink {
     }
 
     async fn recv_packet(&self) -> crazyflie_link::error::Result<Packet> {
-        self.0.recv_packet().await
+        let p = self.0.recv_packet().await;
+        if p.is_ok() {
+            self.1.heard();
+        }
+        p
     }
 
     async fn link_statistics(&self) -> Option<RadioLinkStatistics> {
@@ -491,12 +516,15 @@ impl ConnectionTrait for SharedLink {
     }
 }
 
-/// `link` for crazyflie-lib, and a handle on the same link for its statistics.
-pub fn share(link: Connection) -> (Connection, Arc<Connection>) {
+/// `link` for crazyflie-lib, a handle on the same link for its statistics, and when it last
+/// delivered a packet.
+pub fn share(link: Connection) -> (Connection, Arc<Connection>, LastHeard) {
     let shared = Arc::new(link);
+    let heard = LastHeard::new();
     (
-        Connection::new(Box::new(SharedLink(shared.clone()))),
+        Connection::new(Box::new(SharedLink(shared.clone(), heard.clone()))),
         shared,
+        heard,
     )
 }
 

@@ -59,6 +59,35 @@ impl ReferenceState {
         r.advance(u, dt);
         r
     }
+
+    /// The state `window` s ahead under the commands sent in the last `window` s, `newest`
+    /// first, each held `dt` (before the oldest given: none), exact for the double
+    /// integrator. Each command counts for the time it was in force, not for the whole
+    /// window: carrying the state by the last command alone multiplies it by `window / dt`,
+    /// and a law whose gain times the window exceeds 1 then chatters tick to tick (seen on
+    /// the point-mass quadrotor at 30 ms of link latency: its vertical command swung between
+    /// the airframe's limits every tick).
+    pub fn carried<'a>(
+        &self,
+        newest: impl IntoIterator<Item = &'a Vector3<f64>>,
+        dt: f64,
+        window: f64,
+    ) -> ReferenceState {
+        let mut r = *self;
+        r.p += self.v * window;
+        let (mut after, mut left) = (0.0, window);
+        for u in newest {
+            if left <= 0.0 {
+                break;
+            }
+            let held = dt.min(left);
+            r.p += u * (held * (after + 0.5 * held));
+            r.v += u * held;
+            after += held;
+            left -= held;
+        }
+        r
+    }
 }
 
 /// The accelerations an airframe can execute; the law's u is clipped to them.
@@ -228,6 +257,38 @@ pub fn setpoint(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_state_is_carried_under_each_command_for_the_time_it_held() {
+        let s = ReferenceState {
+            p: Vector3::new(0.0, 0.0, 1.0),
+            v: Vector3::new(0.2, 0.0, 0.0),
+        };
+        let dt = 0.01;
+        let x = |a: f64| Vector3::new(a, 0.0, 0.0);
+        // One command throughout: the same as holding it.
+        let same = [x(2.0); 8];
+        let held = s.ahead(&x(2.0), 0.065);
+        let c = s.carried(&same, dt, 0.065);
+        assert!((c.p - held.p).norm() < 1e-12 && (c.v - held.v).norm() < 1e-12);
+        // Stepping through the commands oldest first gives the same.
+        let seq = [x(1.0), x(-3.0), x(0.5), x(4.0)]; // newest first
+        let mut r = s;
+        r.advance(&seq[3], 0.005);
+        for u in seq[..3].iter().rev() {
+            r.advance(u, dt);
+        }
+        let c = s.carried(&seq, dt, 0.035);
+        assert!((c.p - r.p).norm() < 1e-12 && (c.v - r.v).norm() < 1e-12);
+        // Commands that swing tick to tick cancel out instead of being multiplied.
+        let swing = [x(5.0), x(-5.0), x(5.0), x(-5.0), x(5.0), x(-5.0)];
+        assert!((s.carried(&swing, dt, 0.06).v - s.v).norm() < 1e-12);
+        // Fewer commands than the window: none before them (the one given held for the last
+        // tick of the window).
+        let c = s.carried(&[x(1.0)], dt, 0.05);
+        assert!((c.v.x - 0.21).abs() < 1e-12);
+        assert!((c.p.x - (0.2 * 0.05 + 0.01 * 0.005)).abs() < 1e-12);
+    }
 
     #[test]
     fn setpoints_carry_u_in_each_mode() {

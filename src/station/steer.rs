@@ -3,6 +3,8 @@
 //! out. It keeps what carries from tick to tick (the last command, the full-state reference,
 //! the law's workspace); it reads no clock and sends nothing.
 
+use std::collections::VecDeque;
+
 use nalgebra::Vector3;
 
 use super::machine::DroneStatus;
@@ -38,6 +40,11 @@ pub struct Steer<'m> {
     pub states: Vec<DroneState>,
     /// Each agent's last command sent (after the limits).
     pub last_u: Vec<Vector3<f64>>,
+    /// Each agent's commands of the last ticks, newest last (none while it does not fly
+    /// the law), that carry its samples to now.
+    sent: Vec<VecDeque<Vector3<f64>>>,
+    /// How many commands `sent` keeps ([`history_len`]).
+    sent_len: usize,
     /// The law's commands of the last tick.
     pub cmds: Vec<Command>,
     /// Obstacles' positions and velocities as the law saw them.
@@ -95,6 +102,8 @@ impl<'m> Steer<'m> {
                 })
                 .collect(),
             last_u: vec![Vector3::zeros(); n],
+            sent: vec![VecDeque::with_capacity(history_len(mission)); n],
+            sent_len: history_len(mission),
             cmds: Vec::with_capacity(n),
             obstacles: mission
                 .obstacles
@@ -207,7 +216,7 @@ impl<'m> Steer<'m> {
                 p: seen.p,
                 v: seen.v,
             }
-            .ahead(&self.last_u[k], age + lead);
+            .carried(self.sent[k].iter().rev(), self.dt, age + lead);
             let s = DroneState { p: r.p, v: r.v };
             // An agent that is out, on the floor: nobody flies over it.
             let fallen = self.out_of_it[k].then(|| unseen::fallen(&s)).flatten();
@@ -263,6 +272,11 @@ impl<'m> Steer<'m> {
         );
         for (i, &flying) in active.iter().enumerate() {
             self.setpoints[i] = None;
+            let sent = &mut self.sent[i];
+            if sent.len() >= self.sent_len {
+                sent.pop_front();
+            }
+            sent.push_back(Vector3::zeros());
             self.out_of_it[i] = status[i] == DroneStatus::Lost;
             match status[i] {
                 DroneStatus::Flying => self.landing[i] = None,
@@ -280,6 +294,9 @@ impl<'m> Steer<'m> {
             let (u, clipped) = self.out.limits.apply(&filtered.u[i]);
             self.clipped += u64::from(clipped);
             self.last_u[i] = u;
+            if let Some(newest) = self.sent[i].back_mut() {
+                *newest = u;
+            }
             let r = (self.out.mode == OutputMode::FullState).then(|| {
                 reference(
                     &mut self.refs[i],
@@ -323,8 +340,22 @@ impl<'m> Steer<'m> {
         if let Some(s) = self.setpoints.get_mut(i) {
             *s = None;
             self.flown[i] = self.flown_before[i];
+            // The drone flies on what it had.
+            let sent = &mut self.sent[i];
+            let before = sent.iter().rev().nth(1).copied().unwrap_or_default();
+            if let Some(newest) = sent.back_mut() {
+                *newest = before;
+            }
         }
     }
+}
+
+/// How many of an agent's last commands `mission`'s samples may need to reach now: as many
+/// ticks as the oldest sample used ([`crate::mission::Safety::max_sample_age`]) and the
+/// longest lead ([`super::round_trip::MAX_LEAD_S`]) span.
+fn history_len(mission: &Mission) -> usize {
+    let span = (mission.safety.max_sample_age + super::round_trip::MAX_LEAD_S) * mission.rate_hz;
+    (span.ceil().max(0.0) as usize).clamp(1, 4096) + 1
 }
 
 /// How long after a landing command a sample must be to show that the drone heard it, s (a

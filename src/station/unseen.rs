@@ -168,13 +168,17 @@ pub fn whereabouts(
         0.0
     };
     let growth_of = |t: f64| {
-        if held { held_radius(t).1 } else { growth(a, t) }
+        if held {
+            held_radius(t).1
+        } else {
+            missed(a, t, flown).1
+        }
     };
     let radius_of = |t: f64| {
         if held {
             held_radius(t).0 + overshoot
         } else {
-            radius(a, t)
+            missed(a, t, flown).0
         }
     };
     let off = match flown {
@@ -377,17 +381,44 @@ fn horizontal(v: &Vector3<f64>) -> Vector3<f64> {
     Vector3::new(v.x, v.y, 0.0)
 }
 
-/// How far from the centre a drone whose acceleration the model misses by up to `a` may be
-/// after `age` s: `a t^2 / 2` until the level-out settles, then at the speed gained.
-fn radius(a: f64, age: f64) -> f64 {
+/// How far from the centre a drone flying `flown`, whose acceleration the model misses by up
+/// to `a`, may be after `age` s, and how fast that grows, m and m/s: what the onboard loop
+/// does with that miss until the level-out settles, then on at the speed gained, while
+/// [`MODEL_ACCEL`] (a level that is not quite level: nothing holds it horizontally any more)
+/// acts unopposed.
+/// - Roll, pitch and thrust: nothing closes on it, `a t^2 / 2`.
+/// - A world velocity: the PID velocity loop closes on its setpoint's speed, so the miss
+///   becomes a speed error of at most `a` times its lag.
+/// - A full-state setpoint: the Mellinger loop holds it on the setpoint's position and
+///   velocity, so the miss is a displacement against its gains (the horizontal, weaker ones).
+fn missed(a: f64, age: f64, flown: Flown) -> (f64, f64) {
     let t1 = LEVEL_OUT_S + SETTLE_S;
-    let t = age.min(t1);
-    0.5 * a * t * t + a * t1 * (age - t1).max(0.0)
-}
-
-/// The rate of [`radius`], m/s.
-fn growth(a: f64, age: f64) -> f64 {
-    a * age.min(LEVEL_OUT_S + SETTLE_S)
+    let t = age.max(0.0).min(t1);
+    let (x, v) = match flown {
+        Flown::FullState { .. } => {
+            let m = MELLINGER_MASS;
+            let (kp, kd) = (MELLINGER_KP.0 / m, MELLINGER_KD.0 / m);
+            let steps = (t / STEP_S).ceil() as usize;
+            let h = if steps > 0 { t / steps as f64 } else { 0.0 };
+            let (mut x, mut v) = (0.0_f64, 0.0_f64);
+            let mut far = 0.0_f64;
+            for _ in 0..steps {
+                v += (a - kp * x - kd * v) * h;
+                x += v * h;
+                far = far.max(x.abs());
+            }
+            (far, v.abs())
+        }
+        Flown::Velocity(_) => {
+            let tau = VELOCITY_LAG_S;
+            let fade = 1.0 - (-t / tau).exp();
+            (a * tau * (t - tau * fade), a * tau * fade)
+        }
+        _ => (0.5 * a * t * t, a * t),
+    };
+    let after = (age - t1).max(0.0);
+    let trim = MODEL_ACCEL.min(a);
+    (x + v * after + 0.5 * trim * after * after, v + trim * after)
 }
 
 /// The radius of a drone the high-level commander holds, and its rate: what the model misses,

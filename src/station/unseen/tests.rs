@@ -24,8 +24,12 @@ fn a_velocity_setpoint_is_closed_on_and_flown_on() {
     assert_eq!((sp.radius, sp.below), (0.0, 1.0));
     let (s, sp) = at(&seen(1.0, 1.0, 0.5), Flown::Velocity(v), 0.4);
     assert!((s.p.x - 1.2).abs() < 1e-12);
-    assert!((sp.radius - 0.5 * MODEL_ACCEL * 0.16).abs() < 1e-12);
-    assert!((sp.growth - MODEL_ACCEL * 0.4).abs() < 1e-12);
+    // The velocity loop closes on what the model misses: a speed error of a * lag at most.
+    let (tau, a) = (VELOCITY_LAG_S, MODEL_ACCEL);
+    let fade = 1.0 - (-0.4 / tau).exp();
+    assert!((sp.radius - a * tau * (0.4 - tau * fade)).abs() < 1e-12);
+    assert!((sp.growth - a * tau * fade).abs() < 1e-12);
+    assert!(sp.radius < 0.5 * a * 0.16, "less than unopposed");
     // From rest it lags behind the setpoint's path, and its region is wider.
     let (lag, wide) = at(&seen(1.0, 1.0, 0.0), Flown::Velocity(v), 0.4);
     assert!(lag.p.x > 1.0 && lag.p.x < 1.2, "{}", lag.p.x);
@@ -63,6 +67,35 @@ fn a_full_state_setpoint_settles_where_its_errors_balance_its_feed_forward() {
 }
 
 #[test]
+fn a_full_state_drone_is_held_by_its_loop_so_its_region_stays_narrow() {
+    // Braking hard on a full-state setpoint when it went out of sight: the Mellinger loop
+    // holds the miss to a displacement against its gains, and after the level-out only the
+    // level's error acts. Its region is far narrower than an open-loop tilt's.
+    let brake = Flown::FullState {
+        p: Vector3::new(0.0, 0.0, 1.0),
+        v: Vector3::zeros(),
+        a: Vector3::new(-6.0, 0.0, 0.0),
+    };
+    let tilt = Flown::Attitude(Vector3::new(-6.0, 0.0, 0.0));
+    let s = seen(0.0, 1.0, 0.0);
+    let a = MODEL_ACCEL + TILT_ERROR * 6.0;
+    let (_, held) = at(&s, brake, LEVEL_OUT_S + SETTLE_S);
+    let (_, open) = at(&s, tilt, LEVEL_OUT_S + SETTLE_S);
+    // Against kp / m, at most a * m / kp with its overshoot.
+    let settle = a * MELLINGER_MASS / MELLINGER_KP.0;
+    assert!(held.radius < 1.1 * settle, "{} vs {settle}", held.radius);
+    assert!(
+        held.radius < open.radius / 2.0,
+        "{} vs {}",
+        held.radius,
+        open.radius
+    );
+    let (_, later) = at(&s, brake, 1.9);
+    assert!(later.radius < 1.0, "{}", later.radius);
+    assert!(later.growth >= 0.0);
+}
+
+#[test]
 fn a_tilt_accelerates_it_until_levelled_then_it_keeps_the_speed_and_climbs() {
     let u = Vector3::new(2.0, 0.0, 0.0);
     let f = Flown::Attitude(u);
@@ -74,7 +107,10 @@ fn a_tilt_accelerates_it_until_levelled_then_it_keeps_the_speed_and_climbs() {
     assert!((sp.radius - 0.5 * a * t1 * t1).abs() < 1e-12);
     let (later, sp2) = at(&seen(0.0, 1.0, 0.0), f, 1.5);
     assert!((later.p.x - s.p.x - 2.0 * t1 * (1.5 - t1)).abs() < 1e-12);
-    assert!((sp2.radius - sp.radius - a * t1 * (1.5 - t1)).abs() < 1e-12);
+    // Level, it goes on at the speed the miss gave it, and a level not quite level acts on.
+    let after = 1.5 - t1;
+    let trim = 0.5 * MODEL_ACCEL * after * after;
+    assert!((sp2.radius - sp.radius - a * t1 * after - trim).abs() < 1e-12);
     assert!(later.p.z > s.p.z, "the kept thrust lifts it once level");
     // A vertical command moves it vertically.
     let (up, _) = at(
@@ -149,7 +185,8 @@ fn the_high_level_commander_holds_it_and_a_landing_ends_on_the_floor() {
 fn a_drone_someone_else_flies_goes_on_at_its_velocity_and_never_falls() {
     let (s, sp) = at(&seen(0.0, 1.0, 0.5), Flown::Free, 10.0);
     assert_eq!(s.p, Vector3::new(5.0, 0.0, 1.0));
-    assert!((sp.radius - radius(MODEL_ACCEL, 10.0)).abs() < 1e-12);
+    // Nothing holds it: what the model misses acts all along.
+    assert!((sp.radius - 0.5 * MODEL_ACCEL * 100.0).abs() < 1e-9);
 }
 
 #[test]

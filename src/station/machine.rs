@@ -783,7 +783,9 @@ impl Machine {
     /// the floor, has its motors stopped), an obstacle drone on the ground is tracked again.
     /// A supervisor that says locked, crashed or tumbled is judged as in the air (it is out).
     /// A firmware that restarted meanwhile cut its motors: a drone that was up fell, and is
-    /// out.
+    /// out; it is sent a stop, since a setpoint that reached it just after the restart would
+    /// lift it again once its sensors are calibrated (the firmware's level-out keeps that
+    /// setpoint's height until the 2 s watchdog).
     fn back(&mut self, tick: u64, k: usize, seen: &Observed, plan: &mut Plan) {
         let State::Lost {
             up,
@@ -799,7 +801,8 @@ impl Machine {
             // Its restart was said when it was seen.
             let detail = if up {
                 self.state[k] = State::Out { crashed: true };
-                format!("set up again after {after:.1} s: on the floor, out")
+                plan.actions.push((k, Action::Stop));
+                format!("set up again after {after:.1} s: on the floor, out, its motors held off")
             } else {
                 self.state[k] = State::Ground;
                 format!("set up again after {after:.1} s: its parameters set again, tracked again")
@@ -812,7 +815,10 @@ impl Machine {
         if seen.rebooted {
             let detail = if up {
                 self.state[k] = State::Out { crashed: true };
-                format!("link back after {after:.1} s to a restarted firmware: it fell, out")
+                plan.actions.push((k, Action::Stop));
+                format!(
+                    "link back after {after:.1} s to a restarted firmware: it fell, out, its motors held off"
+                )
             } else {
                 self.state[k] = State::Ground;
                 format!(
@@ -1485,7 +1491,8 @@ mod tests {
         r.seen[1].rebooted = true;
         let p = r.step(Operator::Fly).clone();
         assert_eq!(p.events[0].kind, EventKind::Rebooted);
-        assert!(p.actions.is_empty(), "{:?}", p.actions);
+        // A stop: a setpoint it took just after its restart must not lift it again.
+        assert_eq!(p.actions, [(1, Action::Stop)]);
         assert_eq!(r.m.final_states()[1], FinalState::Crashed, "it fell");
     }
 
@@ -1535,11 +1542,12 @@ mod tests {
         let p = r.step(Operator::Fly).clone();
         let kinds: Vec<_> = p.events.iter().map(|e| e.kind).collect();
         assert_eq!(kinds, [EventKind::Reconnected], "its restart is said once");
-        assert!(p.actions.is_empty(), "{:?}", p.actions);
+        assert_eq!(p.actions, [(1, Action::Stop)], "its motors held off");
         r.seen[1].reconnected = false;
         r.until(Phase::Done);
         assert_eq!(r.m.final_states()[1], FinalState::Crashed);
-        assert_eq!(r.count(1, LAND), 0, "nothing is sent to a fallen drone");
+        assert_eq!(r.count(1, LAND), 0, "no landing for a fallen drone");
+        assert_eq!(r.count(1, Action::Stop), 1, "and one stop");
     }
 
     #[test]

@@ -1,5 +1,6 @@
 //! The emulated Crazyflie firmware: CRTP services, commander, high-level planner, supervisor.
 
+pub mod calibration;
 pub mod commander;
 pub mod logging;
 pub mod memory;

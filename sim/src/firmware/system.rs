@@ -10,6 +10,7 @@
 
 use nalgebra::{UnitQuaternion, Vector3};
 
+use super::calibration::Calibration;
 use super::commander::{Commander, PRIORITY_CRTP, PRIORITY_HIGH_LEVEL};
 use super::logging::Logging;
 use super::memory::{MemOutcome, Memories};
@@ -156,6 +157,8 @@ pub struct Firmware {
     /// A scratch buffer for the log's packets of one tick.
     fresh: Vec<Packet>,
     reboots: u32,
+    /// The sensors' calibration: until it is done the stabilizer does not run.
+    calibration: Calibration,
     /// Broadcast packets received (the firmware's `radio.numRxBc`, not wrapped).
     broadcasts: u32,
     controller: u8,
@@ -195,6 +198,7 @@ impl Firmware {
             log_dropped: 0,
             fresh: Vec::new(),
             reboots: 0,
+            calibration: Calibration::done(),
             broadcasts: 0,
             controller: 1,
         }
@@ -288,6 +292,7 @@ impl Firmware {
         *self = Firmware::new(self.cfg.clone());
         self.battery = battery;
         self.reboots = reboots;
+        self.calibration = Calibration::after_boot();
     }
 
     fn reply(&mut self, p: Packet) {
@@ -834,6 +839,10 @@ impl Firmware {
         let now = self.now_ms;
         self.sensed = Some(*sensed);
         self.battery.drain(&self.motors);
+        if !self.calibration.update(now, &sensed.estimate.rates_deg) {
+            // The stabilizer waits for the sensors: no control, motors off; the rest runs.
+            return self.uncalibrated(now);
+        }
 
         if now.is_multiple_of(10) && self.commander.priority() <= PRIORITY_HIGH_LEVEL {
             if !self.supervisor.can_fly() {
@@ -874,6 +883,24 @@ impl Firmware {
             *self.commander.setpoint()
         };
 
+        self.logs(now);
+        Control {
+            setpoint,
+            controller: self.controller,
+        }
+    }
+
+    /// A tick before the sensors are calibrated: the log task runs, the stabilizer does not.
+    fn uncalibrated(&mut self, now: u64) -> Control {
+        self.logs(now);
+        Control {
+            setpoint: Setpoint::Off,
+            controller: self.controller,
+        }
+    }
+
+    /// The log task's share of tick `now`: due blocks into the transmit queue.
+    fn logs(&mut self, now: u64) {
         let linked = self
             .last_rx_ms
             .is_some_and(|t| now.saturating_sub(t) <= LINK_TIMEOUT_MS);
@@ -896,10 +923,6 @@ impl Firmware {
                 }
             }
             self.fresh = fresh;
-        }
-        Control {
-            setpoint,
-            controller: self.controller,
         }
     }
 }

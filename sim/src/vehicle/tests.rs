@@ -143,8 +143,26 @@ fn malformed_setpoint_reboots_the_firmware() {
     v.receive(&packet(port::GENERIC_SETPOINT, 0, &[6, 1, 2]));
     assert_eq!(v.firmware().reboots(), 1);
     assert_eq!(v.firmware().supervisor().state(), State::NotInitialized);
-    run(&mut v, 500);
+    // The stabilizer waits for the sensors' calibration, at least a second after boot.
+    run(&mut v, 900);
+    assert_eq!(v.firmware().supervisor().state(), State::NotInitialized);
+    run(&mut v, 400);
     assert_eq!(v.firmware().supervisor().state(), State::ReadyToFly);
+}
+
+#[test]
+fn a_firmware_restarted_in_flight_drops_it_until_its_sensors_are_calibrated() {
+    let mut v = vehicle(Model::PointMass);
+    run(&mut v, 500);
+    v.receive(&takeoff(1.0, 1.0));
+    run(&mut v, 1500);
+    assert!(v.body().p.z > 0.9);
+    v.receive(&packet(port::GENERIC_SETPOINT, 0, &[6, 1, 2]));
+    assert_eq!(v.firmware().reboots(), 1);
+    // A take-off right after the restart is not flown: nothing drives the motors yet.
+    v.receive(&takeoff(1.0, 1.0));
+    run(&mut v, 600);
+    assert!(v.body().p.z < 0.01, "it fell: {}", v.body().p.z);
 }
 
 #[test]

@@ -275,10 +275,7 @@ async fn fly_connected(
         .await?;
     let armed = preflight(flyers, &health, &source, mission.safety.geofence, opts).await?;
     info!("pre-flight checks passed");
-    let mut lead = round_trip::leads(flyers, mission.object_names().len()).await;
-    if opts.output != OutputMode::FullState {
-        lead.fill(0.0);
-    }
+    let lead = round_trip::leads(flyers, mission.object_names().len()).await;
     let cx = Context {
         mission,
         flyers,

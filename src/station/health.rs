@@ -58,8 +58,12 @@ impl Health {
             readers: Arc::new(Readers::new(flyers.len())),
             troubles: Arc::new(Troubles::new(flyers.len())),
         };
-        for (k, f) in flyers.iter().enumerate() {
-            health.attach(k, &f.spec.name, &f.cf()).await?;
+        // Every drone at once (the first failure in mission order is the one said).
+        let cfs: Vec<_> = flyers.iter().map(|f| f.cf()).collect();
+        let each = (flyers.iter().zip(&cfs).enumerate())
+            .map(|(k, (f, cf))| health.attach(k, &f.spec.name, cf));
+        for r in futures::future::join_all(each).await {
+            r?;
         }
         Ok(health)
     }

@@ -186,8 +186,11 @@ impl OnboardEstimate {
             troubles: Arc::new(Troubles::new(objects)),
             period_ms,
         };
-        for (k, name, cf) in drones {
-            source.attach(*k, name, cf).await?;
+        // Every drone at once: each set-up is a few round trips, and one after another
+        // they add up to seconds on a swarm over a slow link.
+        let each = drones.iter().map(|(k, name, cf)| source.attach(*k, name, cf));
+        for r in futures::future::join_all(each).await {
+            r?;
         }
         Ok(source)
     }

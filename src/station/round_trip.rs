@@ -5,12 +5,16 @@
 //! A sample's age comes from the firmware's timestamps mapped onto the station's clock by
 //! the fastest sample seen ([`super::position::ClockMap`]), so a constant delay (a loaded host,
 //! a USB stack, the radio's turns) is invisible in it; and a command sent now acts one uplink
-//! later. The round trip is about both together: in full-state mode the law carries every
-//! agent's state ahead by [`LEAD_FRACTION`] of it (at most [`MAX_LEAD_S`]), since a full-state setpoint is an
-//! absolute reference for the moment it lands (on the paper's campaign at 30 ms of host
-//! latency the closest pair went from 6 cm to 27 cm). Velocity and attitude setpoints are
-//! relative commands the onboard loops execute on their own fresh estimate; leading their
-//! input made the same runs worse (0.25 to 0.14 m, 0.18 to 0.09 m), so they are not led.
+//! later. The round trip is about both together: in every output mode the law carries each
+//! agent's state ahead by [`LEAD_FRACTION`] of it (at most [`MAX_LEAD_S`]) under the commands
+//! it was sent meanwhile ([`super::output::ReferenceState::carried`]). A full-state setpoint
+//! is an absolute reference for the moment it lands; velocity and attitude setpoints are
+//! relative commands the onboard loops execute on their own fresh estimate, but the law that
+//! chooses them still acts on a state one round trip old. Leading them was worse while the
+//! state was carried by the last command alone (it multiplied that command by the window);
+//! carried by each command for its own tick, on the fault campaigns at 30 ms of host latency
+//! the closest pair went from 0.18 to 0.26 m (paper, attitude), 0.14 to 0.29 m and 0.08 to
+//! 0.25 m (swap10, velocity and attitude).
 
 use std::time::Duration;
 

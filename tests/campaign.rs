@@ -5,10 +5,8 @@ use std::process::Command;
 
 const PAPER: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/config/paper.toml");
 
-/// Runs the campaign does not pass yet (fault kind, mode), each an open finding with its
-/// closest pair: host latency of 30 ms in attitude mode (0.181 m, a drone out of the
-/// geofence).
-const OPEN: [(&str, &str); 1] = [("latency=30", "Attitude")];
+/// Runs the campaign does not pass yet (fault kind, mode), each an open finding: none.
+const OPEN: [(&str, &str); 0] = [];
 
 #[test]
 fn the_paper_campaign_flies_every_fault_in_every_mode_and_judges_each_run() {

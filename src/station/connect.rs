@@ -192,9 +192,10 @@ async fn connect_one(
     Ok(Flyer::new(spec, linked))
 }
 
-/// Opens `spec`'s link and connects crazyflie-lib over it (its TOCs from `tocs` when they
-/// are there). It fails when the Crazyflie stays silent for `wait` (from the start, or since
-/// it last answered) or the connect has taken [`LONGEST_CONNECT`] times `wait`: crazyflie-lib
+/// Opens `spec`'s link (within `wait`) and connects crazyflie-lib over it (its TOCs from
+/// `tocs` when they are there). It fails when the Crazyflie stays silent for `wait` (from the
+/// start, or since it last answered) or the connect has taken [`LONGEST_CONNECT`] times
+/// `wait`: crazyflie-lib
 /// fetches a TOC one entry per round trip, so a cold connect of a stock firmware (about 900
 /// entries) over a slow link takes longer than `wait` while answering all along. A connect
 /// that does not finish is dropped.
@@ -267,8 +268,11 @@ pub fn connect_wait(
     wait: Duration,
 ) -> ConnectWait {
     let last = heard.map_or(start, |h| h.max(start));
-    let silent_at = last + wait;
-    let cap = start + wait * LONGEST_CONNECT;
+    // A huge timeout saturates (a century is never).
+    let far = Duration::from_secs(100 * 365 * 86_400);
+    let after = |t: Instant, d: Duration| t.checked_add(d.min(far)).unwrap_or(t + far);
+    let silent_at = after(last, wait);
+    let cap = after(start, wait.saturating_mul(LONGEST_CONNECT));
     if now >= cap {
         ConnectWait::TooLong
     } else if now >= silent_at {

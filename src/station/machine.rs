@@ -771,6 +771,11 @@ impl Machine {
         };
         plan.events
             .push(self.event(tick, Some(k), EventKind::Rebooted, detail));
+        if up {
+            // On the live link, before the restarted stabilizer starts (about a second after
+            // boot): a setpoint it took just after the restart would otherwise lift it again.
+            plan.actions.push((k, Action::Stop));
+        }
         self.lose(tick, k, up, plan);
         if let State::Lost { restarted, .. } = &mut self.state[k] {
             *restarted = true;
@@ -1526,8 +1531,8 @@ mod tests {
         assert!(p.events[0].detail.contains("it fell"));
         assert_eq!(
             p.actions,
-            [(1, AGAIN)],
-            "connected again to be set up afresh"
+            [(1, Action::Stop), (1, AGAIN)],
+            "its motors held off on the live link, and connected again to be set up afresh"
         );
         r.seen[1] = Observed {
             sample: None,
@@ -1547,7 +1552,11 @@ mod tests {
         r.until(Phase::Done);
         assert_eq!(r.m.final_states()[1], FinalState::Crashed);
         assert_eq!(r.count(1, LAND), 0, "no landing for a fallen drone");
-        assert_eq!(r.count(1, Action::Stop), 1, "and one stop");
+        assert_eq!(
+            r.count(1, Action::Stop),
+            2,
+            "a stop when seen, one when set up again"
+        );
     }
 
     #[test]

@@ -74,6 +74,8 @@ impl ReferenceState {
         window: f64,
     ) -> ReferenceState {
         let mut r = *self;
+        // No window (or not a number): where it was.
+        let window = if window > 0.0 { window } else { 0.0 };
         r.p += self.v * window;
         let (mut after, mut left) = (0.0, window);
         for u in newest {
@@ -283,6 +285,10 @@ mod tests {
         // Commands that swing tick to tick cancel out instead of being multiplied.
         let swing = [x(5.0), x(-5.0), x(5.0), x(-5.0), x(5.0), x(-5.0)];
         assert!((s.carried(&swing, dt, 0.06).v - s.v).norm() < 1e-12);
+        // No window, a negative one or none at all: where it was.
+        for w in [0.0, -1.0, f64::NAN] {
+            assert_eq!(s.carried(&same, dt, w), s);
+        }
         // Fewer commands than the window: none before them (the one given held for the last
         // tick of the window).
         let c = s.carried(&[x(1.0)], dt, 0.05);

@@ -188,7 +188,9 @@ impl OnboardEstimate {
         };
         // Every drone at once: each set-up is a few round trips, and one after another
         // they add up to seconds on a swarm over a slow link.
-        let each = drones.iter().map(|(k, name, cf)| source.attach(*k, name, cf));
+        let each = drones
+            .iter()
+            .map(|(k, name, cf)| source.attach(*k, name, cf));
         for r in futures::future::join_all(each).await {
             r?;
         }

@@ -167,8 +167,8 @@ impl<'m> Steer<'m> {
     }
 
     /// Object `k`'s (the mission's object order) newest sample, `age` s old at law tick
-    /// `tick`, to be carried `lead` s further: an agent's is carried to now under its last
-    /// command; one older than `max_sample_age` (a drone the station no longer sees) is where
+    /// `tick`, to be carried `lead` s further: an agent's is carried to now under the commands
+    /// it was sent meanwhile, each for its tick ([`ReferenceState::carried`]); one older than `max_sample_age` (a drone the station no longer sees) is where
     /// [`unseen`] puts it, with its region; a fixed obstacle stays where the mission puts it.
     /// An estimate without a fix widens its region ([`Steer::uncertain`]).
     pub fn observe(

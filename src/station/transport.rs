@@ -505,7 +505,11 @@ impl ConnectionTrait for SharedLink {
 
     async fn recv_packet(&self) -> crazyflie_link::error::Result<Packet> {
         let p = self.0.recv_packet().await;
-        if p.is_ok() {
+        // An empty acknowledgement's null packet (port 15, channel 3) is the radio chip
+        // answering, not the firmware: a hung STM32 behind an acknowledging nRF51 sends them.
+        if p.as_ref()
+            .is_ok_and(|p| !(p.get_port() == 15 && p.get_channel() == 3))
+        {
             self.1.heard();
         }
         p

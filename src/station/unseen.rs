@@ -22,8 +22,10 @@
 //!   watchdog applies; a landing ends on the floor when its plan does, a hover goes on;
 //! - a drone flown by someone else (a tracked-only obstacle): on at its velocity.
 //!
-//! Around that the region grows by [`MODEL_ACCEL`] that no model of the onboard loop catches,
-//! and by a share ([`TILT_ERROR`]) of the acceleration it was flying. It may fall at any time (a
+//! Around that the region grows by what the model may miss ([`MODEL_ACCEL`] that no model of
+//! the onboard loop catches, and a share, [`TILT_ERROR`], of the acceleration it was flying),
+//! as the onboard loop it flies answers that miss (`missed`): a closed loop holds it, a tilt
+//! does not. It may fall at any time (a
 //! flat battery, a reboot, the shutdown): the region reaches down to the floor. Once the motors
 //! must be off and it must have hit the floor, it lies there: the region, a little wider for the
 //! crash, stops growing, and reaches up to the ceiling ([`CRASH_COLUMN`]): the others keep out
@@ -49,8 +51,14 @@ pub const MELLINGER_KP: (f64, f64) = (0.4, 1.25);
 pub const MELLINGER_KD: (f64, f64) = (0.2, 0.4);
 /// The mass it assumes, kg.
 pub const MELLINGER_MASS: f64 = 0.029;
-/// How long the PID velocity loop takes to close a speed gap by 1/e, s.
-pub const VELOCITY_LAG_S: f64 = 0.2;
+/// How long the PID velocity loop takes to close a speed gap by 1/e, s (its 25 degrees of
+/// tilt per m/s, `pid_vx_kp`: about 4.3 m/s^2 per m/s).
+pub const VELOCITY_LAG_S: f64 = 0.23;
+/// The heaviest Crazyflie the Mellinger gains may be holding, kg: its force on a position
+/// error acts on the real mass, not on the mass it assumes (the firmware's constant is
+/// 0.0325 kg with the thrust-upgrade kit, 0.0393 kg on the brushless 2.1; markers and decks
+/// add to a 2.1's 29 g).
+pub const HEAVIEST_MASS: f64 = 0.04;
 /// Acceleration the prediction may miss besides its model, m/s^2: drag, the onboard loops'
 /// own ways to their setpoints, a draught.
 pub const MODEL_ACCEL: f64 = 0.3;
@@ -390,13 +398,19 @@ fn horizontal(v: &Vector3<f64>) -> Vector3<f64> {
 /// - A world velocity: the PID velocity loop closes on its setpoint's speed, so the miss
 ///   becomes a speed error of at most `a` times its lag.
 /// - A full-state setpoint: the Mellinger loop holds it on the setpoint's position and
-///   velocity, so the miss is a displacement against its gains (the horizontal, weaker ones).
+///   velocity until the level-out, so the miss is a displacement against its gains (the
+///   horizontal, weaker ones, on the [`HEAVIEST_MASS`]).
 fn missed(a: f64, age: f64, flown: Flown) -> (f64, f64) {
-    let t1 = LEVEL_OUT_S + SETTLE_S;
-    let t = age.max(0.0).min(t1);
+    let age = age.max(0.0);
+    // The loop holds until the level-out; roll and pitch then settle to level.
+    let t1 = match flown {
+        Flown::FullState { .. } => LEVEL_OUT_S,
+        _ => LEVEL_OUT_S + SETTLE_S,
+    };
+    let t = age.min(t1);
     let (x, v) = match flown {
         Flown::FullState { .. } => {
-            let m = MELLINGER_MASS;
+            let m = HEAVIEST_MASS;
             let (kp, kd) = (MELLINGER_KP.0 / m, MELLINGER_KD.0 / m);
             let steps = (t / STEP_S).ceil() as usize;
             let h = if steps > 0 { t / steps as f64 } else { 0.0 };

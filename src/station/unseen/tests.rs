@@ -79,10 +79,10 @@ fn a_full_state_drone_is_held_by_its_loop_so_its_region_stays_narrow() {
     let tilt = Flown::Attitude(Vector3::new(-6.0, 0.0, 0.0));
     let s = seen(0.0, 1.0, 0.0);
     let a = MODEL_ACCEL + TILT_ERROR * 6.0;
-    let (_, held) = at(&s, brake, LEVEL_OUT_S + SETTLE_S);
-    let (_, open) = at(&s, tilt, LEVEL_OUT_S + SETTLE_S);
-    // Against kp / m, at most a * m / kp with its overshoot.
-    let settle = a * MELLINGER_MASS / MELLINGER_KP.0;
+    let (_, held) = at(&s, brake, LEVEL_OUT_S);
+    let (_, open) = at(&s, tilt, LEVEL_OUT_S);
+    // Against kp on the heaviest airframe, at most a * m / kp with its overshoot.
+    let settle = a * HEAVIEST_MASS / MELLINGER_KP.0;
     assert!(held.radius < 1.1 * settle, "{} vs {settle}", held.radius);
     assert!(
         held.radius < open.radius / 2.0,

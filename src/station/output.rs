@@ -61,16 +61,15 @@ impl ReferenceState {
     }
 
     /// The state `window` s ahead under the commands sent in the last `window` s, `newest`
-    /// first, each held `dt` (before the oldest given: none), exact for the double
-    /// integrator. Each command counts for the time it was in force, not for the whole
+    /// first, each with how long it held, s (before the oldest given: none), exact for the
+    /// double integrator. Each command counts for the time it was in force, not for the whole
     /// window: carrying the state by the last command alone multiplies it by `window / dt`,
     /// and a law whose gain times the window exceeds 1 then chatters tick to tick (seen on
     /// the point-mass quadrotor at 30 ms of link latency: its vertical command swung between
     /// the airframe's limits every tick).
     pub fn carried<'a>(
         &self,
-        newest: impl IntoIterator<Item = &'a Vector3<f64>>,
-        dt: f64,
+        newest: impl IntoIterator<Item = (&'a Vector3<f64>, f64)>,
         window: f64,
     ) -> ReferenceState {
         let mut r = *self;
@@ -78,11 +77,11 @@ impl ReferenceState {
         let window = if window > 0.0 { window } else { 0.0 };
         r.p += self.v * window;
         let (mut after, mut left) = (0.0, window);
-        for u in newest {
+        for (u, held) in newest {
             if left <= 0.0 {
                 break;
             }
-            let held = dt.min(left);
+            let held = if held > 0.0 { held.min(left) } else { 0.0 };
             r.p += u * (held * (after + 0.5 * held));
             r.v += u * held;
             after += held;
@@ -271,7 +270,10 @@ mod tests {
         // One command throughout: the same as holding it.
         let same = [x(2.0); 8];
         let held = s.ahead(&x(2.0), 0.065);
-        let c = s.carried(&same, dt, 0.065);
+        fn each(us: &[Vector3<f64>], dt: f64) -> impl Iterator<Item = (&Vector3<f64>, f64)> {
+            us.iter().map(move |u| (u, dt))
+        }
+        let c = s.carried(each(&same, dt), 0.065);
         assert!((c.p - held.p).norm() < 1e-12 && (c.v - held.v).norm() < 1e-12);
         // Stepping through the commands oldest first gives the same.
         let seq = [x(1.0), x(-3.0), x(0.5), x(4.0)]; // newest first
@@ -280,20 +282,28 @@ mod tests {
         for u in seq[..3].iter().rev() {
             r.advance(u, dt);
         }
-        let c = s.carried(&seq, dt, 0.035);
+        let c = s.carried(each(&seq, dt), 0.035);
         assert!((c.p - r.p).norm() < 1e-12 && (c.v - r.v).norm() < 1e-12);
         // Commands that swing tick to tick cancel out instead of being multiplied.
         let swing = [x(5.0), x(-5.0), x(5.0), x(-5.0), x(5.0), x(-5.0)];
-        assert!((s.carried(&swing, dt, 0.06).v - s.v).norm() < 1e-12);
+        assert!((s.carried(each(&swing, dt), 0.06).v - s.v).norm() < 1e-12);
         // No window, a negative one or none at all: where it was.
         for w in [0.0, -1.0, f64::NAN] {
-            assert_eq!(s.carried(&same, dt, w), s);
+            assert_eq!(s.carried(each(&same, dt), w), s);
         }
         // Fewer commands than the window: none before them (the one given held for the last
         // tick of the window).
-        let c = s.carried(&[x(1.0)], dt, 0.05);
+        let c = s.carried(each(&[x(1.0)], dt), 0.05);
         assert!((c.v.x - 0.21).abs() < 1e-12);
         assert!((c.p.x - (0.2 * 0.05 + 0.01 * 0.005)).abs() < 1e-12);
+        // A command that held longer (ticks skipped after it: a stalled station) counts for
+        // all of it.
+        let (a, b) = (x(1.0), x(-1.0));
+        let c = s.carried([(&a, 0.03), (&b, dt)], 0.04);
+        let mut r = s;
+        r.advance(&b, dt);
+        r.advance(&a, 0.03);
+        assert!((c.p - r.p).norm() < 1e-12 && (c.v - r.v).norm() < 1e-12);
     }
 
     #[test]

@@ -40,9 +40,9 @@ pub struct Steer<'m> {
     pub states: Vec<DroneState>,
     /// Each agent's last command sent (after the limits).
     pub last_u: Vec<Vector3<f64>>,
-    /// Each agent's commands of the last ticks, newest last (none while it does not fly
-    /// the law), that carry its samples to now.
-    sent: Vec<VecDeque<Vector3<f64>>>,
+    /// Each agent's commands of the last ticks with the tick each went out, newest last
+    /// (none while it does not fly the law), that carry its samples to now.
+    sent: Vec<VecDeque<(u64, Vector3<f64>)>>,
     /// How many commands `sent` keeps ([`history_len`]).
     sent_len: usize,
     /// The law's commands of the last tick.
@@ -168,7 +168,8 @@ impl<'m> Steer<'m> {
 
     /// Object `k`'s (the mission's object order) newest sample, `age` s old at law tick
     /// `tick`, to be carried `lead` s further: an agent's is carried to now under the commands
-    /// it was sent meanwhile, each for its tick ([`ReferenceState::carried`]); one older than `max_sample_age` (a drone the station no longer sees) is where
+    /// it was sent meanwhile, each for as long as it held ([`ReferenceState::carried`]); one
+    /// older than `max_sample_age` (a drone the station no longer sees) is where
     /// [`unseen`] puts it, with its region; a fixed obstacle stays where the mission puts it.
     /// An estimate without a fix widens its region ([`Steer::uncertain`]).
     pub fn observe(
@@ -201,6 +202,18 @@ impl<'m> Steer<'m> {
         }
     }
 
+    /// Agent `k`'s commands newest first, each with how long it held by law tick `tick`, s
+    /// (ticks skipped after one, a stalled station, count as its).
+    fn held(&self, tick: u64, k: usize) -> impl Iterator<Item = (&Vector3<f64>, f64)> + '_ {
+        let sent = &self.sent[k];
+        let dt = self.dt;
+        sent.iter().rev().scan(tick, move |until, (at, u)| {
+            let ticks = until.saturating_sub(*at);
+            *until = *at;
+            Some((u, ticks as f64 * dt))
+        })
+    }
+
     /// Where agent `k`, last seen at `seen` `age` s ago, is at law tick `tick`, and its region.
     fn agent_at(
         &self,
@@ -216,7 +229,7 @@ impl<'m> Steer<'m> {
                 p: seen.p,
                 v: seen.v,
             }
-            .carried(self.sent[k].iter().rev(), self.dt, age + lead);
+            .carried(self.held(tick, k), age + lead);
             let s = DroneState { p: r.p, v: r.v };
             // An agent that is out, on the floor: nobody flies over it.
             let fallen = self.out_of_it[k].then(|| unseen::fallen(&s)).flatten();
@@ -276,7 +289,7 @@ impl<'m> Steer<'m> {
             if sent.len() >= self.sent_len {
                 sent.pop_front();
             }
-            sent.push_back(Vector3::zeros());
+            sent.push_back((tick, Vector3::zeros()));
             self.out_of_it[i] = status[i] == DroneStatus::Lost;
             match status[i] {
                 DroneStatus::Flying => self.landing[i] = None,
@@ -294,7 +307,7 @@ impl<'m> Steer<'m> {
             let (u, clipped) = self.out.limits.apply(&filtered.u[i]);
             self.clipped += u64::from(clipped);
             self.last_u[i] = u;
-            if let Some(newest) = self.sent[i].back_mut() {
+            if let Some((_, newest)) = self.sent[i].back_mut() {
                 *newest = u;
             }
             let r = (self.out.mode == OutputMode::FullState).then(|| {
@@ -342,8 +355,8 @@ impl<'m> Steer<'m> {
             self.flown[i] = self.flown_before[i];
             // The drone flies on what it had.
             let sent = &mut self.sent[i];
-            let before = sent.iter().rev().nth(1).copied().unwrap_or_default();
-            if let Some(newest) = sent.back_mut() {
+            let before = sent.iter().rev().nth(1).map(|s| s.1).unwrap_or_default();
+            if let Some((_, newest)) = sent.back_mut() {
                 *newest = before;
             }
         }

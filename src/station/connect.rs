@@ -195,10 +195,9 @@ async fn connect_one(
 /// Opens `spec`'s link (within `wait`) and connects crazyflie-lib over it (its TOCs from
 /// `tocs` when they are there). It fails when the Crazyflie stays silent for `wait` (from the
 /// start, or since it last answered) or the connect has taken [`LONGEST_CONNECT`] times
-/// `wait`: crazyflie-lib
-/// fetches a TOC one entry per round trip, so a cold connect of a stock firmware (about 900
-/// entries) over a slow link takes longer than `wait` while answering all along. A connect
-/// that does not finish is dropped.
+/// `wait`: crazyflie-lib fetches a TOC one entry per round trip, so a cold connect of a
+/// stock firmware (about 900 entries) over a slow link takes longer than `wait` while
+/// answering all along. A connect that does not finish is dropped.
 pub async fn link_up(
     spec: &MissionCrazyflie,
     transport: &Transport,
@@ -209,9 +208,10 @@ pub async fn link_up(
         name: spec.name.clone(),
         detail,
     };
+    let silent = || err(format!("no answer within {:.1} s", wait.as_secs_f64()));
     let opened = match timeout(wait, transport.open(&spec.uri)).await {
         Ok(link) => link?,
-        Err(_) => return Err(err(format!("no answer within {:.1} s", wait.as_secs_f64()))),
+        Err(_) => return Err(silent()),
     };
     let (link, stats, heard) = super::transport::share(opened);
     let attempt = Crazyflie::connect_from_link(link, tocs.clone());
@@ -221,9 +221,7 @@ pub async fn link_up(
         let now = Instant::now();
         let next = match connect_wait(start, heard.at(), now, wait) {
             ConnectWait::Until(t) => t,
-            ConnectWait::Silent => {
-                return Err(err(format!("no answer within {:.1} s", wait.as_secs_f64())));
-            }
+            ConnectWait::Silent => return Err(silent()),
             ConnectWait::TooLong => {
                 let took = now.saturating_duration_since(start).as_secs_f64();
                 return Err(err(format!(

@@ -88,6 +88,7 @@ impl<'m> Steer<'m> {
     /// The law phase of `mission`, every object at its start.
     pub fn new(mission: &'m Mission, out: OutputStage) -> Steer<'m> {
         let n = mission.law.drones();
+        let sent_len = history_len(mission);
         Steer {
             law: &mission.law,
             out,
@@ -102,8 +103,8 @@ impl<'m> Steer<'m> {
                 })
                 .collect(),
             last_u: vec![Vector3::zeros(); n],
-            sent: vec![VecDeque::with_capacity(history_len(mission)); n],
-            sent_len: history_len(mission),
+            sent: vec![VecDeque::with_capacity(sent_len); n],
+            sent_len,
             cmds: Vec::with_capacity(n),
             obstacles: mission
                 .obstacles

@@ -461,6 +461,10 @@ async fn watch_udp(
 /// when a packet last came up it ([`LastHeard`]).
 struct SharedLink(Arc<Connection>, LastHeard);
 
+/// The (port, channel) of the null packet crazyflie-link delivers for an empty
+/// acknowledgement (the link port, 15, channel 3: header 0xF3 or 0xFF).
+const NULL_PACKET: (u8, u8) = (15, 3);
+
 /// When a shared link last delivered a packet: a connect that keeps hearing its Crazyflie
 /// (a cold TOC download, one round trip per entry) is still making progress.
 #[derive(Debug, Clone)]
@@ -505,10 +509,10 @@ impl ConnectionTrait for SharedLink {
 
     async fn recv_packet(&self) -> crazyflie_link::error::Result<Packet> {
         let p = self.0.recv_packet().await;
-        // An empty acknowledgement's null packet (port 15, channel 3) is the radio chip
-        // answering, not the firmware: a hung STM32 behind an acknowledging nRF51 sends them.
+        // An empty acknowledgement's null packet is the radio chip answering, not the
+        // firmware: a hung STM32 behind an acknowledging nRF51 sends them.
         if p.as_ref()
-            .is_ok_and(|p| !(p.get_port() == 15 && p.get_channel() == 3))
+            .is_ok_and(|p| (p.get_port(), p.get_channel()) != NULL_PACKET)
         {
             self.1.heard();
         }

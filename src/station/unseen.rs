@@ -25,8 +25,8 @@
 //! Around that the region grows by what the model may miss ([`MODEL_ACCEL`] that no model of
 //! the onboard loop catches, and a share, [`TILT_ERROR`], of the acceleration it was flying),
 //! as the onboard loop it flies answers that miss (`missed`): a closed loop holds it, a tilt
-//! does not. It may fall at any time (a
-//! flat battery, a reboot, the shutdown): the region reaches down to the floor. Once the motors
+//! does not. It may fall at any time (a flat battery, a reboot, the shutdown): the region
+//! reaches down to the floor. Once the motors
 //! must be off and it must have hit the floor, it lies there: the region, a little wider for the
 //! crash, stops growing, and reaches up to the ceiling ([`CRASH_COLUMN`]): the others keep out
 //! of the airspace over a crash, so that landing where they are never lands them on it.
@@ -175,18 +175,13 @@ pub fn whereabouts(
     } else {
         0.0
     };
-    let growth_of = |t: f64| {
+    // How far it may be from the centre after t s, and how fast that grows.
+    let spread_of = |t: f64| {
         if held {
-            held_radius(t).1
+            let (r, rate) = held_radius(t);
+            (r + overshoot, rate)
         } else {
-            missed(a, t, flown).1
-        }
-    };
-    let radius_of = |t: f64| {
-        if held {
-            held_radius(t).0 + overshoot
-        } else {
-            missed(a, t, flown).0
+            missed(a, t, flown)
         }
     };
     let off = match flown {
@@ -196,7 +191,7 @@ pub fn whereabouts(
     };
     if let Some(off) = off {
         let (at_off, _) = centre(sample, flown, off);
-        let ground = off + (2.0 * (at_off.z.max(0.0) + radius_of(off)) / G).sqrt();
+        let ground = off + (2.0 * (at_off.z.max(0.0) + spread_of(off).0) / G).sqrt();
         if age >= ground {
             let (spot, _) = centre(sample, flown, ground);
             let state = DroneState {
@@ -204,7 +199,7 @@ pub fn whereabouts(
                 v: Vector3::zeros(),
             };
             let spread = Spread {
-                radius: radius_of(ground) + CRASH_SLIDE,
+                radius: spread_of(ground).0 + CRASH_SLIDE,
                 below: 0.0,
                 above: CRASH_COLUMN,
                 growth: 0.0,
@@ -220,7 +215,7 @@ pub fn whereabouts(
             v: Vector3::zeros(),
         };
         let spread = Spread {
-            radius: radius_of(age),
+            radius: spread_of(age).0,
             below: floor_z.max(0.0),
             above: FLOOR_HEIGHT,
             growth: 0.0,
@@ -228,7 +223,7 @@ pub fn whereabouts(
         return (state, spread);
     }
     let (p, v) = centre(sample, flown, age);
-    let r = radius_of(age);
+    let (r, growth) = spread_of(age);
     let z = p.z.max(0.0);
     let state = DroneState {
         p: Vector3::new(p.x, p.y, z),
@@ -238,7 +233,7 @@ pub fn whereabouts(
         radius: r,
         below: z,
         above: r,
-        growth: growth_of(age),
+        growth,
     };
     (state, spread)
 }

@@ -311,6 +311,9 @@ impl<'m> Steer<'m> {
             if let Some((_, newest)) = self.sent[i].back_mut() {
                 *newest = u;
             }
+            // A binding row: the filter's command is the one to execute, not the law's
+            // path that the reference still holds.
+            let binding = filtered.active.iter().any(|pair| pair.contains(&i));
             let r = (self.out.mode == OutputMode::FullState).then(|| {
                 reference(
                     &mut self.refs[i],
@@ -318,6 +321,11 @@ impl<'m> Steer<'m> {
                     &u,
                     self.dt,
                     self.out.reference_tau,
+                    if binding {
+                        BINDING_REFERENCE_GAP
+                    } else {
+                        MAX_REFERENCE_GAP
+                    },
                 )
             });
             let sp = output::setpoint(
@@ -376,18 +384,27 @@ fn history_len(mission: &Mission) -> usize {
 /// tick to send it, one to answer, a log period).
 pub const LAND_ARRIVE_S: f64 = 0.1;
 
-/// The full-state reference: integrated from u, pulled towards the measured state (so that
-/// it cannot run away from a drone that lags, and noise is filtered); the reference now, and
-/// advanced for the next tick.
 /// How far a full-state reference may be from the measured state, per axis: m, m/s.
 pub const MAX_REFERENCE_GAP: (f64, f64) = (0.2, 0.5);
 
+/// How far it may be while a separation row binds the agent, per axis: m, m/s. The
+/// firmware's Mellinger adds kp_xy = 0.4 N per metre and kd_xy = 0.2 N per m/s of gap to the
+/// feed-forward (controller_mellinger.c), about 13 m/s^2 and 6.5 m/s^2 on a 30 g airframe, so a reference left [`MAX_REFERENCE_GAP`] ahead on the law's path
+/// cancels the filter's full braking (4.2 m/s^2): on swap50 at 10 ms of latency an agent
+/// told to brake at 4.2 m/s^2 sped up from 1.5 to 1.95 m/s and came 0.15 m from its
+/// neighbour. At this gap the controller adds at most about 1.3 m/s^2.
+pub const BINDING_REFERENCE_GAP: (f64, f64) = (0.05, 0.1);
+
+/// The full-state reference: integrated from u, pulled towards the measured state (so that
+/// it cannot run away from a drone that lags, and noise is filtered) and kept within `gap`
+/// of it; the reference now, and advanced for the next tick.
 fn reference(
     r: &mut Option<ReferenceState>,
     s: &DroneState,
     u: &Vector3<f64>,
     dt: f64,
     tau: (f64, f64),
+    gap: (f64, f64),
 ) -> ReferenceState {
     let r = r.get_or_insert(ReferenceState { p: s.p, v: s.v });
     let (kh, kz) = ((dt / tau.0).min(1.0), (dt / tau.1).min(1.0));
@@ -398,8 +415,8 @@ fn reference(
     // must not leave its reference running away, slowly pulled back as it is vertically: the
     // controller would chase it once free (a drone that sat on the floor for a second shot
     // up to 2.9 m).
-    r.p = s.p + (r.p - s.p).map(|d| d.clamp(-MAX_REFERENCE_GAP.0, MAX_REFERENCE_GAP.0));
-    r.v = s.v + (r.v - s.v).map(|d| d.clamp(-MAX_REFERENCE_GAP.1, MAX_REFERENCE_GAP.1));
+    r.p = s.p + (r.p - s.p).map(|d| d.clamp(-gap.0, gap.0));
+    r.v = s.v + (r.v - s.v).map(|d| d.clamp(-gap.1, gap.1));
     let now = *r;
     r.advance(u, dt);
     now
@@ -418,6 +435,38 @@ mod tests {
             reference_tau: (0.1, 2.0),
             velocity_gain: 4.0,
             thrust: ThrustMap::default(),
+        }
+    }
+
+    #[test]
+    fn a_reference_ahead_of_its_drone_stays_within_the_gap_and_closer_while_a_row_binds() {
+        let s = DroneState {
+            p: Vector3::new(0.0, 0.0, 1.0),
+            v: Vector3::new(1.5, 0.0, 0.0),
+        };
+        let ahead = ReferenceState {
+            p: s.p + Vector3::new(0.6, -0.6, 0.0),
+            v: s.v + Vector3::new(1.0, 0.0, -1.0),
+        };
+        let brake = Vector3::new(-4.2, 0.0, 0.0);
+        for (gap, what) in [
+            (MAX_REFERENCE_GAP, "free"),
+            (BINDING_REFERENCE_GAP, "bound"),
+        ] {
+            let mut r = Some(ahead);
+            let now = reference(&mut r, &s, &brake, 0.01, (0.1, 2.0), gap);
+            let (dp, dv) = (now.p - s.p, now.v - s.v);
+            assert!(
+                dp.amax() <= gap.0 + 1e-12 && dv.amax() <= gap.1 + 1e-12,
+                "{what}: {now:?}"
+            );
+            // Pulled to the edge of the gap on the axes that were beyond it.
+            assert!(
+                (dp.x - gap.0).abs() < 1e-12 && (dv.x - gap.1).abs() < 1e-12,
+                "{what}"
+            );
+            // And carried a tick under the command for the next.
+            assert_eq!(r.unwrap(), now.ahead(&brake, 0.01), "{what}");
         }
     }
 

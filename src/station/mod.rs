@@ -14,6 +14,7 @@ pub mod log_watch;
 pub mod machine;
 pub mod output;
 pub mod position;
+pub mod radio_link;
 pub mod reconnect;
 pub mod records;
 pub mod round_trip;

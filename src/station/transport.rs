@@ -1,4 +1,5 @@
-//! Opening a link by URI: `radio://` through crazyflie-link and a Crazyradio, `sim://` to the
+//! Opening a link by URI: `radio://` through the station's own link
+//! ([`super::radio_link`]) on crazyflie-link's shared Crazyradio, `sim://` to the
 //! in-process simulator, `udp://` to a simulator in another process (cfbridge sim-server,
 //! CrazySim). This is the only place that looks at the scheme: the rest of the ground station
 //! sees a crazyflie-link `Connection`.
@@ -16,6 +17,7 @@ use tokio::net::UdpSocket;
 use tokio::sync::watch;
 use tokio::time::Instant;
 
+use super::radio_link::{self, RadioLink, SAFELINK_HANDSHAKE};
 use crate::uri::LinkUri;
 
 /// Why a link could not be opened.
@@ -104,7 +106,7 @@ impl Transport {
                     .map_err(|source| TransportError::Udp { uri: text, source })?;
                 Ok(Connection::new(Box::new(conn)))
             }
-            LinkUri::Radio(_) => {
+            LinkUri::Radio(a) => {
                 // Without a USB bus the radio layer would panic inside libusb's set-up.
                 if cfg!(target_os = "linux") && !std::path::Path::new("/dev/bus/usb").exists() {
                     return Err(TransportError::NoRadio {
@@ -117,12 +119,17 @@ impl Transport {
                     .get_or_init(|| async { Arc::new(LinkContext::new()) })
                     .await
                     .clone();
-                let target = text.clone();
+                let (dongle, channel, address) = (a.dongle, a.channel, a.address);
                 // Without a USB stack the radio layer panics instead of failing; keep that
-                // panic in its task and report it as "no radio".
-                let opened = tokio::spawn(async move { ctx.open_link(&target).await }).await;
+                // panic in its task and report it as "no radio". The link is the station's
+                // own (bounded, the newest setpoint wins), on crazyflie-link's shared dongle.
+                let opened = tokio::spawn(async move {
+                    let radio = ctx.get_radio(usize::from(dongle)).await?;
+                    RadioLink::open(radio, channel, address, radio_link::DEFAULT_TIMEOUT).await
+                })
+                .await;
                 match opened {
-                    Ok(Ok(c)) => Ok(c),
+                    Ok(Ok(c)) => Ok(Connection::new(Box::new(c))),
                     Ok(Err(crazyflie_link::Error::CrazyradioError(e))) => {
                         Err(TransportError::NoRadio {
                             uri: text,
@@ -243,9 +250,6 @@ impl Transport {
         Ok(b)
     }
 }
-
-/// crazyflie-link's safelink handshake: the drone echoes it and resets its safelink counters.
-const SAFELINK_HANDSHAKE: [u8; 3] = [0xFF, 0x05, 0x01];
 
 impl Transport {
     /// Whether the drone at `uri` answers now, cheaply: one packet, not a link. Over a

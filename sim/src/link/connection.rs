@@ -13,7 +13,7 @@ use crazyflie_link::{
 };
 use tokio::sync::{Mutex, mpsc, watch};
 
-use super::world::{RawLink, Shared, close_raw, send_raw};
+use super::world::{Handed, RawLink, Shared, close_raw, send_raw};
 use crate::crtp::Packet;
 
 /// A connection to one virtual Crazyflie.
@@ -38,6 +38,9 @@ struct Window {
     attempts: u64,
     acks: u64,
 }
+
+/// How long a sender waits before it tries a full uplink again.
+const FULL_RETRY: std::time::Duration = std::time::Duration::from_millis(1);
 
 /// Statistics windows are at least this long, s (crazyflie-link measures about a second).
 const WINDOW_S: f64 = 1.0;
@@ -131,8 +134,15 @@ impl ConnectionTrait for SimConnection {
         else {
             return Ok(());
         };
-        if !send_raw(&self.shared, self.slot, self.id, &pkt) {
-            return Err(Error::Timeout);
+        // A full uplink (packets that are not setpoints, waiting for a radio that does not
+        // keep up) makes the sender wait for room, as the ground station's radio link does:
+        // an error would end crazyflie-lib's uplink.
+        loop {
+            match send_raw(&self.shared, self.slot, self.id, &pkt) {
+                Handed::Queued => break,
+                Handed::Full => tokio::time::sleep(FULL_RETRY).await,
+                Handed::Down => return Err(Error::Timeout),
+            }
         }
         if let Ok(mut c) = self.counters.lock() {
             c.0 += 1;

@@ -7,10 +7,11 @@ pub mod fault;
 pub mod radio;
 pub mod truth;
 pub mod udp;
+pub mod uplink;
 pub mod world;
 
 pub use connection::SimConnection;
 pub use fault::{Fault, Scheduled};
 pub use radio::{DongleKind, RadioModel};
 pub use truth::Truth;
-pub use world::{RawLink, SimAddress, World, WorldConfig, WorldError};
+pub use world::{Handed, RawLink, SimAddress, World, WorldConfig, WorldError};

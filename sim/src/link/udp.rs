@@ -17,7 +17,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use tokio::net::UdpSocket;
 use tokio::task::JoinHandle;
 
-use super::world::{RawLink, SimAddress, World, WorldError};
+use super::world::{Handed, RawLink, SimAddress, World, WorldError};
 use crate::crtp::Packet;
 
 /// Most packets of one endpoint waiting for the simulated radio (about a tenth of a second of
@@ -117,7 +117,10 @@ pub async fn serve(
                     n.fetch_add(1, Ordering::Relaxed);
                     peer = Some(from);
                     // A first packet, or a link the world replaced or timed out: (re)open.
-                    if !link.as_ref().is_some_and(|l| l.send(&pkt)) {
+                    if !link
+                        .as_ref()
+                        .is_some_and(|l| l.send(&pkt) == Handed::Queued)
+                    {
                         link = world.open_bounded(&vehicle, UDP_QUEUE).ok();
                         if let Some(l) = &link {
                             l.send(&pkt);

@@ -18,6 +18,7 @@ use tokio::time::Instant;
 use super::fault::{Effect, FaultPlan, Scheduled};
 use super::radio::{DongleKind, Radio, RadioCounters, RadioModel, Setting, Transaction};
 use super::truth::{Body, Truth};
+use super::uplink::{UPLINK_CAPACITY, Uplink};
 use crate::crtp::Packet;
 use crate::physics::BodyState;
 use crate::vehicle::{Vehicle, VehicleConfig};
@@ -77,12 +78,13 @@ struct LinkEnd {
     tx: mpsc::UnboundedSender<Packet>,
     status: watch::Sender<ConnectionStatus>,
     last_ack_us: u64,
-    /// What the station sent and the radio has not yet carried, with when it was sent:
-    /// crazyflie-link's uplink queue (unbounded, as the real one). The head goes up with the
-    /// link's next acknowledged transaction; an unacknowledged one leaves it at the head.
-    queue: VecDeque<(u64, Vec<u8>)>,
-    /// Longest `queue`, if bounded: a packet beyond drops the oldest.
-    limit: Option<usize>,
+    /// What the station sent and the radio has not yet carried, with when it was sent: the
+    /// ground station's radio link's uplink (bounded, the newest setpoint replacing one still
+    /// waiting; [`super::uplink`]). The head goes up with the link's next acknowledged
+    /// transaction; an unacknowledged one leaves it at the head.
+    queue: Uplink<u64>,
+    /// What a full `queue` does with one more packet that is not a setpoint.
+    overflow: Overflow,
     /// When crazyflie-link's link task last had its answer back, us: it takes the next packet
     /// of its queue then, and the transaction waits its turn on the dongle with it, so a packet
     /// sent later waits for the turn after.
@@ -124,6 +126,27 @@ impl Slot {
         self.nrf = None;
         true
     }
+}
+
+/// What a link whose uplink is full does with a packet that is not a setpoint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Overflow {
+    /// Refuses it: the sender waits for room, as the ground station's radio link makes
+    /// crazyflie-lib wait.
+    Refuse,
+    /// Drops the oldest packet for it: a server must not let a flood of datagrams queue.
+    DropOldest,
+}
+
+/// What became of a packet handed to a link.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Handed {
+    /// Waiting for the radio (or it replaced a setpoint still waiting).
+    Queued,
+    /// Refused: the link's uplink is full of packets that are not setpoints; try again.
+    Full,
+    /// The link is down (or another replaced it).
+    Down,
 }
 
 /// A broadcast handed to a dongle, waiting for its place in the dongle's command queue.
@@ -429,7 +452,7 @@ fn exchange(slot: &mut Slot, k: usize, done: Transaction, latency: u64, queues: 
     link.last_ack_us = done.done_us;
     slot.vehicle.link_alive();
     if link.queue.front().is_some_and(|(sent, _)| *sent <= decided) {
-        let (_, bytes) = link.queue.pop_front().expect("looked at");
+        let (_, bytes) = link.queue.pop().expect("looked at");
         *seq += 1;
         uplink.push(Pending::new(done.done_us, *seq, k, link.id, bytes));
     }
@@ -500,8 +523,8 @@ pub struct RawLink {
 }
 
 impl RawLink {
-    /// Sends a packet to the vehicle over the radio model; false once the link is down.
-    pub fn send(&self, pkt: &Packet) -> bool {
+    /// Hands a packet to the link, for the radio model to carry to the vehicle.
+    pub fn send(&self, pkt: &Packet) -> Handed {
         send_on(&self.shared, self.slot, self.id, pkt)
     }
 
@@ -522,26 +545,38 @@ impl RawLink {
     }
 }
 
-fn send_on(shared: &Shared, slot: usize, id: u64, pkt: &Packet) -> bool {
+fn send_on(shared: &Shared, slot: usize, id: u64, pkt: &Packet) -> Handed {
     let mut st = shared.lock();
     if st.shutdown {
-        return false;
+        return Handed::Down;
     }
     let now = st.now_us();
     let dongle = st.slots[slot].addr.radio;
     let latency = st.radio(dongle).model().latency_us;
-    match &mut st.slots[slot].link {
-        Some(l) if l.id == id => {
-            // Queued, as crazyflie-link queues it: it goes up at the link's next acknowledged
-            // turn on the dongle (a cut link leaves it waiting until the link times out).
-            if l.limit.is_some_and(|n| l.queue.len() >= n) {
-                l.queue.pop_front();
-            }
-            // A loaded host hands it to the dongle's queue `latency_us` later.
-            l.queue.push_back((now + latency, pkt.to_bytes()));
-            true
+    let Some(l) = st.slots[slot].link.as_mut().filter(|l| l.id == id) else {
+        return Handed::Down;
+    };
+    // Queued: it goes up at the link's next acknowledged turn on the dongle (a cut link
+    // leaves it waiting until the link times out). A loaded host hands it to the dongle's
+    // queue `latency_us` later. The head is the link task's already once it was there when
+    // the task last decided: a setpoint there is not replaced any more. One that is takes the
+    // waiting one's place in the queue (and its time there): a setpoint that had to wait its
+    // own latency again would never go up at a tick rate near the latency.
+    let (waiting, decided) = (l.queue.len(), l.decided_us);
+    let taken = |&at: &u64| waiting == 1 && at <= decided;
+    let bytes = pkt.to_bytes();
+    match l
+        .queue
+        .push_with(now + latency, bytes.clone(), |at| !taken(at))
+    {
+        Ok(_) => Handed::Queued,
+        Err(_) if l.overflow == Overflow::DropOldest => {
+            l.queue.pop();
+            // Room now, for anything.
+            let _ = l.queue.push_with(now + latency, bytes, |at| !taken(at));
+            Handed::Queued
         }
-        _ => false,
+        Err(_) => Handed::Full,
     }
 }
 
@@ -553,7 +588,7 @@ fn close_link(shared: &Shared, slot: usize, id: u64, why: &str) {
     }
 }
 
-pub(crate) fn send_raw(shared: &Shared, slot: usize, id: u64, pkt: &Packet) -> bool {
+pub(crate) fn send_raw(shared: &Shared, slot: usize, id: u64, pkt: &Packet) -> Handed {
     send_on(shared, slot, id, pkt)
 }
 
@@ -611,18 +646,25 @@ impl World {
 
     /// Opens a link to the vehicle at `addr` (closing any link it had). A link opened while
     /// the vehicle is cut off ([`World::cut`]) carries nothing and times out after a second.
+    /// Its uplink holds [`UPLINK_CAPACITY`] packets; a full one refuses what is not a setpoint
+    /// ([`Handed::Full`]).
     pub fn open(&self, addr: &SimAddress) -> Result<RawLink, WorldError> {
-        self.open_with(addr, None)
+        self.open_with(addr, UPLINK_CAPACITY, Overflow::Refuse)
     }
 
     /// Opens a link as [`World::open`] does, whose queue holds at most `limit` packets (a
     /// packet beyond drops the oldest): for a server that must not let a flood of datagrams
     /// queue without bound.
     pub fn open_bounded(&self, addr: &SimAddress, limit: usize) -> Result<RawLink, WorldError> {
-        self.open_with(addr, Some(limit.max(1)))
+        self.open_with(addr, limit, Overflow::DropOldest)
     }
 
-    fn open_with(&self, addr: &SimAddress, limit: Option<usize>) -> Result<RawLink, WorldError> {
+    fn open_with(
+        &self,
+        addr: &SimAddress,
+        limit: usize,
+        overflow: Overflow,
+    ) -> Result<RawLink, WorldError> {
         let mut st = self.shared.lock();
         let slot = st.find(addr).ok_or(WorldError::NoVehicle(*addr))?;
         let id = st.next_link;
@@ -638,8 +680,8 @@ impl World {
             tx,
             status: status_tx,
             last_ack_us: now,
-            queue: VecDeque::new(),
-            limit,
+            queue: Uplink::new(limit),
+            overflow,
             decided_us: now,
             answered_us: now,
         }) {
@@ -870,6 +912,35 @@ mod tests {
     }
 
     #[tokio::test(start_paused = true)]
+    async fn a_link_out_of_reach_holds_one_setpoint_the_newest_and_refuses_a_flood() {
+        let w = world(1);
+        let link = w.open(&at(1)).unwrap();
+        ms(10).await;
+        w.cut(&at(1), true).unwrap();
+        // A velocity-world setpoint numbered k, 100 of them: one waits, the newest.
+        let setpoint = |k: u8| Packet::new(7, 0, &[1, k]).unwrap();
+        for k in 0..100 {
+            assert_eq!(link.send(&setpoint(k)), Handed::Queued);
+        }
+        // The one the link task had taken before the cut, and the newest.
+        assert!(w.queued(&at(1)).unwrap() <= 2);
+        // Parameter reads fill it; then it refuses them, and still takes a setpoint.
+        let read = |k: u8| Packet::new(2, 1, &[k, 0]).unwrap();
+        let mut taken = 0;
+        while link.send(&read(taken as u8)) == Handed::Queued {
+            taken += 1;
+            assert!(taken <= UPLINK_CAPACITY, "bounded");
+        }
+        assert_eq!(w.queued(&at(1)).unwrap(), UPLINK_CAPACITY);
+        assert_eq!(link.send(&setpoint(200)), Handed::Queued);
+        assert_eq!(w.queued(&at(1)).unwrap(), UPLINK_CAPACITY);
+        // Back in reach: the newest setpoint arrives last, after the reads.
+        w.cut(&at(1), false).unwrap();
+        ms(200).await;
+        assert_eq!(w.queued(&at(1)).unwrap(), 0);
+    }
+
+    #[tokio::test(start_paused = true)]
     async fn a_dongle_first_used_late_does_not_make_up_for_its_idle_time() {
         let w = world(1);
         ms(5000).await;
@@ -907,7 +978,7 @@ mod tests {
         // The link service's echo: the answer is queued by the firmware when the packet
         // arrives, handed to the radio chip at the next transaction, carried by the one after.
         let echo = Packet::new(15, 0, &[1, 2, 3]).unwrap();
-        assert!(link.send(&echo));
+        assert_eq!(link.send(&echo), Handed::Queued);
         let mut waited = 0;
         let back = loop {
             if let Ok(p) = link.rx.try_recv() {
@@ -939,7 +1010,7 @@ mod tests {
         assert!((990..=1010).contains(&made), "the dongle as fast: {made}");
         while link.rx.try_recv().is_ok() {}
         let echo = Packet::new(15, 0, &[7]).unwrap();
-        assert!(link.send(&echo));
+        assert_eq!(link.send(&echo), Handed::Queued);
         let mut waited = 0;
         while link.rx.try_recv().is_err() {
             ms(1).await;

@@ -1,7 +1,8 @@
 //! The committed fixture recording (`tests/fixtures/short-v8.mcap`: `cfbridge sim
 //! tests/fixtures/short.toml`, seed 0, two seconds of the paper's law phase) is of the current
 //! recording format, every message matches its schema, it replays bit-exact and reports.
-//! When the format version changes, record it again under the new version's name:
+//! When the format version changes, record it again under the new version's name (and under
+//! the same name when the separation filter's revision changes):
 //! `cargo run --release -- sim tests/fixtures/short.toml --record tests/fixtures/short-vN.mcap`.
 //! The fixture of each older version this build still reads (`record::READS`) stays, and
 //! still replays bit-exact: the law's commands always; the filtered ones when it was flown
@@ -67,9 +68,12 @@ fn every_older_format_this_build_reads_still_replays_bit_exact() {
         assert!(Path::new(&path).exists(), "a fixture of version {v}");
         let r = cfbridge::replay::replay(Path::new(&path)).unwrap();
         assert_eq!(r.mismatch, None, "version {v}");
-        // 5 and 6 were flown with revision 1 of the filter; 7 with this one (its objects all
-        // points, which this filter takes as that revision did, to the bit).
-        let revision = ["5", "6"].contains(&v).then(|| "1".to_string());
+        // 5 and 6 were flown with revision 1 of the filter, 7 with revision 3.
+        let revision = match v {
+            "5" | "6" => Some("1".to_string()),
+            "7" => Some("3".to_string()),
+            _ => None,
+        };
         assert_eq!(r.filter_unchecked, revision, "version {v}");
         assert_eq!(r.truncated, None, "version {v}");
         assert_eq!(r.ticks, 201, "version {v}");

@@ -52,15 +52,6 @@ fn num(v: &serde_json::Value, k: &str) -> f64 {
     v[k].as_f64().unwrap_or_else(|| panic!("{k} in {v}"))
 }
 
-/// Cases that form later than the bound (15 % centralised), an open finding each:
-/// the quadrotor in velocity mode, centralised, at seed 1 forms 19 % later than the law
-/// alone since every mode is led by the link's round trip (2, 19, 5 and 0 % over seeds 0 to
-/// 3; not led, 13, 9, 19 and 0 %). Held to [`OPEN_BOUND`] meanwhile.
-const OPEN_SLOWER: [(&str, &str, &str); 1] = [("quadrotor", "velocity", "centralised")];
-
-/// The bound an open case is held to.
-const OPEN_BOUND: f64 = 1.25;
-
 #[test]
 fn the_paper_mission_keeps_min_distance_in_every_mode_physics_and_form() {
     let dir = scratch("separation-paper");
@@ -85,11 +76,6 @@ fn the_paper_mission_keeps_min_distance_in_every_mode_physics_and_form() {
                 assert!(num(&a, "min_pair_distance_m") >= d - 0.02, "{what}");
                 assert!(num(&a, "min_obstacle_distance_m") >= d - 0.02, "{what}");
                 let (ta, tb) = (num(&a, "formation_time_s"), num(&b, "formation_time_s"));
-                let slower = if OPEN_SLOWER.contains(&(physics, mode, *form)) {
-                    OPEN_BOUND
-                } else {
-                    *slower
-                };
                 assert!(
                     ta <= slower * tb,
                     "{what}: formation at {ta} s, {tb} s without the filter"

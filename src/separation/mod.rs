@@ -48,13 +48,16 @@ pub const COMMAND_BOX: Vector3<f64> = Vector3::new(4.2, 4.2, 5.0);
 /// filtered commands of a recording of the same revision only (the law's, always). 1: up to
 /// recording format 6; 2: the crowd's rate, the urgency weights, the cap on a row's demand,
 /// the dead-zone pull; 3: the solver's polish after 48 sweeps on a factor it updates a row
-/// at a time (the same problem, solved to other rounding).
-pub const REVISION: &str = "3";
+/// at a time (the same problem, solved to other rounding); 4: a stiffer dead-zone pull.
+pub const REVISION: &str = "4";
 
-/// The dead-zone pull's stiffness, 1/s^2 ([`Filter::apply`], step 3).
-pub const DEAD_ZONE_PULL: f64 = 1.0;
-/// The dead-zone pull's damping, 1/s.
-pub const DEAD_ZONE_DAMPING: f64 = 2.0;
+/// The dead-zone pull's stiffness, 1/s^2 ([`Filter::apply`], step 3). At 1.0 the paper's
+/// four agents, held apart at the centre where the law gives them nothing, untangled so
+/// slowly that the quadrotor in velocity mode formed 19 % later than the law alone (seed 1;
+/// at 1.25: 10 %, and every other mode and form sooner too, seeds 0 to 7).
+pub const DEAD_ZONE_PULL: f64 = 1.25;
+/// The dead-zone pull's damping, 1/s: critical, 2 sqrt([`DEAD_ZONE_PULL`]).
+pub const DEAD_ZONE_DAMPING: f64 = 2.24;
 /// The dead-zone pull's reach, m: farther spots pull as hard as one this far.
 pub const DEAD_ZONE_REACH: f64 = 1.0;
 

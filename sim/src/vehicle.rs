@@ -118,7 +118,24 @@ pub const DRIFT_ACCEL: (f64, f64) = (0.15, 0.05);
 /// How fast the estimate comes back once the fix is back, s (time constant).
 pub const REFIX_S: f64 = 0.1;
 
+/// How much of the difference between an external position (motion capture forwarded by
+/// the ground station, `send_extpos`/`send_extpose`) and the estimate one measurement takes
+/// away: about the Kalman filter's gain for a measurement of `locSrv.extPosStdDev` = 1 cm
+/// (variance 1e-4 m^2) against an estimate with a fix (about 1e-5 m^2): 0.1. At 100 Hz the
+/// estimate follows the external positions within about a tenth of a second, and a drift
+/// without the onboard fix stays at a few mm.
+pub const EXTERNAL_GAIN: f64 = 0.1;
+
 impl Fix {
+    /// An external position fused: the estimate's error moves `EXTERNAL_GAIN` of the way to
+    /// `error` (the measurement's own error: where it says the drone is, less where it
+    /// is), its velocity error shrinks alike; a measured estimate has a fix.
+    fn fuse(&mut self, error: Vector3<f64>) {
+        self.dp += (error - self.dp) * EXTERNAL_GAIN;
+        self.dv *= 1.0 - EXTERNAL_GAIN;
+        self.unfixed_ms = 0;
+    }
+
     /// One ms.
     fn step(&mut self) {
         const DT: f64 = 0.001;
@@ -264,6 +281,9 @@ impl Vehicle {
             None => Vector3::zeros(),
         };
         self.fix.step();
+        if let Some(m) = self.fw.take_external() {
+            self.fix.fuse(m - seen.p);
+        }
         let p = seen.p + noise(&self.pos_noise.clone()) + self.fix.dp;
         let v = seen.v + noise(&self.vel_noise.clone()) + self.fix.dv;
         // Euler angles at 500 Hz, the attitude loops' rate (odd ticks reuse the last ones).

@@ -434,6 +434,8 @@ struct Flight<'a> {
     opened: Vec<bool>,
     /// Every object's newest sample this tick.
     samples: Vec<Option<Sample>>,
+    /// Objects whose samples are not taken for now, the last one taken ageing instead.
+    distrusted: Vec<Distrust>,
     /// Lost links being connected again.
     again: Reconnector,
     /// Flyers whose link came back since the last tick.
@@ -503,6 +505,7 @@ impl<'a> Flight<'a> {
             refused: vec![None; flyers.len()],
             opened: vec![false; n],
             samples: vec![None; mission.object_names().len()],
+            distrusted: vec![Distrust::No; mission.object_names().len()],
             again,
             back: vec![false; flyers.len()],
             broadcast: Some(broadcast),
@@ -576,6 +579,11 @@ impl<'a> Flight<'a> {
                 let window = (ticks as f64 * dt - RECONNECT_MARGIN_S).max(0.0);
                 let window = Duration::from_secs_f64(window);
                 self.again.start(k, self.cx.flyers[k].spec.clone(), window);
+                // What the new link brings may be a firmware that restarted out of reach:
+                // nothing of it counts until its health log says.
+                let d = &mut self.distrusted[self.cx.flyers[k].spec.object];
+                *d = (*d).max(Distrust::Reconnecting);
+                self.cx.health.forget(k);
             }
         }
         let failed = carry_out(
@@ -643,10 +651,24 @@ impl<'a> Flight<'a> {
                 None => {}
             }
         }
+        for (k, f) in self.cx.flyers.iter().enumerate() {
+            let d = &mut self.distrusted[f.spec.object];
+            if restarted[k] || self.rebooted[k] {
+                *d = Distrust::Restarted;
+                self.cx.health.forget(k);
+            }
+            if let Some(h) = self.cx.health.get(k)
+                && d.cleared_by(h.variance, self.cx.mission.safety.max_variance)
+            {
+                *d = Distrust::No;
+            }
+        }
         // Read once a tick: the machine judges them, the law tick steers on them.
         let now = Instant::now();
         for (k, s) in self.samples.iter_mut().enumerate() {
-            *s = self.cx.source.latest(k);
+            if self.distrusted[k] == Distrust::No {
+                *s = self.cx.source.latest(k);
+            }
         }
         (0..self.cx.flyers.len())
             .map(|k| {
@@ -850,4 +872,53 @@ fn finish(summary: &mut FlightSummary, mission: &Mission, flyers: &[Flyer], stat
         summary.final_state.insert(name, state);
     }
     summary.outcome = FlightOutcome::of(&summary.safety_events, &summary.final_state);
+}
+
+/// Why an object's samples are not taken for now.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+enum Distrust {
+    /// They are.
+    No,
+    /// Its link is being set up again: until its health log runs on the new link, the
+    /// samples may be those of a firmware that restarted out of reach.
+    Reconnecting,
+    /// Its firmware restarted: it logs its boot estimate, zero, until its sensors are
+    /// calibrated (the stabilizer, the estimator with it, waits for them), and then its
+    /// Kalman filter converges from its initial uncertainty.
+    Restarted,
+}
+
+impl Distrust {
+    /// Whether a health reading of the Kalman variance `variance` (m^2) ends it: any
+    /// reading on the new link for a reconnection; for a restart, one within `max_variance`
+    /// and above zero (a Kalman filter that has not run yet reads exactly zero: the default
+    /// estimator runs until the station's `stabilizer.estimator` takes effect, with the
+    /// stabilizer, after the calibration; a running one keeps its variances above 1e-6).
+    fn cleared_by(self, variance: f64, max_variance: f64) -> bool {
+        match self {
+            Distrust::No | Distrust::Reconnecting => true,
+            Distrust::Restarted => variance > 0.0 && variance <= max_variance,
+        }
+    }
+}
+
+#[cfg(test)]
+mod distrust_tests {
+    use super::Distrust;
+
+    #[test]
+    fn a_restart_is_trusted_again_only_by_a_running_kalman_filter_as_sure_as_a_fix() {
+        let max = 0.001;
+        // Not yet running (zero), its initial uncertainty, converging, converged.
+        let r = Distrust::Restarted;
+        assert!(!r.cleared_by(0.0, max));
+        assert!(!r.cleared_by(10_000.0, max));
+        assert!(!r.cleared_by(0.01, max));
+        assert!(!r.cleared_by(f64::NAN, max));
+        assert!(r.cleared_by(1e-5, max));
+        // A reconnection: any reading on the new link.
+        assert!(Distrust::Reconnecting.cleared_by(0.0, max));
+        assert!(Distrust::Reconnecting.cleared_by(10_000.0, max));
+        assert!(Distrust::Restarted > Distrust::Reconnecting);
+    }
 }

@@ -124,6 +124,13 @@ impl Health {
         self.troubles.take(k)
     }
 
+    /// Forgets flyer `k`'s readings so far: its firmware restarted, they were the old one's.
+    pub fn forget(&self, k: usize) {
+        if let Some(Ok(mut s)) = self.slots.get(k).map(|s| s.lock()) {
+            *s = None;
+        }
+    }
+
     /// Flyer `k`'s newest reading.
     pub fn get(&self, k: usize) -> Option<HealthSample> {
         self.slots.get(k)?.lock().ok().and_then(|s| *s)

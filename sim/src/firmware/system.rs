@@ -149,6 +149,8 @@ pub struct Firmware {
     last_rx_ms: Option<u64>,
     kalman_reset_ms: u64,
     loc: (Vector3<f64>, u16),
+    /// An external position (or a pose's) that arrived and the estimator has not yet fused.
+    external: Option<Vector3<f64>>,
     sensed: Option<Sensed>,
     motors: [u16; 4],
     outbox: std::collections::VecDeque<Packet>,
@@ -192,6 +194,7 @@ impl Firmware {
             last_rx_ms: None,
             kalman_reset_ms: 0,
             loc: (Vector3::zeros(), 0),
+            external: None,
             sensed: None,
             motors: [0; 4],
             outbox: Default::default(),
@@ -401,6 +404,21 @@ impl Firmware {
         }
     }
 
+    /// An external position at firmware tick `tick`: logged (`locSrv`), and handed to the
+    /// estimator ([`Firmware::take_external`]). A non-finite one is dropped here (the
+    /// firmware's Kalman filter would take a NaN into its state, and reset on an infinity).
+    fn external_position(&mut self, p: Vector3<f64>, tick: u16) {
+        if p.iter().all(|c| c.is_finite()) {
+            self.loc = (p, tick);
+            self.external = Some(p);
+        }
+    }
+
+    /// The external position that arrived since the last call, for the estimator to fuse.
+    pub fn take_external(&mut self) -> Option<Vector3<f64>> {
+        self.external.take()
+    }
+
     fn localization(&mut self, ch: u8, data: &[u8]) {
         let f = |b: &[u8], k: usize| {
             b.get(k..k + 4)
@@ -411,7 +429,7 @@ impl Firmware {
         match ch {
             0 => {
                 if let (Some(x), Some(y), Some(z)) = (f(data, 0), f(data, 4), f(data, 8)) {
-                    self.loc = (Vector3::new(x, y, z), tick);
+                    self.external_position(Vector3::new(x, y, z), tick);
                 }
             }
             1 => match data.first() {
@@ -429,7 +447,7 @@ impl Firmware {
                 Some(4) => self.supervisor.keepalive(self.now_ms),
                 Some(8) => {
                     if let (Some(x), Some(y), Some(z)) = (f(data, 1), f(data, 5), f(data, 9)) {
-                        self.loc = (Vector3::new(x, y, z), tick);
+                        self.external_position(Vector3::new(x, y, z), tick);
                     }
                 }
                 Some(9) => {
@@ -438,7 +456,7 @@ impl Firmware {
                             let mm = |k: usize| {
                                 i16::from_le_bytes([item[k], item[k + 1]]) as f64 / 1000.0
                             };
-                            self.loc = (Vector3::new(mm(1), mm(3), mm(5)), tick);
+                            self.external_position(Vector3::new(mm(1), mm(3), mm(5)), tick);
                         }
                     }
                 }
@@ -450,7 +468,7 @@ impl Firmware {
                     if item[0] == my_id {
                         let mm =
                             |k: usize| i16::from_le_bytes([item[k], item[k + 1]]) as f64 / 1000.0;
-                        self.loc = (Vector3::new(mm(1), mm(3), mm(5)), tick);
+                        self.external_position(Vector3::new(mm(1), mm(3), mm(5)), tick);
                     }
                 }
             }
@@ -781,8 +799,16 @@ impl Firmware {
     /// What the log variables read now.
     pub fn telemetry(&self) -> Telemetry {
         let s = self.sensed;
-        let est = s.map(|s| s.estimate);
-        let dt = self.now_ms.saturating_sub(self.kalman_reset_ms) as f64 / 1000.0;
+        // Until the sensors are calibrated the stabilizer, the estimator with it, has not
+        // run (stabilizer.c waits for `sensorsAreCalibrated`): the state estimate reads what
+        // it booted with, zero, wherever the drone is.
+        let est = s.map(|s| s.estimate).filter(|_| self.calibration.is_done());
+        // Not yet running (before the calibration): still its initial uncertainty.
+        let dt = if self.calibration.is_done() {
+            self.now_ms.saturating_sub(self.kalman_reset_ms) as f64 / 1000.0
+        } else {
+            0.0
+        };
         let floor = self.cfg.position_sigma.powi(2);
         let decay = (-dt / 0.15).exp();
         let t = s.map_or(0.0, |s| s.unfixed_s);
@@ -839,9 +865,14 @@ impl Firmware {
         let now = self.now_ms;
         self.sensed = Some(*sensed);
         self.battery.drain(&self.motors);
+        let was_calibrated = self.calibration.is_done();
         if !self.calibration.update(now, &sensed.estimate.rates_deg) {
             // The stabilizer waits for the sensors: no control, motors off; the rest runs.
             return self.uncalibrated(now);
+        }
+        if !was_calibrated {
+            // The estimator starts now, from its initial uncertainty.
+            self.kalman_reset_ms = now;
         }
 
         if now.is_multiple_of(10) && self.commander.priority() <= PRIORITY_HIGH_LEVEL {

@@ -187,6 +187,11 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
+    /// Every packet waiting, in the order they go up.
+    fn drained<T>(up: &mut Uplink<T>) -> Vec<Vec<u8>> {
+        std::iter::from_fn(|| up.pop().map(|p| p.1)).collect()
+    }
+
     /// A generic-commander velocity-world setpoint numbered `n` (port 7, channel 0).
     fn setpoint(n: u8) -> Vec<u8> {
         vec![0x70, 0x01, n]
@@ -246,7 +251,7 @@ mod tests {
         up.push((), vec![0x71, 0x00]).unwrap();
         up.push((), vec![0x80, 0x07, 0x00]).unwrap();
         assert_eq!(up.push((), setpoint(3)), Ok(Pushed::Queued));
-        let order: Vec<Vec<u8>> = std::iter::from_fn(|| up.pop().map(|p| p.1)).collect();
+        let order = drained(&mut up);
         assert_eq!(
             order,
             vec![
@@ -271,7 +276,7 @@ mod tests {
         up.push((), extpos(3)).unwrap();
         // Behind the stop notification: queued after it.
         assert_eq!(up.push((), setpoint(3)), Ok(Pushed::Queued));
-        let order: Vec<Vec<u8>> = std::iter::from_fn(|| up.pop().map(|p| p.1)).collect();
+        let order = drained(&mut up);
         assert_eq!(
             order,
             vec![
@@ -311,7 +316,7 @@ mod tests {
             Err(UplinkError::Full { capacity: 3 })
         );
         assert_eq!(up.push((), setpoint(2)), Ok(Pushed::Queued));
-        let order: Vec<Vec<u8>> = std::iter::from_fn(|| up.pop().map(|p| p.1)).collect();
+        let order = drained(&mut up);
         assert_eq!(order, vec![vec![0x22, 0x01], vec![0x22, 0x02], setpoint(2)]);
         // Full of packets that are not setpoints: a setpoint is refused too.
         let mut up = Uplink::<()>::new(1);
@@ -362,7 +367,7 @@ mod tests {
                     .collect();
                 prop_assert!(!kinds.windows(2).any(|w| w == [PacketKind::Setpoint; 2]));
             }
-            sent.extend(std::iter::from_fn(|| up.pop().map(|p| p.1)));
+            sent.extend(drained(&mut up));
             let sent_others: Vec<Vec<u8>> =
                 sent.iter().filter(|b| PacketKind::of(b) != PacketKind::Setpoint).cloned().collect();
             prop_assert_eq!(sent_others, others);

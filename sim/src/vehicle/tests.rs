@@ -163,6 +163,14 @@ fn a_firmware_restarted_in_flight_drops_it_until_its_sensors_are_calibrated() {
     v.receive(&takeoff(1.0, 1.0));
     run(&mut v, 600);
     assert!(v.body().p.z < 0.01, "it fell: {}", v.body().p.z);
+    // Its estimator has not run: the estimate reads zero, not where it lies (1, -1, 0).
+    assert_eq!(v.firmware().telemetry().p, Vector3::zeros());
+    // Calibrated once it lay still half a second past a second from boot: the estimate is
+    // where it is, its variance the initial one, falling from there.
+    run(&mut v, 1000);
+    let t = v.firmware().telemetry();
+    assert!((t.p - v.body().p).norm() < 0.01, "{}", t.p);
+    assert!(t.var_pos.x > 1.0, "{}", t.var_pos);
 }
 
 #[test]
@@ -365,4 +373,52 @@ fn a_lost_fix_drifts_the_estimate_grows_its_variance_and_heals() {
     run(&mut v, 1000);
     assert!(error(&v) < 0.01, "back within a second: {}", error(&v));
     assert!((var(&v) - before).norm() < 1e-6, "{}", var(&v));
+}
+
+/// An external position packet (localization port, channel 0: x, y, z as f32).
+fn extpos(p: Vector3<f64>) -> Packet {
+    let mut d = Vec::new();
+    for c in [p.x, p.y, p.z] {
+        d.extend((c as f32).to_le_bytes());
+    }
+    packet(port::LOCALIZATION, 0, &d)
+}
+
+#[test]
+fn external_positions_hold_the_estimate_through_a_lost_fix_and_move_it_where_they_say() {
+    let mut v = vehicle(Model::PointMass);
+    run(&mut v, 4000);
+    let error = |v: &Vehicle| v.firmware().telemetry().p - v.body().p;
+    let var = |v: &Vehicle| v.firmware().telemetry().var_pos;
+    let before = var(&v);
+    // The onboard fix lost for 2 s, motion capture at 100 Hz: no drift (without them,
+    // 0.32 m: the test above).
+    v.lose_fix(2.0);
+    for _ in 0..200 {
+        let at = v.body().p;
+        v.receive(&extpos(at));
+        run(&mut v, 10);
+        assert!(error(&v).norm() < 0.01, "{}", error(&v));
+    }
+    assert!(
+        (var(&v) - before).norm() < 1e-6,
+        "measured, not unfixed: {}",
+        var(&v)
+    );
+    // A motion-capture frame 10 cm off on x (a wrong origin): within a third of a second the
+    // estimate settles half way there, the onboard fix, back, pulling the other way.
+    for _ in 0..30 {
+        let at = v.body().p + Vector3::new(0.1, 0.0, 0.0);
+        v.receive(&extpos(at));
+        run(&mut v, 10);
+    }
+    let off = error(&v);
+    assert!(
+        (0.04..0.06).contains(&off.x) && off.yz().norm() < 0.01,
+        "{off}"
+    );
+    // Not a number: dropped.
+    v.receive(&extpos(Vector3::new(f64::NAN, 0.0, 0.0)));
+    run(&mut v, 1);
+    assert!(error(&v).iter().all(|c| c.is_finite()));
 }

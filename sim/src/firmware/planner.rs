@@ -149,6 +149,10 @@ struct Segment {
     yaw_to: f64,
     /// Straight, at constant speed (a linear go-to), instead of the smooth profile.
     linear: bool,
+    /// The smooth profile's velocity and acceleration at its start (a go-to from a plan
+    /// under way starts from where that plan was going); it ends at rest.
+    v0: Vector3<f64>,
+    a0: Vector3<f64>,
 }
 
 /// Why the planner refuses a command.
@@ -186,6 +190,27 @@ pub fn smooth_step(t: f64) -> (f64, f64, f64) {
     let ds = t3 * (140.0 + t * (-420.0 + t * (420.0 - 140.0 * t)));
     let dds = t2 * (420.0 + t * (-1680.0 + t * (2100.0 - 840.0 * t)));
     (s, ds, dds)
+}
+
+/// h(t), h'(t), h''(t) of the 7th-order polynomials on t in [0, 1] that start with unit
+/// velocity (`hv`) or unit acceleration (`ha`), everything else zero at both ends: added to
+/// [`smooth_step`], a piece from a moving start to rest, as the firmware's
+/// `piecewise_plan_7th_order_no_jerk` plans it.
+pub fn moving_start(t: f64) -> ((f64, f64, f64), (f64, f64, f64)) {
+    let t = t.clamp(0.0, 1.0);
+    let (t2, t3) = (t * t, t * t * t);
+    let (t4, t5) = (t2 * t2, t2 * t3);
+    let hv = (
+        t - 20.0 * t4 + 45.0 * t5 - 36.0 * t3 * t3 + 10.0 * t4 * t3,
+        1.0 - 80.0 * t3 + 225.0 * t4 - 216.0 * t5 + 70.0 * t3 * t3,
+        -240.0 * t2 + 900.0 * t3 - 1080.0 * t4 + 420.0 * t5,
+    );
+    let ha = (
+        0.5 * t2 - 5.0 * t4 + 10.0 * t5 - 7.5 * t3 * t3 + 2.0 * t4 * t3,
+        t - 20.0 * t3 + 50.0 * t4 - 45.0 * t5 + 14.0 * t3 * t3,
+        1.0 - 60.0 * t2 + 200.0 * t3 - 225.0 * t4 + 84.0 * t5,
+    );
+    (hv, ha)
 }
 
 impl Default for Planner {
@@ -278,6 +303,8 @@ impl Planner {
             yaw_from,
             yaw_to,
             linear: false,
+            v0: Vector3::zeros(),
+            a0: Vector3::zeros(),
         });
         Ok(())
     }
@@ -339,12 +366,14 @@ impl Planner {
     /// Go to `target` (absolute, or relative to `here`) in `duration_s`, from any state;
     /// `linear`: on a straight line at constant speed, as the firmware's `plan_go_to_from`
     /// plans it (a 7th-order piece whose ends both move at the mean velocity, no acceleration:
-    /// the line itself), else on the smooth profile.
+    /// the line itself), else on the smooth profile from `moving` (the velocity and
+    /// acceleration at `here`: where a plan under way was going) to rest.
     #[allow(clippy::too_many_arguments)]
     pub fn go_to(
         &mut self,
         now_ms: u64,
         here: Vector3<f64>,
+        moving: (Vector3<f64>, Vector3<f64>),
         yaw_now: f64,
         target: Vector3<f64>,
         yaw: f64,
@@ -357,9 +386,17 @@ impl Planner {
         } else {
             (target, yaw)
         };
+        let moving_ok = moving
+            .0
+            .iter()
+            .chain(moving.1.iter())
+            .all(|c| c.is_finite());
         self.plan(now_ms, here, yaw_now, to, yaw_to, duration_s)?;
         if let Some(s) = self.segment.as_mut() {
             s.linear = linear;
+            if !linear && moving_ok {
+                (s.v0, s.a0) = moving;
+            }
         }
         self.state = PlannerState::Flying;
         Ok(())
@@ -404,10 +441,12 @@ impl Planner {
             smooth_step(u)
         };
         let delta = seg.to - seg.from;
+        let ((hv, dhv, ddhv), (ha, dha, ddha)) = moving_start(u);
+        let (v0, a0) = (seg.v0 * dur, seg.a0 * (dur * dur));
         Some(PlanPoint {
-            p: seg.from + delta * s,
-            v: delta * (ds / dur),
-            a: delta * (dds / (dur * dur)),
+            p: seg.from + delta * s + v0 * hv + a0 * ha,
+            v: (delta * ds + v0 * dhv + a0 * dha) / dur,
+            a: (delta * dds + v0 * ddhv + a0 * ddha) / (dur * dur),
             yaw: seg.yaw_from + shortest_turn(seg.yaw_from, seg.yaw_to) * s,
         })
     }
@@ -541,9 +580,11 @@ mod tests {
         let mut p = Planner::new();
         p.takeoff(0, Vector3::zeros(), 0.0, 1.0, None, 1.0).unwrap();
         let here = p.sample(1000).unwrap().p;
+        let rest = (Vector3::zeros(), Vector3::zeros());
         p.go_to(
             1000,
             here,
+            rest,
             0.0,
             Vector3::new(1.0, 0.0, 0.0),
             0.0,
@@ -557,6 +598,7 @@ mod tests {
             p.go_to(
                 3000,
                 here,
+                rest,
                 0.0,
                 Vector3::zeros(),
                 0.0,
@@ -574,7 +616,9 @@ mod tests {
         p.takeoff(0, Vector3::zeros(), 0.0, 1.0, None, 1.0).unwrap();
         let here = p.sample(1000).unwrap().p;
         let to = Vector3::new(2.0, 0.0, 1.0);
-        p.go_to(1000, here, 0.0, to, 0.0, false, true, 2.0).unwrap();
+        let rest = (Vector3::zeros(), Vector3::zeros());
+        p.go_to(1000, here, rest, 0.0, to, 0.0, false, true, 2.0)
+            .unwrap();
         for t in [1000, 1500, 2000, 2900] {
             let s = p.sample(t).unwrap();
             let u = (t - 1000) as f64 / 2000.0;
@@ -588,9 +632,36 @@ mod tests {
         }
         let end = p.sample(3000).unwrap();
         assert_eq!((end.p, end.v), (to, Vector3::zeros()));
-        // The smooth one starts at rest.
-        p.go_to(3000, to, 0.0, here, 0.0, false, false, 2.0)
+        // The smooth one from rest starts at rest.
+        p.go_to(3000, to, rest, 0.0, here, 0.0, false, false, 2.0)
             .unwrap();
         assert_eq!(p.sample(3000).unwrap().v, Vector3::zeros());
+    }
+
+    #[test]
+    fn a_smooth_go_to_from_a_moving_plan_starts_at_its_velocity_and_acceleration() {
+        let mut p = Planner::new();
+        let (here, to) = (Vector3::new(0.0, 0.0, 1.0), Vector3::new(1.0, 0.0, 1.0));
+        let moving = (Vector3::new(0.5, -0.2, 0.1), Vector3::new(-1.0, 0.3, 0.0));
+        p.go_to(1000, here, moving, 0.0, to, 0.0, false, false, 2.0)
+            .unwrap();
+        let start = p.sample(1000).unwrap();
+        assert!((start.p - here).norm() < 1e-12);
+        assert!((start.v - moving.0).norm() < 1e-12, "{:?}", start.v);
+        assert!((start.a - moving.1).norm() < 1e-12, "{:?}", start.a);
+        // Its samples are continuous, and it ends at rest at the target.
+        let mut last = start;
+        for t in 1001..3000 {
+            let s = p.sample(t).unwrap();
+            assert!((s.p - (last.p + last.v * 0.001)).norm() < 1e-5, "{t}");
+            last = s;
+        }
+        let end = p.sample(2999).unwrap();
+        assert!((end.p - to).norm() < 1e-6 && end.v.norm() < 1e-3, "{end:?}");
+        // Moving numbers that are not finite: from rest.
+        let nan = Vector3::repeat(f64::NAN);
+        p.go_to(4000, here, (nan, nan), 0.0, to, 0.0, false, false, 2.0)
+            .unwrap();
+        assert_eq!(p.sample(4000).unwrap().v, Vector3::zeros());
     }
 }

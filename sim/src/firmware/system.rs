@@ -556,14 +556,25 @@ impl Firmware {
 
     /// Where the planner starts from: the estimate when idle, else the current plan point.
     fn plan_origin(&mut self) -> (Vector3<f64>, f64) {
+        let (p, _, yaw) = self.plan_state();
+        (p, yaw)
+    }
+
+    /// Where a new plan starts: the current plan's point (position, velocity and
+    /// acceleration, yaw), or, with none under way, the estimate's position and velocity
+    /// (no acceleration), as `plan_go_to_from` takes them.
+    fn plan_state(&mut self) -> (Vector3<f64>, (Vector3<f64>, Vector3<f64>), f64) {
         let s = self.sensed;
-        let est = s.map_or((Vector3::zeros(), 0.0), |s| (s.estimate.p, yaw_rad(&s)));
+        let est = s.map_or((Vector3::zeros(), Default::default(), 0.0), |s| {
+            let v = s.estimate.v;
+            (s.estimate.p, (v, Vector3::zeros()), yaw_rad(&s))
+        });
         if self.planner.state() == PlannerState::Idle {
             return est;
         }
         self.planner
             .sample(self.now_ms)
-            .map_or(est, |p| (p.p, p.yaw))
+            .map_or(est, |p| (p.p, (p.v, p.a), p.yaw))
     }
 
     fn high_level(&mut self, data: &[u8]) -> u8 {
@@ -686,10 +697,11 @@ impl Firmware {
                 duration,
                 ..
             } => {
-                let (here, yaw_now) = self.plan_origin();
+                let (here, moving, yaw_now) = self.plan_state();
                 refused(self.planner.go_to(
                     now,
                     here,
+                    moving,
                     yaw_now,
                     Vector3::new(x as f64, y as f64, z as f64),
                     yaw as f64,

@@ -325,9 +325,10 @@ mod tests {
 
     #[test]
     fn the_stock_firmware_toc() {
-        // crazyflie-firmware 2026.08, cf2_defconfig: 335 parameters in 52 groups.
+        // crazyflie-firmware 2026.08, cf2_defconfig: 334 parameters in 52 groups (deck.bcZRanger,
+        // the discontinued Z-ranger v1, is off by default).
         let all = default_params(0xE7E7E7E701);
-        assert_eq!(all.len(), 335);
+        assert_eq!(all.len(), 334);
         let groups: std::collections::HashSet<_> = all.iter().map(|p| p.group).collect();
         assert_eq!(groups.len(), 52);
         let p = params();

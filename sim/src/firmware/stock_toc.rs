@@ -6,7 +6,7 @@
 //! and complementary estimators, every controller the build links (PID, Mellinger, INDI,
 //! Brescianini, Lee), both sensor drivers (BMI088/BMP3xx and MPU9250/LPS25H), and every deck
 //! driver the default configuration compiles (AI, active marker, buzzer, flow v1/v2, LED ring,
-//! Lighthouse, Loco, Multi-ranger, OA, micro-SD, Z-ranger v1/v2, RPM, colour LED, camera). The
+//! Lighthouse, Loco, Multi-ranger, OA, micro-SD, Z-ranger v2 (v1 is off by default), RPM, colour LED, camera). The
 //! firmware links a variable into the TOC when its source file is compiled, whether or not a
 //! deck is attached, so the deck drivers' entries are here too.
 //!
@@ -303,7 +303,7 @@ pub const PARAMS: &[(&str, &str)] = &[
         "deck",
         "bcActiveMarker:u8/cr bcAI:u8/cr bcBuzzer:u8/cr bcFlow:u8/cr bcFlow2:u8/cr \
         bcLedRing:u8/cr bcLighthouse4:u8/cr bcDWM1000:u8/cr bcLoco:u8/cr bcMultiranger:u8/cr \
-        bcOA:u8/r bcUSD:u8/cr bcZRanger:u8/cr bcZRanger2:u8/cr bcColorLedBot:u8/cr \
+        bcOA:u8/r bcUSD:u8/cr bcZRanger2:u8/cr bcColorLedBot:u8/cr \
         bcColorLedTop:u8/cr bcCam:u8/cr bcCamLink:u8/r",
     ),
     ("motion", "disable:u8 adaptive:u8 flowStdFixed:f32/cp"),

@@ -17,7 +17,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use async_trait::async_trait;
-use cfbridge_sim::link::uplink::{PacketKind, Uplink, UplinkError};
+use cfbridge_sim::link::uplink::{Uplink, UplinkError};
 use crazyflie_lib::crazyflie_link::crazyradio::Channel;
 use crazyflie_lib::crazyflie_link::{
     self, ConnectionStatus, ConnectionTrait, Packet, RadioLinkStatistics, SharedCrazyradio,
@@ -392,7 +392,7 @@ impl ConnectionTrait for RadioLink {
     /// whose order matters waiting, parameter and TOC requests, which crazyflie-lib sends one
     /// at a time, so in flight it does not fill.)
     async fn send_packet(&self, packet: Packet) -> crazyflie_link::error::Result<()> {
-        let bytes: Vec<u8> = packet.into();
+        let mut bytes: Vec<u8> = packet.into();
         loop {
             if self.down().is_some() {
                 return Err(crazyflie_link::Error::Timeout);
@@ -400,11 +400,12 @@ impl ConnectionTrait for RadioLink {
             let room = self.shared.room.notified();
             let pushed = {
                 let mut up = self.shared.uplink.lock().unwrap_or_else(|e| e.into_inner());
-                up.push((), bytes.clone())
+                up.push((), bytes)
             };
             match pushed {
                 Ok(_) => return Ok(()),
-                Err(UplinkError::Full { .. }) => {
+                Err(UplinkError::Full { bytes: back, .. }) => {
+                    bytes = back;
                     // Woken when a packet leaves, or looked at again in a while (the link may
                     // have gone down meanwhile).
                     let _ = tokio::time::timeout(Duration::from_millis(100), room).await;
@@ -427,15 +428,10 @@ impl ConnectionTrait for RadioLink {
     }
 }
 
-/// Whether `bytes` is a setpoint only the newest of which matters (for the tests and the
-/// records).
-pub fn is_setpoint(bytes: &[u8]) -> bool {
-    PacketKind::of(bytes) == PacketKind::Setpoint
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use cfbridge_sim::link::uplink::PacketKind;
 
     fn at(ms: u64) -> Instant {
         // Instants from one base: the protocol only compares them.
@@ -533,6 +529,6 @@ mod tests {
         p.answer(true, vec![0xF3], at(1));
         let second = p.next(&mut up);
         assert_eq!((first.bytes[2], second.bytes[2]), (1, 3));
-        assert!(is_setpoint(&second.bytes));
+        assert_eq!(PacketKind::of(&second.bytes), PacketKind::Setpoint);
     }
 }

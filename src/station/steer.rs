@@ -57,6 +57,9 @@ pub struct Steer<'m> {
     pub clipped: u64,
     /// Which agents flew the law at the last tick.
     pub active: Vec<bool>,
+    /// Agents a binding separation row touched at the last tick (their reference is kept
+    /// close: [`BINDING_REFERENCE_GAP`]).
+    bound: Vec<bool>,
     /// Where each object (agents, then obstacles) may be around its state: a point, or for
     /// one whose sample is older than `max_sample_age`, the region [`unseen`] gives.
     pub spreads: Vec<Spread>,
@@ -115,6 +118,7 @@ impl<'m> Steer<'m> {
             setpoints: vec![None; n],
             clipped: 0,
             active: vec![false; n],
+            bound: vec![false; n],
             spreads: vec![Spread::POINT; n + mission.obstacles.len()],
             fixed: mission
                 .obstacles
@@ -284,6 +288,14 @@ impl<'m> Steer<'m> {
             &self.obstacle_v,
             &self.spreads,
         );
+        // The agents a binding separation row touches, once for the tick.
+        self.bound.clear();
+        self.bound.resize(active.len(), false);
+        for &k in filtered.active.iter().flatten() {
+            if let Some(b) = self.bound.get_mut(k) {
+                *b = true;
+            }
+        }
         for (i, &flying) in active.iter().enumerate() {
             self.setpoints[i] = None;
             let sent = &mut self.sent[i];
@@ -313,7 +325,6 @@ impl<'m> Steer<'m> {
             }
             // A binding row: the filter's command is the one to execute, not the law's
             // path that the reference still holds.
-            let binding = filtered.active.iter().any(|pair| pair.contains(&i));
             let r = (self.out.mode == OutputMode::FullState).then(|| {
                 reference(
                     &mut self.refs[i],
@@ -321,7 +332,7 @@ impl<'m> Steer<'m> {
                     &u,
                     self.dt,
                     self.out.reference_tau,
-                    if binding {
+                    if self.bound[i] {
                         BINDING_REFERENCE_GAP
                     } else {
                         MAX_REFERENCE_GAP

@@ -17,7 +17,7 @@ use tokio::net::UdpSocket;
 use tokio::sync::watch;
 use tokio::time::Instant;
 
-use super::radio_link::{self, RadioLink, SAFELINK_HANDSHAKE};
+use super::radio_link::{self, LinkProtocol, RadioLink, SAFELINK_HANDSHAKE};
 use crate::uri::LinkUri;
 
 /// Why a link could not be opened.
@@ -281,7 +281,7 @@ impl Transport {
                     .send_packet_async(channel, a.address, SAFELINK_HANDSHAKE.to_vec())
                     .await
                 {
-                    Ok((ack, payload)) => ack.received && payload == SAFELINK_HANDSHAKE,
+                    Ok((ack, payload)) => LinkProtocol::echoes_handshake(ack.received, &payload),
                     Err(_) => false,
                 }
             }

@@ -68,6 +68,8 @@ pub enum UplinkError {
     Full {
         /// How many it holds.
         capacity: usize,
+        /// The packet refused, handed back (to try again without a copy).
+        bytes: Vec<u8>,
     },
 }
 
@@ -143,6 +145,7 @@ impl<T> Uplink<T> {
                 _ => {
                     return Err(UplinkError::Full {
                         capacity: self.capacity,
+                        bytes,
                     });
                 }
             }
@@ -313,7 +316,10 @@ mod tests {
         up.push((), vec![0x22, 0x02]).unwrap();
         assert_eq!(
             up.push((), vec![0x22, 0x03]),
-            Err(UplinkError::Full { capacity: 3 })
+            Err(UplinkError::Full {
+                capacity: 3,
+                bytes: vec![0x22, 0x03]
+            })
         );
         assert_eq!(up.push((), setpoint(2)), Ok(Pushed::Queued));
         let order = drained(&mut up);

@@ -18,7 +18,7 @@ use tokio::time::Instant;
 use super::fault::{Effect, FaultPlan, Scheduled};
 use super::radio::{DongleKind, Radio, RadioCounters, RadioModel, Setting, Transaction};
 use super::truth::{Body, Truth};
-use super::uplink::{UPLINK_CAPACITY, Uplink};
+use super::uplink::{UPLINK_CAPACITY, Uplink, UplinkError};
 use crate::crtp::Packet;
 use crate::physics::BodyState;
 use crate::vehicle::{Vehicle, VehicleConfig};
@@ -564,13 +564,12 @@ fn send_on(shared: &Shared, slot: usize, id: u64, pkt: &Packet) -> Handed {
     // own latency again would never go up at a tick rate near the latency.
     let (waiting, decided) = (l.queue.len(), l.decided_us);
     let taken = |&at: &u64| waiting == 1 && at <= decided;
-    let bytes = pkt.to_bytes();
     match l
         .queue
-        .push_with(now + latency, bytes.clone(), |at| !taken(at))
+        .push_with(now + latency, pkt.to_bytes(), |at| !taken(at))
     {
         Ok(_) => Handed::Queued,
-        Err(_) if l.overflow == Overflow::DropOldest => {
+        Err(UplinkError::Full { bytes, .. }) if l.overflow == Overflow::DropOldest => {
             l.queue.pop();
             // Room now, for anything.
             let _ = l.queue.push_with(now + latency, bytes, |at| !taken(at));

@@ -149,6 +149,8 @@ struct Polish {
     /// The new row and the right-hand side of the equality problem.
     col: Vec<f64>,
     rhs: Vec<f64>,
+    /// The binding rows in the rows' order.
+    order: Vec<usize>,
 }
 
 /// The box a solve holds.
@@ -205,7 +207,9 @@ impl Solver {
                 let k = if full { n } else { self.held[n] };
                 let row = &rows[k];
                 let lambda = self.lambda[k];
-                if !full && lambda == 0.0 {
+                // A row whose multiplier is zero moves only if it is violated (the check
+                // needs no slope: the cheap part of every full sweep).
+                if lambda == 0.0 && (!full || !violated(row, x)) {
                     continue;
                 }
                 let t = self.step(row, lambda, inv_rho, bounds);
@@ -356,16 +360,20 @@ impl Solver {
         p.drop_factor();
         p.lambda.clear();
         p.lambda.extend_from_slice(&self.lambda);
-        // Binding to start with: the rows the ascent holds, and those still violated.
-        p.primal(rows, bounds);
+        // Binding to start with: the rows the ascent holds, and those still violated (in
+        // the rows' order).
         p.binding.clear();
+        p.binding
+            .extend((0..rows.len()).filter(|&k| p.lambda[k] != 0.0));
+        p.primal(rows, bounds);
         for (k, row) in rows.iter().enumerate() {
-            if p.lambda[k] > 0.0
-                || p.derivative(row, k, inv_rho) > KKT_TOLERANCE * (1.0 + row.b.abs())
+            if p.lambda[k] == 0.0
+                && p.derivative(row, k, inv_rho) > KKT_TOLERANCE * (1.0 + row.b.abs())
             {
                 p.binding.push(k);
             }
         }
+        p.binding.sort_unstable();
         let mut solved = false;
         for _ in 0..POLISH_ITERATIONS {
             if p.binding.len() > POLISH_ROWS || !p.newton(rows, inv_rho) {
@@ -447,14 +455,19 @@ impl Polish {
         row.b - row.lhs(&self.x) - self.lambda[k] * inv_rho
     }
 
-    /// z = x0 + C^T lambda, x = clip(z), and which coordinates the box holds.
+    /// z = x0 + C^T lambda, x = clip(z), and which coordinates the box holds. Only the
+    /// binding rows' multipliers are non-zero, so only they are summed, in the rows' order
+    /// (the bits of a sum over every row).
     fn primal(&mut self, rows: &[Row], bounds: &Bounds<'_>) {
         self.z.clear();
         self.z.extend_from_slice(&self.x0);
-        for (k, row) in rows.iter().enumerate() {
+        self.order.clear();
+        self.order.extend_from_slice(&self.binding);
+        self.order.sort_unstable();
+        for &k in &self.order {
             let l = self.lambda[k];
             if l != 0.0 {
-                for b in row.used() {
+                for b in rows[k].used() {
                     self.z[b.var] += b.coeff * l;
                 }
             }
@@ -545,6 +558,21 @@ impl Polish {
         }
         true
     }
+}
+
+/// Whether `row` is violated at `x`: for a row whose multiplier is zero, whether the dual
+/// ascent has a step to take. (The sums of [`Solver::step`]'s derivative at t = 0 in the
+/// same order, whose clip of z is `x`: the same decision, to the bit.)
+#[inline]
+fn violated(row: &Row, x: &[Vector3<f64>]) -> bool {
+    let mut f = row.b;
+    for block in row.used() {
+        let (xv, c) = (&x[block.var], &block.coeff);
+        for a in 0..3 {
+            f -= c[a] * xv[a];
+        }
+    }
+    f > 0.0
 }
 
 /// One entry of C_F C_F^T: the rows' coefficients on the free coordinates, dotted.

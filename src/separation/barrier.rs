@@ -12,7 +12,7 @@
 //!
 //! is non-negative exactly when braking at alpha stops the approach before d = D. Asking
 //! h' >= -kappa h, with h' = alpha d' / sqrt(2 alpha (d - D)) + (|w|^2 - d'^2)/d + n.S(u_i - u_j),
-//! gives a linear row in u_i - u_j. Inside D the row asks for a critically damped way out.
+//! gives a linear row in u_i - u_j. Inside D the row asks for an over-damped way out.
 //! A row never asks more than the box can give (a barrier already broken near its boundary
 //! would ask without bound): at most, the hardest braking there is along it.
 //!
@@ -42,8 +42,13 @@ pub const URGENCY_SPAN: f64 = 2.0;
 pub const KAPPA_SPEED: f64 = 4.0;
 /// Inside the separation distance: the way out, stiffness (1/s^2) and damping (1/s).
 pub const RECOVER_K: f64 = 4.0;
-/// See [`RECOVER_K`].
-pub const RECOVER_D: f64 = 4.0;
+/// See [`RECOVER_K`]. Over-damped (ratio 1.5): a pair that a crowd's squeeze pushes inside
+/// the distance while closing keeps closing before the way out turns it, on the double
+/// integrator 3.3 cm from 0.18 m/s at 4 /s (critical damping), 2.5 cm at 6 /s. On swap50's
+/// fault campaign the velocity and attitude runs whose healthy pairs came 0.20-0.23 m apart
+/// (0.28 m counted) went from 30 to 34 passing runs of 36 (seed 1; seed 2: 35). The fence's
+/// way back in and [`super::Filter`]'s stop for a non-finite command damp at this rate too.
+pub const RECOVER_D: f64 = 6.0;
 /// Below this barrier value (m/s) two objects are in conflict and the tie-breaker acts.
 pub const CONFLICT_H: f64 = 1.0;
 /// The tie-breaker's largest push, as a fraction of the braking acceleration. (Tuned on the
@@ -253,7 +258,7 @@ impl Geometry {
     /// `inset` inside the fence face `axis` = `bound` (`upper`: p <= bound, else p >= bound):
     /// the braking barrier of a fixed plane, `h = sqrt(2 a (g - inset)) + g'` with g the
     /// distance to the face and `a` the agent's braking acceleration, and inside the inset
-    /// the same critically damped way back as a pair; weighted by its [`urgency`]. The row,
+    /// the same over-damped way back as a pair; weighted by its [`urgency`]. The row,
     /// its weight and its demand before the cap; None when no command inside the box could
     /// violate it.
     #[allow(clippy::too_many_arguments)]
@@ -542,7 +547,7 @@ mod tests {
         let (up, w, _) = g.fence(0, &p, &v, 2, 2.5, true, 0.1, 2.0).expect("a row");
         assert_eq!(up.blocks[0].coeff, -Vector3::z() * w);
         assert!(up.b / w > 2.0);
-        // Outside the inset, at rest: back in, critically damped.
+        // Outside the inset, at rest: back in, over-damped.
         let (p, v) = at(0.05, 0.0);
         let (back, w, _) = g.fence(0, &p, &v, 2, 0.0, false, 0.1, 2.0).expect("a row");
         assert!((back.b / w - RECOVER_K * 0.05).abs() < 1e-12);

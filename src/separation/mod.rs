@@ -48,8 +48,9 @@ pub const COMMAND_BOX: Vector3<f64> = Vector3::new(4.2, 4.2, 5.0);
 /// filtered commands of a recording of the same revision only (the law's, always). 1: up to
 /// recording format 6; 2: the crowd's rate, the urgency weights, the cap on a row's demand,
 /// the dead-zone pull; 3: the solver's polish after 48 sweeps on a factor it updates a row
-/// at a time (the same problem, solved to other rounding); 4: a stiffer dead-zone pull.
-pub const REVISION: &str = "4";
+/// at a time (the same problem, solved to other rounding); 4: a stiffer dead-zone pull; 5: the
+/// way out from inside the distance damped at 6 /s (was 4).
+pub const REVISION: &str = "5";
 
 /// The dead-zone pull's stiffness, 1/s^2 ([`Filter::apply`], step 3). At 1.0 the paper's
 /// four agents, held apart at the centre where the law gives them nothing, untangled so

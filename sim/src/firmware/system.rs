@@ -814,9 +814,10 @@ impl Firmware {
         // Until the sensors are calibrated the stabilizer, the estimator with it, has not
         // run (stabilizer.c waits for `sensorsAreCalibrated`): the state estimate reads what
         // it booted with, zero, wherever the drone is.
-        let est = s.map(|s| s.estimate).filter(|_| self.calibration.is_done());
+        let running = self.calibration.is_done();
+        let est = s.map(|s| s.estimate).filter(|_| running);
         // Not yet running (before the calibration): still its initial uncertainty.
-        let dt = if self.calibration.is_done() {
+        let dt = if running {
             self.now_ms.saturating_sub(self.kalman_reset_ms) as f64 / 1000.0
         } else {
             0.0

@@ -48,6 +48,7 @@ pub async fn carry_out(
                 }
                 r
             }
+            Action::MoveAside { to_mm, ms } => move_aside(f, to_mm, ms).await,
             Action::Stop => stop(f).await,
             Action::EmergencyStop => {
                 airborne.landed(k);
@@ -128,6 +129,20 @@ async fn stop(f: &Flyer) -> Result<(), crazyflie_lib::Error> {
         cf.commander.notify_setpoint_stop(0).await?;
     }
     cf.high_level_commander.stop(None).await
+}
+
+/// Hands the drone back to the high-level commander and moves it to `to_mm` (mm, world
+/// frame, yaw 0) in `ms` milliseconds: the go_to first, then the hand-back, as [`land`].
+async fn move_aside(f: &Flyer, to_mm: [i32; 3], ms: u32) -> Result<(), crazyflie_lib::Error> {
+    let [x, y, z] = to_mm.map(|v| v as f32 / 1000.0);
+    let cf = f.cf();
+    cf.high_level_commander
+        .go_to(x, y, z, 0.0, ms as f32 / 1000.0, false, false, None)
+        .await?;
+    if f.spec.agent {
+        cf.commander.notify_setpoint_stop(0).await?;
+    }
+    Ok(())
 }
 
 /// Hands the drone back to the high-level commander and lands it where it is, in `duration` s.

@@ -490,7 +490,8 @@ impl<'a> Flight<'a> {
         Flight {
             cx,
             record,
-            machine: Machine::new(crafts, n, mission.safety, timing),
+            machine: Machine::new(crafts, n, mission.safety, timing)
+                .with_clearance(mission.separation.min_distance),
             steer: Steer::new(mission, out),
             names: mission.object_names(),
             agents: (0..n)

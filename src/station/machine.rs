@@ -225,6 +225,15 @@ pub enum Action {
         /// The landing's duration, ms ([`land_duration`]).
         ms: u32,
     },
+    /// Move aside (high-level go_to, handing an agent back to the high-level commander) to
+    /// this point, in millimetres, in this many milliseconds, before its land: a drone lies
+    /// on the floor where it would land.
+    MoveAside {
+        /// Where to, mm.
+        to_mm: [i32; 3],
+        /// How long, ms.
+        ms: u32,
+    },
     /// Stop the motors (high-level commander), once seen down at the end of its landing
     /// (the firmware cuts them itself when its landing plan ends; this makes sure).
     Stop,
@@ -259,6 +268,18 @@ pub struct Plan {
     pub law: Option<LawTick>,
 }
 
+/// The distance from `q` to the segment from `a` to `b`.
+fn segment_distance(a: &Vector3<f64>, b: &Vector3<f64>, q: &Vector3<f64>) -> f64 {
+    let ab = b - a;
+    let len2 = ab.norm_squared();
+    let s = if len2 > 0.0 {
+        ((q - a).dot(&ab) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (a + ab * s - q).norm()
+}
+
 /// Where one drone is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum State {
@@ -267,8 +288,9 @@ enum State {
     /// In the air: taking off, flying the law, hovering (an obstacle drone).
     Up,
     /// Sent its land: its landing ends at tick `until`; if it is not seen down by then,
-    /// it is waited for until `until + settle`.
-    Landing { until: u64 },
+    /// it is waited for until `until + settle`. `aside`: it is first moving aside (a drone
+    /// lies on the floor where it would land) and is sent its land at that tick.
+    Landing { until: u64, aside: Option<u64> },
     /// Landed, motors stopped.
     Down,
     /// Its link died at tick `since` (or, `restarted`, its firmware restarted on a live link:
@@ -359,6 +381,28 @@ impl LandAll {
 /// whole age counts again, s.
 pub const CATCH_UP_S: f64 = 0.25;
 
+/// How long a drone takes to move aside before it lands at the least, s
+/// ([`Action::MoveAside`]: to the clearance and [`ASIDE_MARGIN`] from the drone under it,
+/// 0.3 m from it in 1.5 s on the swap missions; see [`ASIDE_SPEED`]).
+pub const ASIDE_S: f64 = 1.5;
+/// How much further than the clearance a drone moves aside, m.
+pub const ASIDE_MARGIN: f64 = 0.05;
+/// Average speed of a move aside, m/s: a longer move (a half turn round, a large clearance)
+/// takes longer than [`ASIDE_S`].
+pub const ASIDE_SPEED: f64 = 0.25;
+/// How long after its move aside is planned to end a drone may first be sent its land, s.
+/// The firmware's land (`plan_land` in `land2`) starts from the planner's setpoint, which is
+/// the go_to's until it ends: a land sent early would start short of the point.
+pub const ASIDE_SETTLE_S: f64 = 0.2;
+/// From then on, the land goes once the drone is seen this close to its point
+/// (horizontally), m ...
+pub const ASIDE_ARRIVED: f64 = 0.03;
+/// ... or this long after, s, wherever it is.
+pub const ASIDE_WAIT_S: f64 = 1.0;
+/// No point farther than this from the origin on any axis is a point to move to, m (a
+/// position beyond is no measurement, and beyond 2147 km would not fit the go_to's mm).
+pub const ASIDE_FARTHEST: f64 = 1000.0;
+
 /// The flight's state machine.
 #[derive(Debug, Clone)]
 pub struct Machine {
@@ -380,9 +424,20 @@ pub struct Machine {
     /// half second of slack).
     touchdown_at: Vec<Option<u64>>,
     operator_landed: bool,
+    /// How far, horizontally, a drone lands from one on the floor (0: anywhere), m.
+    clearance: f64,
+    /// Where each drone moving aside moves to.
+    aside_to: Vec<Option<Vector3<f64>>>,
 }
 
 impl Machine {
+    /// The same flight, landing each drone at least `clearance` m (horizontally) from any
+    /// drone on the floor ([`Action::MoveAside`]).
+    pub fn with_clearance(mut self, clearance: f64) -> Machine {
+        self.clearance = clearance;
+        self
+    }
+
     /// A flight of `crafts` (the connected drones) for a law of `agents` agents.
     pub fn new(crafts: Vec<Craft>, agents: usize, safety: Safety, timing: Timing) -> Machine {
         let n = crafts.len();
@@ -398,6 +453,8 @@ impl Machine {
             low_since: vec![None; n],
             battery_said: vec![false; n],
             law_start: None,
+            clearance: 0.0,
+            aside_to: vec![None; n],
             last_tick: None,
             stall: None,
             touchdown_at: vec![None; n],
@@ -706,7 +763,7 @@ impl Machine {
                     self.safety.land_battery
                 ),
             ));
-            self.land(tick, k, plan);
+            self.land_aside(tick, k, plan);
         }
         land_all
     }
@@ -771,6 +828,10 @@ impl Machine {
         };
         plan.events
             .push(self.event(tick, Some(k), EventKind::Rebooted, detail));
+        if let State::Landing { until, .. } = self.state[k] {
+            // It fell: no go_to holds it.
+            self.state[k] = State::Landing { until, aside: None };
+        }
         if up {
             // On the live link, before the restarted stabilizer starts (about a second after
             // boot): a setpoint it took just after the restart would otherwise lift it again.
@@ -784,8 +845,8 @@ impl Machine {
         (up && all).then_some(LandAll::SupervisorFault)
     }
 
-    /// Craft `k`'s lost link is back: a drone that may be in the air is landed (or, seen on
-    /// the floor, has its motors stopped), an obstacle drone on the ground is tracked again.
+    /// Craft `k`'s lost link is back: a drone that may be in the air is landed where it is (or,
+    /// seen on the floor, has its motors stopped), an obstacle drone on the ground is tracked again.
     /// A supervisor that says locked, crashed or tumbled is judged as in the air (it is out).
     /// A firmware that restarted meanwhile cut its motors: a drone that was up fell, and is
     /// out; it is sent a stop, since a setpoint that reached it just after the restart would
@@ -854,11 +915,16 @@ impl Machine {
     }
 
     /// Craft `k`'s link died: it is out, and tried again, for longer while the high-level
-    /// commander holds it in the air (taking off, an obstacle drone hovering: it hovers on).
+    /// commander holds it in the air (taking off, an obstacle drone hovering, a drone moving
+    /// aside: it hovers on).
     fn lose(&mut self, tick: u64, k: usize, up: bool, plan: &mut Plan) {
+        // Moving aside, the high-level commander flies it to its point and holds it there.
+        let aside = matches!(self.state[k], State::Landing { aside: Some(_), .. });
         let held = up
-            && self.state[k] == State::Up
-            && (matches!(self.stage, Stage::TakeOff { .. }) || self.crafts[k].agent.is_none());
+            && (aside
+                || self.state[k] == State::Up
+                    && (matches!(self.stage, Stage::TakeOff { .. })
+                        || self.crafts[k].agent.is_none()));
         let ticks = if held {
             self.timing.hover_reconnect
         } else {
@@ -918,36 +984,178 @@ impl Machine {
         true
     }
 
-    /// Sends craft `k` its one land, if it is up.
+    /// Sends craft `k` its one land, where it is, if it is up (a safety rule's landing: its
+    /// position, its link or its setpoints are in doubt).
     fn land(&mut self, tick: u64, k: usize, plan: &mut Plan) {
         if self.state[k] == State::Up {
-            // No higher than the geofence lets it be (a sample far beyond is what landed it).
-            let start = self.crafts[k].start.z;
-            let top = self
+            self.land_now(tick, k, plan);
+        }
+    }
+
+    /// Sends craft `k` its one land, if it is up; first, if a drone lies on the floor where
+    /// it would land, a move aside ([`Machine::aside`]). For the landings of a healthy drone
+    /// (the mission's end, the operator's, the others', a low battery).
+    fn land_aside(&mut self, tick: u64, k: usize, plan: &mut Plan) {
+        if self.state[k] != State::Up {
+            return;
+        }
+        let Some(to) = self.aside(tick, k) else {
+            self.land_now(tick, k, plan);
+            return;
+        };
+        let from = self.last[k].sample.map_or(to, |s| s.p);
+        let seconds = ASIDE_S.max((to - from).norm() / ASIDE_SPEED);
+        let ticks = ((seconds + ASIDE_SETTLE_S) / self.timing.dt).ceil() as u64;
+        let at = tick.saturating_add(ticks);
+        self.state[k] = State::Landing {
+            until: at.saturating_add(self.timing.land),
+            aside: Some(at),
+        };
+        self.touchdown_at[k] = None;
+        self.aside_to[k] = Some(to);
+        let to_mm = [to.x, to.y, to.z].map(|v| (v * 1000.0).round() as i32);
+        let ms = (seconds * 1000.0).round() as u32;
+        plan.actions.push((k, Action::MoveAside { to_mm, ms }));
+    }
+
+    /// Whether craft `k`, moving aside, is seen at its point (horizontally within
+    /// [`ASIDE_ARRIVED`]): its go_to is over, and its land starts from there.
+    fn arrived(&self, k: usize) -> bool {
+        let (Some(to), Some(seen)) = (self.aside_to[k], self.last[k].sample) else {
+            return false;
+        };
+        let d = seen.p - to;
+        Vector3::new(d.x, d.y, 0.0).norm() <= ASIDE_ARRIVED
+    }
+
+    /// Where craft `k` moves before it lands, if a drone lies on the floor within the
+    /// clearance of where it would land (below it): directly away from the nearest such
+    /// drone (or, if that point is not clear, a quarter, half or three quarters of a turn
+    /// round from there), to the clearance and [`ASIDE_MARGIN`] from it, at its height.
+    /// Clear: inside the geofence by the clearance, horizontally that far from every other
+    /// drone seen (on the floor or in the air), the way there that far from every drone (or
+    /// no nearer than it is now), and that far from another's way aside and its point.
+    /// None: it lands where it is: nothing lies under it, no point is clear, or its own
+    /// position is not to be trusted (stale, uncertain, outside the geofence: the reasons a
+    /// drone is landed where it is).
+    fn aside(&self, tick: u64, k: usize) -> Option<Vector3<f64>> {
+        let r = self.clearance;
+        let seen = self.last[k].sample?;
+        let p = seen.p;
+        let age = self.counted_age(tick, seen.age);
+        let trusted = p.iter().all(|c| c.is_finite())
+            && age <= self.safety.max_sample_age
+            && self.last[k]
+                .variance
+                .is_none_or(|v| v <= self.safety.max_variance)
+            && self
                 .safety
                 .geofence
-                .map_or(MAX_LAND_HEIGHT, |(_, hi)| hi.z - start);
-            let height = self.last[k].sample.map_or(f64::NAN, |s| {
-                (s.p.z - start).min(top.clamp(0.0, MAX_LAND_HEIGHT))
-            });
-            let planned = self.timing.land_s;
-            let duration = land_duration(planned, height);
-            let longer = ((duration - planned) / self.timing.dt).ceil() as u64;
-            let until = tick.saturating_add(self.timing.land).saturating_add(longer);
-            self.state[k] = State::Landing { until };
-            let slack = (0.5 / self.timing.dt).round() as u64;
-            self.touchdown_at[k] = Some(until.saturating_sub(slack).max(tick));
-            let ms = (duration * 1000.0).round() as u32;
-            plan.actions.push((k, Action::Land { ms }));
+                .is_none_or(|(lo, hi)| (0..3).all(|a| p[a] >= lo[a] && p[a] <= hi[a]));
+        if r.is_nan() || r <= 0.0 || !trusted {
+            return None;
         }
+        let others = |floor: bool| {
+            (0..self.crafts.len())
+                .filter(move |&j| j != k && self.on_floor(j) == floor)
+                .filter_map(|j| self.last[j].sample.map(|s| s.p))
+                .filter(|q| q.iter().all(|c| c.is_finite()))
+        };
+        let flat = |v: Vector3<f64>| Vector3::new(v.x, v.y, 0.0);
+        let nearest = others(true)
+            .filter(|q| flat(p - q).norm() < r)
+            .min_by(|a, b| flat(p - a).norm().total_cmp(&flat(p - b).norm()))?;
+        let away = flat(p - nearest);
+        let away = if away.norm() > 1e-6 {
+            away.normalize()
+        } else {
+            Vector3::x()
+        };
+        let inside = |t: &Vector3<f64>| {
+            self.safety
+                .geofence
+                .is_none_or(|(lo, hi)| (0..2).all(|a| t[a] >= lo[a] + r && t[a] <= hi[a] - r))
+        };
+        // The others moving aside (or lost on the way: held where they went), from where
+        // they are to their points.
+        let moving: Vec<(Vector3<f64>, Vector3<f64>)> = (0..self.crafts.len())
+            .filter(|&j| j != k)
+            .filter(|&j| {
+                matches!(
+                    self.state[j],
+                    State::Landing { aside: Some(_), .. } | State::Lost { .. }
+                )
+            })
+            .filter_map(|j| Some((self.last[j].sample.map(|s| s.p)?, self.aside_to[j]?)))
+            .collect();
+        let clear = |t: &Vector3<f64>| {
+            let spots = others(true).chain(others(false));
+            // (No nearer than it is to one already nearer: it may move away from it.)
+            let way = others(false)
+                .chain(others(true))
+                .all(|q| segment_distance(&p, t, &q) >= r.min((p - q).norm()) - 1e-9);
+            let crossing = moving.iter().all(|(a, b)| {
+                flat(t - b).norm() >= r
+                    && segment_distance(a, b, t) >= r
+                    && segment_distance(&p, t, b) >= r.min((p - b).norm()) - 1e-9
+            });
+            way && crossing && spots.into_iter().all(|q| flat(t - q).norm() >= r)
+        };
+        [0.0, 0.5, -0.5, 1.0].iter().find_map(|turns: &f64| {
+            let (s, c) = (turns * std::f64::consts::PI).sin_cos();
+            let dir = Vector3::new(c * away.x - s * away.y, s * away.x + c * away.y, 0.0);
+            let mut t = nearest + dir * (r + ASIDE_MARGIN);
+            t.z = p.z;
+            (t.amax() <= ASIDE_FARTHEST && inside(&t) && clear(&t)).then_some(t)
+        })
+    }
+
+    /// Whether craft `k` is on the floor: not flying (down, never flown, out, stopped, lost,
+    /// touching down), its newest sample within 10 cm of its start height.
+    fn on_floor(&self, k: usize) -> bool {
+        let resting = self.state[k] != State::Up;
+        let low = self.last[k]
+            .sample
+            .is_some_and(|s| s.p.z <= self.crafts[k].start.z + 0.1);
+        resting && low
+    }
+
+    /// Sends craft `k` its land now.
+    fn land_now(&mut self, tick: u64, k: usize, plan: &mut Plan) {
+        // No higher than the geofence lets it be (a sample far beyond is what landed it).
+        let start = self.crafts[k].start.z;
+        let top = self
+            .safety
+            .geofence
+            .map_or(MAX_LAND_HEIGHT, |(_, hi)| hi.z - start);
+        let height = self.last[k].sample.map_or(f64::NAN, |s| {
+            (s.p.z - start).min(top.clamp(0.0, MAX_LAND_HEIGHT))
+        });
+        let planned = self.timing.land_s;
+        let duration = land_duration(planned, height);
+        let longer = ((duration - planned) / self.timing.dt).ceil() as u64;
+        let until = tick.saturating_add(self.timing.land).saturating_add(longer);
+        self.state[k] = State::Landing { until, aside: None };
+        self.aside_to[k] = None;
+        let slack = (0.5 / self.timing.dt).round() as u64;
+        self.touchdown_at[k] = Some(until.saturating_sub(slack).max(tick));
+        let ms = (duration * 1000.0).round() as u32;
+        plan.actions.push((k, Action::Land { ms }));
     }
 
     /// Phase changes, landings' ends, and the law tick. `land_all`: everyone lands, and why.
     fn advance(&mut self, tick: u64, land_all: Option<LandAll>, plan: &mut Plan) {
         for k in 0..self.crafts.len() {
-            let State::Landing { until } = self.state[k] else {
+            let State::Landing { until, aside } = self.state[k] else {
                 continue;
             };
+            if let Some(at) = aside {
+                let wait = (ASIDE_WAIT_S / self.timing.dt).ceil() as u64;
+                if tick >= at && (self.arrived(k) || tick >= at.saturating_add(wait)) {
+                    self.land_now(tick, k, plan);
+                }
+                continue;
+            }
             if tick >= until && self.seen_down(k) {
                 // Down: the motors are stopped, once.
                 self.state[k] = State::Down;
@@ -988,11 +1196,12 @@ impl Machine {
                     format!("{why}: every drone lands"),
                 ));
             }
-            self.land_everyone(tick, plan, true);
+            // A link lost: the others may share its radio, and land where they are.
+            self.land_everyone(tick, plan, true, why != LandAll::LinkLost);
         } else if nobody_flies {
-            self.land_everyone(tick, plan, !over);
+            self.land_everyone(tick, plan, !over, true);
         } else if over {
-            self.land_everyone(tick, plan, false);
+            self.land_everyone(tick, plan, false, true);
         } else if let Some(t) = law_tick {
             plan.law = Some(LawTick {
                 tick: t,
@@ -1013,7 +1222,7 @@ impl Machine {
         }
     }
 
-    fn land_everyone(&mut self, tick: u64, plan: &mut Plan, early: bool) {
+    fn land_everyone(&mut self, tick: u64, plan: &mut Plan, early: bool, aside: bool) {
         if matches!(self.stage, Stage::Landing { .. }) {
             return;
         }
@@ -1026,7 +1235,11 @@ impl Machine {
             ));
         }
         for k in 0..self.crafts.len() {
-            self.land(tick, k, plan);
+            if aside {
+                self.land_aside(tick, k, plan);
+            } else {
+                self.land(tick, k, plan);
+            }
         }
         self.stage = Stage::Landing {
             end: tick + self.timing.land,
@@ -1921,5 +2134,221 @@ mod tests {
                 FinalState::Airborne
             ]
         );
+    }
+
+    /// A machine whose crafts are where `at` says (a, b, o), a up and the others in `rest`.
+    fn placed(at: [[f64; 3]; 3], rest: State) -> Machine {
+        let mut m = Machine::new(crafts(), 2, safety(), TIMING).with_clearance(0.25);
+        m.state = vec![State::Up, rest, rest];
+        for (k, p) in at.iter().enumerate() {
+            m.last[k].sample = Some(Seen {
+                p: Vector3::from(*p),
+                age: 0.01,
+            });
+        }
+        m
+    }
+
+    #[test]
+    fn a_drone_over_one_on_the_floor_moves_aside_then_lands() {
+        let mut m = placed(
+            [[0.1, 0.0, 1.0], [0.0, 0.0, 0.0], [0.9, 0.9, 0.0]],
+            State::Down,
+        );
+        let mut plan = Plan::default();
+        m.land_aside(100, 0, &mut plan);
+        // Directly away from b, 0.25 + 0.05 m from it, at its height.
+        assert_eq!(
+            plan.actions,
+            [(
+                0,
+                Action::MoveAside {
+                    to_mm: [300, 0, 1000],
+                    ms: 1500
+                }
+            )]
+        );
+        assert_eq!(m.statuses()[0], DroneStatus::Landing);
+        // Its land goes once it is seen at its point, 0.2 s after the move's end (1.5 s) at
+        // the earliest.
+        let mut other = m.clone();
+        m.last[0].sample = Some(Seen {
+            p: Vector3::new(0.31, 0.02, 1.0),
+            age: 0.01,
+        });
+        let mut plan = Plan::default();
+        m.advance(269, None, &mut plan);
+        assert!(plan.actions.is_empty(), "{:?}", plan.actions);
+        m.advance(270, None, &mut plan);
+        assert_eq!(plan.actions, [(0, LAND)]);
+        assert!(matches!(m.state[0], State::Landing { aside: None, .. }));
+        // Not seen there: a second later, wherever it is.
+        let mut plan = Plan::default();
+        other.advance(369, None, &mut plan);
+        assert!(plan.actions.is_empty(), "{:?}", plan.actions);
+        other.advance(370, None, &mut plan);
+        assert_eq!(plan.actions, [(0, LAND)]);
+    }
+
+    #[test]
+    fn a_drone_lands_where_it_is_when_nothing_lies_under_it_or_nothing_is_clear() {
+        // b is 0.3 m away, o is flying: nothing to move from.
+        let mut m = placed(
+            [[0.3, 0.0, 1.0], [0.0, 0.0, 0.0], [0.3, 0.0, 0.5]],
+            State::Up,
+        );
+        m.state[1] = State::Down;
+        let mut plan = Plan::default();
+        m.land_aside(100, 0, &mut plan);
+        assert_eq!(plan.actions, [(0, LAND)]);
+        // In a fence too small for any point 0.3 m from b: no clear point.
+        let mut m = placed(
+            [[0.1, 0.0, 1.0], [0.0, 0.0, 0.0], [0.9, 0.9, 0.0]],
+            State::Down,
+        );
+        m.safety.geofence = Some((Vector3::new(-0.3, -0.3, -0.1), Vector3::new(0.3, 0.3, 2.0)));
+        let mut plan = Plan::default();
+        m.land_aside(100, 0, &mut plan);
+        assert_eq!(plan.actions, [(0, LAND)]);
+        // Without a clearance (the default), never.
+        let mut m = placed(
+            [[0.1, 0.0, 1.0], [0.0, 0.0, 0.0], [0.9, 0.9, 0.0]],
+            State::Down,
+        );
+        m.clearance = 0.0;
+        let mut plan = Plan::default();
+        m.land_aside(100, 0, &mut plan);
+        assert_eq!(plan.actions, [(0, LAND)]);
+    }
+
+    #[test]
+    fn moving_aside_turns_from_a_blocked_or_fenced_way() {
+        // Away from b is o's place: a quarter turn round instead.
+        let mut m = placed(
+            [[0.1, 0.0, 1.0], [0.0, 0.0, 0.0], [0.35, 0.0, 0.0]],
+            State::Down,
+        );
+        let mut plan = Plan::default();
+        m.land_aside(100, 0, &mut plan);
+        let [(0, Action::MoveAside { to_mm, .. })] = plan.actions[..] else {
+            panic!("{:?}", plan.actions);
+        };
+        assert_eq!(to_mm, [0, 300, 1000]);
+        // Away from b leaves the geofence (inset by the clearance): a quarter turn round.
+        let mut m = placed(
+            [[0.1, 0.0, 1.0], [0.0, 0.0, 0.0], [0.9, 0.9, 0.0]],
+            State::Down,
+        );
+        m.safety.geofence = Some((Vector3::new(-1.0, -1.0, -0.1), Vector3::new(0.5, 1.0, 2.0)));
+        let mut plan = Plan::default();
+        m.land_aside(100, 0, &mut plan);
+        let [(0, Action::MoveAside { to_mm, .. })] = plan.actions[..] else {
+            panic!("{:?}", plan.actions);
+        };
+        assert_eq!(to_mm, [0, 300, 1000]);
+        // Then o, in the air 0.26 m from the quarter turn's point and from a, but 0.2 m from
+        // the way there: three quarters round.
+        m.state[2] = State::Up;
+        m.last[2].sample = Some(Seen {
+            p: Vector3::new(-0.14, 0.087, 1.0),
+            age: 0.01,
+        });
+        m.state[0] = State::Up;
+        let mut plan = Plan::default();
+        m.land_aside(100, 0, &mut plan);
+        let [(0, Action::MoveAside { to_mm, .. })] = plan.actions[..] else {
+            panic!("{:?}", plan.actions);
+        };
+        assert_eq!(to_mm, [0, -300, 1000]);
+    }
+
+    #[test]
+    fn a_drone_whose_position_is_not_trusted_lands_where_it_is() {
+        let at = [[0.1, 0.0, 1.0], [0.0, 0.0, 0.0], [0.9, 0.9, 0.0]];
+        for spoil in 0..4 {
+            let mut m = placed(at, State::Down);
+            let own = m.last[0].sample.as_mut().unwrap();
+            match spoil {
+                0 => own.age = 1.0,
+                1 => own.p.x = f64::NAN,
+                2 => m.last[0].variance = Some(1.0),
+                _ => m.safety.geofence = Some((Vector3::repeat(-1.0), Vector3::new(1.0, 1.0, 0.5))),
+            }
+            let mut plan = Plan::default();
+            m.land_aside(100, 0, &mut plan);
+            assert_eq!(plan.actions, [(0, LAND)], "case {spoil}");
+        }
+    }
+
+    #[test]
+    fn moving_aside_keeps_clear_of_drones_in_the_air_and_of_others_moving_aside() {
+        // o flies where a would go, 0.2 m from a: a quarter turn round, away from o.
+        let mut m = placed(
+            [[0.1, 0.0, 1.0], [0.0, 0.0, 0.0], [0.3, 0.0, 1.0]],
+            State::Down,
+        );
+        m.state[2] = State::Up;
+        let mut plan = Plan::default();
+        m.land_aside(100, 0, &mut plan);
+        let [(0, Action::MoveAside { to_mm, .. })] = plan.actions[..] else {
+            panic!("{:?}", plan.actions);
+        };
+        assert_eq!(to_mm, [0, 300, 1000]);
+        // o moves aside from (0.6, 0.3) to (0.3, 0.1): a does not go there (0.1 m from it),
+        // nor a quarter turn round (its way passes nearer o's point than a is now), but
+        // three quarters round.
+        let mut m = placed(
+            [[0.1, 0.0, 1.0], [0.0, 0.0, 0.0], [0.6, 0.3, 1.0]],
+            State::Down,
+        );
+        m.state[2] = State::Landing {
+            until: 500,
+            aside: Some(300),
+        };
+        m.aside_to[2] = Some(Vector3::new(0.3, 0.1, 1.0));
+        let mut plan = Plan::default();
+        m.land_aside(100, 0, &mut plan);
+        let [(0, Action::MoveAside { to_mm, .. })] = plan.actions[..] else {
+            panic!("{:?}", plan.actions);
+        };
+        assert_eq!(to_mm, [0, -300, 1000]);
+        // Once o is down and its point no longer its, that point does not count.
+        m.state[2] = State::Down;
+        let mut plan = Plan::default();
+        m.state[0] = State::Up;
+        m.land_aside(100, 0, &mut plan);
+        let [(0, Action::MoveAside { to_mm, .. })] = plan.actions[..] else {
+            panic!("{:?}", plan.actions);
+        };
+        assert_eq!(to_mm, [300, 0, 1000]);
+    }
+
+    #[test]
+    fn a_link_lost_while_moving_aside_is_tried_as_long_as_a_hover_and_the_drone_lands_when_back() {
+        let mut m = placed(
+            [[0.1, 0.0, 1.0], [0.0, 0.0, 0.0], [0.9, 0.9, 0.0]],
+            State::Down,
+        );
+        m.stage = Stage::Law { start: 0 };
+        let mut plan = Plan::default();
+        m.land_aside(100, 0, &mut plan);
+        assert!(matches!(plan.actions[..], [(0, Action::MoveAside { .. })]));
+        let mut plan = Plan::default();
+        m.lose(150, 0, true, &mut plan);
+        assert_eq!(
+            plan.actions,
+            [(0, AGAIN_HELD)],
+            "the go_to holds it in the air"
+        );
+        // Back, still over b (its go_to never came): after a link's trouble it lands where
+        // it is, with no second move (the trouble may come again on the way).
+        m.last[0].sample = Some(Seen {
+            p: Vector3::new(0.1, 0.0, 1.0),
+            age: 0.01,
+        });
+        let mut plan = Plan::default();
+        let seen = m.last[0].clone();
+        m.back(300, 0, &seen, &mut plan);
+        assert_eq!(plan.actions, [(0, LAND)]);
     }
 }

@@ -677,6 +677,7 @@ impl<'a> Flight<'a> {
                 Observed {
                     sample: self.samples[self.cx.flyers[k].spec.object].map(|s| Seen {
                         p: s.p,
+                        v: s.v,
                         age: age(now, &s),
                     }),
                     link_dead: self.failed[k].take(),

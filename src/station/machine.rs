@@ -184,6 +184,8 @@ pub fn land_duration(planned: f64, height: f64) -> f64 {
 pub struct Seen {
     /// Position, m.
     pub p: Vector3<f64>,
+    /// Velocity, m/s.
+    pub v: Vector3<f64>,
     /// How old it is, s (from the source's own timestamp).
     pub age: f64,
 }
@@ -225,9 +227,9 @@ pub enum Action {
         /// The landing's duration, ms ([`land_duration`]).
         ms: u32,
     },
-    /// Move aside (high-level go_to, handing an agent back to the high-level commander) to
-    /// this point, in millimetres, in this many milliseconds, before its land: a drone lies
-    /// on the floor where it would land.
+    /// Move (high-level go_to, handing an agent back to the high-level commander) to this
+    /// point, in millimetres, in this many milliseconds, before its land: aside, a drone lies
+    /// on the floor where it would land; or on to a smooth stop, it flies fast.
     MoveAside {
         /// Where to, mm.
         to_mm: [i32; 3],
@@ -385,6 +387,17 @@ pub const CATCH_UP_S: f64 = 0.25;
 /// ([`Action::MoveAside`]: to the clearance and [`ASIDE_MARGIN`] from the drone under it,
 /// 0.3 m from it in 1.5 s on the swap missions; see [`ASIDE_SPEED`]).
 pub const ASIDE_S: f64 = 1.5;
+/// A healthy drone landing faster than this (horizontally, m/s) is first stopped
+/// ([`Machine::stop`]).
+pub const STOP_SPEED: f64 = 0.2;
+/// How hard it is stopped, m/s^2: the stop's duration is 2 |v| / this (its deceleration
+/// peaks at 0.94 of it, and is half of it on average).
+pub const STOP_ACCELERATION: f64 = 1.0;
+/// Above this speed (horizontally, m/s) a drone is landed where it is, not stopped first:
+/// no estimate of a flight the filter holds to its speed limits should show it.
+pub const STOP_FASTEST: f64 = 2.0;
+/// How long its stop takes at the least, s.
+pub const STOP_S: f64 = 0.5;
 /// How much further than the clearance a drone moves aside, m.
 pub const ASIDE_MARGIN: f64 = 0.05;
 /// Average speed of a move aside, m/s: a longer move (a half turn round, a large clearance)
@@ -992,19 +1005,18 @@ impl Machine {
         }
     }
 
-    /// Sends craft `k` its one land, if it is up; first, if a drone lies on the floor where
-    /// it would land, a move aside ([`Machine::aside`]). For the landings of a healthy drone
-    /// (the mission's end, the operator's, the others', a low battery).
+    /// Sends craft `k` its one land, if it is up; first, if it flies fast, a smooth stop
+    /// ([`Machine::stop`]), or if a drone lies on the floor where it would land, a move aside
+    /// ([`Machine::aside`]). For the landings of a healthy drone (the mission's end, the
+    /// operator's, the others', a low battery).
     fn land_aside(&mut self, tick: u64, k: usize, plan: &mut Plan) {
         if self.state[k] != State::Up {
             return;
         }
-        let Some(to) = self.aside(tick, k) else {
+        let Some((to, seconds)) = self.aside(tick, k).or_else(|| self.stop(tick, k)) else {
             self.land_now(tick, k, plan);
             return;
         };
-        let from = self.last[k].sample.map_or(to, |s| s.p);
-        let seconds = ASIDE_S.max((to - from).norm() / ASIDE_SPEED);
         let ticks = ((seconds + ASIDE_SETTLE_S) / self.timing.dt).ceil() as u64;
         let at = tick.saturating_add(ticks);
         self.state[k] = State::Landing {
@@ -1016,6 +1028,60 @@ impl Machine {
         let to_mm = [to.x, to.y, to.z].map(|v| (v * 1000.0).round() as i32);
         let ms = (seconds * 1000.0).round() as u32;
         plan.actions.push((k, Action::MoveAside { to_mm, ms }));
+    }
+
+    /// Where craft `k`, flying faster than [`STOP_SPEED`] horizontally, comes to rest before
+    /// its land, and in how long, s: on along its way at its height, as far as the go_to's
+    /// smooth stop takes it (T = 2 |v| / [`STOP_ACCELERATION`], v T / 2 from where it is
+    /// now: its sample carried on by its age), if that point is inside the geofence by the
+    /// clearance and clear (as [`Machine::aside`]'s). The firmware's land plans from rest
+    /// where it is sent (`plan_land`: the position alone): a drone landed at speed stops
+    /// short and comes back, into whoever follows it in a crowd. Its go_to, from an idle
+    /// planner, plans from the estimate's position and velocity (`go_to2`,
+    /// `plan_go_to_from`), and with the point v T / 2 on the polynomial's velocity falls
+    /// monotonically to zero (its deceleration peaks at 1.875 v / T, 0.94 of
+    /// [`STOP_ACCELERATION`]). None: slow already, faster than [`STOP_FASTEST`] (a speed no
+    /// estimate of this flight should show: landed where it is), or no clear point.
+    fn stop(&self, tick: u64, k: usize) -> Option<(Vector3<f64>, f64)> {
+        let r = self.clearance;
+        let seen = self.last[k].sample?;
+        let v = Vector3::new(seen.v.x, seen.v.y, 0.0);
+        let speed = v.norm();
+        if r.is_nan() || r <= 0.0 || !self.trusted(tick, k) {
+            return None;
+        }
+        if !speed.is_finite() || speed <= STOP_SPEED || speed > STOP_FASTEST {
+            return None;
+        }
+        let seconds = (2.0 * speed / STOP_ACCELERATION).max(STOP_S);
+        let age = self.counted_age(tick, seen.age).max(0.0);
+        let now = seen.p + v * age;
+        let mut to = now + v * (seconds / 2.0);
+        to.z = seen.p.z;
+        let inside = self
+            .safety
+            .geofence
+            .is_none_or(|(lo, hi)| (0..2).all(|a| to[a] >= lo[a] + r && to[a] <= hi[a] - r));
+        (inside && to.amax() <= ASIDE_FARTHEST && self.clear(k, &seen.p, &to))
+            .then_some((to, seconds))
+    }
+
+    /// Whether craft `k`'s newest sample is one to move it by: finite, fresh, certain,
+    /// inside the geofence.
+    fn trusted(&self, tick: u64, k: usize) -> bool {
+        let Some(seen) = self.last[k].sample else {
+            return false;
+        };
+        let p = seen.p;
+        p.iter().all(|c| c.is_finite())
+            && self.counted_age(tick, seen.age) <= self.safety.max_sample_age
+            && self.last[k]
+                .variance
+                .is_none_or(|v| v <= self.safety.max_variance)
+            && self
+                .safety
+                .geofence
+                .is_none_or(|(lo, hi)| (0..3).all(|a| p[a] >= lo[a] && p[a] <= hi[a]))
     }
 
     /// Whether craft `k`, moving aside, is seen at its point (horizontally within
@@ -1038,31 +1104,21 @@ impl Machine {
     /// None: it lands where it is: nothing lies under it, no point is clear, or its own
     /// position is not to be trusted (stale, uncertain, outside the geofence: the reasons a
     /// drone is landed where it is).
-    fn aside(&self, tick: u64, k: usize) -> Option<Vector3<f64>> {
+    fn aside(&self, tick: u64, k: usize) -> Option<(Vector3<f64>, f64)> {
         let r = self.clearance;
-        let seen = self.last[k].sample?;
-        let p = seen.p;
-        let age = self.counted_age(tick, seen.age);
-        let trusted = p.iter().all(|c| c.is_finite())
-            && age <= self.safety.max_sample_age
-            && self.last[k]
-                .variance
-                .is_none_or(|v| v <= self.safety.max_variance)
-            && self
-                .safety
-                .geofence
-                .is_none_or(|(lo, hi)| (0..3).all(|a| p[a] >= lo[a] && p[a] <= hi[a]));
-        if r.is_nan() || r <= 0.0 || !trusted {
+        if r.is_nan() || r <= 0.0 || !self.trusted(tick, k) {
             return None;
         }
-        let others = |floor: bool| {
-            (0..self.crafts.len())
-                .filter(move |&j| j != k && self.on_floor(j) == floor)
-                .filter_map(|j| self.last[j].sample.map(|s| s.p))
-                .filter(|q| q.iter().all(|c| c.is_finite()))
-        };
+        let seen = self.last[k].sample?;
+        // A go_to from speed is no straight way (it carries on along its velocity first):
+        // a fast drone is stopped instead, at a point clear of the floor's drones.
+        if Vector3::new(seen.v.x, seen.v.y, 0.0).norm() > STOP_SPEED {
+            return None;
+        }
+        let p = seen.p;
         let flat = |v: Vector3<f64>| Vector3::new(v.x, v.y, 0.0);
-        let nearest = others(true)
+        let nearest = self
+            .others(k, true)
             .filter(|q| flat(p - q).norm() < r)
             .min_by(|a, b| flat(p - a).norm().total_cmp(&flat(p - b).norm()))?;
         let away = flat(p - nearest);
@@ -1076,9 +1132,44 @@ impl Machine {
                 .geofence
                 .is_none_or(|(lo, hi)| (0..2).all(|a| t[a] >= lo[a] + r && t[a] <= hi[a] - r))
         };
+        [0.0, 0.5, -0.5, 1.0].iter().find_map(|turns: &f64| {
+            let (s, c) = (turns * std::f64::consts::PI).sin_cos();
+            let dir = Vector3::new(c * away.x - s * away.y, s * away.x + c * away.y, 0.0);
+            let mut t = nearest + dir * (r + ASIDE_MARGIN);
+            t.z = p.z;
+            let seconds = ASIDE_S.max((t - p).norm() / ASIDE_SPEED);
+            (t.amax() <= ASIDE_FARTHEST && inside(&t) && self.clear(k, &p, &t))
+                .then_some((t, seconds))
+        })
+    }
+
+    /// The positions of the other drones on the floor (`floor`) or not, finite ones.
+    fn others(&self, k: usize, floor: bool) -> impl Iterator<Item = Vector3<f64>> + '_ {
+        (0..self.crafts.len())
+            .filter(move |&j| j != k && self.on_floor(j) == floor)
+            .filter_map(|j| self.last[j].sample.map(|s| s.p))
+            .filter(|q| q.iter().all(|c| c.is_finite()))
+    }
+
+    /// Whether `t` is a clear point for craft `k`, at `p`, to move to: horizontally the
+    /// clearance from every other drone seen, the way there that far from every drone (or
+    /// no nearer than it is now), and that far from another's way aside and its point.
+    fn clear(&self, k: usize, p: &Vector3<f64>, t: &Vector3<f64>) -> bool {
+        let r = self.clearance;
+        let flat = |v: Vector3<f64>| Vector3::new(v.x, v.y, 0.0);
+        // (No nearer than it is to one already nearer: it may move away from it.)
+        let no_nearer = |q: &Vector3<f64>| r.min((p - q).norm()) - 1e-9;
+        let way = self
+            .others(k, false)
+            .chain(self.others(k, true))
+            .all(|q| segment_distance(p, t, &q) >= no_nearer(&q));
+        let spots = self
+            .others(k, true)
+            .chain(self.others(k, false))
+            .all(|q| flat(t - q).norm() >= r);
         // The others moving aside (or lost on the way: held where they went), from where
         // they are to their points.
-        let moving: Vec<(Vector3<f64>, Vector3<f64>)> = (0..self.crafts.len())
+        let crossing = (0..self.crafts.len())
             .filter(|&j| j != k)
             .filter(|&j| {
                 matches!(
@@ -1087,27 +1178,12 @@ impl Machine {
                 )
             })
             .filter_map(|j| Some((self.last[j].sample.map(|s| s.p)?, self.aside_to[j]?)))
-            .collect();
-        let clear = |t: &Vector3<f64>| {
-            let spots = others(true).chain(others(false));
-            // (No nearer than it is to one already nearer: it may move away from it.)
-            let way = others(false)
-                .chain(others(true))
-                .all(|q| segment_distance(&p, t, &q) >= r.min((p - q).norm()) - 1e-9);
-            let crossing = moving.iter().all(|(a, b)| {
+            .all(|(a, b)| {
                 flat(t - b).norm() >= r
-                    && segment_distance(a, b, t) >= r
-                    && segment_distance(&p, t, b) >= r.min((p - b).norm()) - 1e-9
+                    && segment_distance(&a, &b, t) >= r
+                    && segment_distance(p, t, &b) >= no_nearer(&b)
             });
-            way && crossing && spots.into_iter().all(|q| flat(t - q).norm() >= r)
-        };
-        [0.0, 0.5, -0.5, 1.0].iter().find_map(|turns: &f64| {
-            let (s, c) = (turns * std::f64::consts::PI).sin_cos();
-            let dir = Vector3::new(c * away.x - s * away.y, s * away.x + c * away.y, 0.0);
-            let mut t = nearest + dir * (r + ASIDE_MARGIN);
-            t.z = p.z;
-            (t.amax() <= ASIDE_FARTHEST && inside(&t) && clear(&t)).then_some(t)
-        })
+        way && spots && crossing
     }
 
     /// Whether craft `k` is on the floor: not flying (down, never flown, out, stopped, lost,
@@ -1352,6 +1428,7 @@ mod tests {
         Observed {
             sample: Some(Seen {
                 p: Vector3::new(0.0, 0.0, z),
+                v: Vector3::zeros(),
                 age: 0.01,
             }),
             link_dead: None,
@@ -2143,6 +2220,7 @@ mod tests {
         for (k, p) in at.iter().enumerate() {
             m.last[k].sample = Some(Seen {
                 p: Vector3::from(*p),
+                v: Vector3::zeros(),
                 age: 0.01,
             });
         }
@@ -2174,6 +2252,7 @@ mod tests {
         let mut other = m.clone();
         m.last[0].sample = Some(Seen {
             p: Vector3::new(0.31, 0.02, 1.0),
+            v: Vector3::zeros(),
             age: 0.01,
         });
         let mut plan = Plan::default();
@@ -2251,6 +2330,7 @@ mod tests {
         m.state[2] = State::Up;
         m.last[2].sample = Some(Seen {
             p: Vector3::new(-0.14, 0.087, 1.0),
+            v: Vector3::zeros(),
             age: 0.01,
         });
         m.state[0] = State::Up;
@@ -2344,11 +2424,115 @@ mod tests {
         // it is, with no second move (the trouble may come again on the way).
         m.last[0].sample = Some(Seen {
             p: Vector3::new(0.1, 0.0, 1.0),
+            v: Vector3::zeros(),
             age: 0.01,
         });
         let mut plan = Plan::default();
         let seen = m.last[0].clone();
         m.back(300, 0, &seen, &mut plan);
+        assert_eq!(plan.actions, [(0, LAND)]);
+    }
+
+    #[test]
+    fn a_healthy_drone_landing_at_speed_is_first_stopped_smoothly_where_it_is_clear() {
+        let at = [[0.0, 0.0, 1.0], [0.9, 0.9, 0.0], [-0.9, -0.9, 0.0]];
+        let mut m = placed(at, State::Down);
+        m.last[0].sample.as_mut().unwrap().v = Vector3::new(0.6, 0.0, 0.1);
+        let mut plan = Plan::default();
+        m.land_aside(100, 0, &mut plan);
+        // 1.2 s (2 x 0.6 m/s / 1 m/s^2): 0.36 m on, and 6 mm for its sample's 0.01 s, at its
+        // height.
+        assert_eq!(
+            plan.actions,
+            [(
+                0,
+                Action::MoveAside {
+                    to_mm: [366, 0, 1000],
+                    ms: 1200
+                }
+            )]
+        );
+        // Slow already: it lands where it is.
+        let mut m = placed(at, State::Down);
+        m.last[0].sample.as_mut().unwrap().v = Vector3::new(0.15, 0.1, -0.5);
+        let mut plan = Plan::default();
+        m.land_aside(100, 0, &mut plan);
+        assert_eq!(plan.actions, [(0, LAND)]);
+        // Someone in the air where it would stop, or a safety rule's landing: where it is.
+        let mut m = placed(
+            [[0.0, 0.0, 1.0], [0.9, 0.9, 0.0], [0.4, 0.05, 1.0]],
+            State::Down,
+        );
+        m.state[2] = State::Up;
+        m.last[0].sample.as_mut().unwrap().v = Vector3::new(0.6, 0.0, 0.0);
+        let mut plan = Plan::default();
+        m.land_aside(100, 0, &mut plan);
+        assert_eq!(plan.actions, [(0, LAND)]);
+        let mut m = placed(at, State::Down);
+        m.last[0].sample.as_mut().unwrap().v = Vector3::new(0.6, 0.0, 0.0);
+        let mut plan = Plan::default();
+        m.land(100, 0, &mut plan);
+        assert_eq!(plan.actions, [(0, LAND)]);
+        // Its sample 0.05 s old: carried on by that much (0.03 m). At 0.22 m/s: 0.5 s, the
+        // shortest stop.
+        let mut m = placed(at, State::Down);
+        let own = m.last[0].sample.as_mut().unwrap();
+        (own.v, own.age) = (Vector3::new(0.0, -0.22, 0.0), 0.05);
+        let mut plan = Plan::default();
+        m.land_aside(100, 0, &mut plan);
+        assert_eq!(
+            plan.actions,
+            [(
+                0,
+                Action::MoveAside {
+                    to_mm: [0, -66, 1000],
+                    ms: 500
+                }
+            )]
+        );
+        // A point beyond the geofence inset by the clearance: where it is.
+        let mut m = placed(
+            [[0.5, 0.0, 1.0], [0.9, 0.9, 0.0], [-0.9, -0.9, 0.0]],
+            State::Down,
+        );
+        m.last[0].sample.as_mut().unwrap().v = Vector3::new(0.6, 0.0, 0.0);
+        let mut plan = Plan::default();
+        m.land_aside(100, 0, &mut plan);
+        assert_eq!(plan.actions, [(0, LAND)]);
+        // Over a drone on the floor, fast: stopped on, clear of it, not moved aside from
+        // speed; then landed once seen there.
+        let mut m = placed(
+            [[0.0, 0.0, 1.0], [0.05, 0.0, 0.0], [-0.9, -0.9, 0.0]],
+            State::Down,
+        );
+        m.last[0].sample.as_mut().unwrap().v = Vector3::new(0.6, 0.0, 0.0);
+        let mut plan = Plan::default();
+        m.land_aside(100, 0, &mut plan);
+        assert_eq!(
+            plan.actions,
+            [(
+                0,
+                Action::MoveAside {
+                    to_mm: [366, 0, 1000],
+                    ms: 1200
+                }
+            )]
+        );
+        m.last[0].sample = Some(Seen {
+            p: Vector3::new(0.36, 0.0, 1.0),
+            v: Vector3::zeros(),
+            age: 0.01,
+        });
+        let mut plan = Plan::default();
+        m.advance(239, None, &mut plan);
+        assert!(plan.actions.is_empty(), "{:?}", plan.actions);
+        m.advance(240, None, &mut plan);
+        assert_eq!(plan.actions, [(0, LAND)]);
+        // Faster than any estimate of this flight should be: where it is.
+        let mut m = placed(at, State::Down);
+        m.last[0].sample.as_mut().unwrap().v = Vector3::new(2.5, 0.0, 0.0);
+        let mut plan = Plan::default();
+        m.land_aside(100, 0, &mut plan);
         assert_eq!(plan.actions, [(0, LAND)]);
     }
 }

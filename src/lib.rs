@@ -19,6 +19,7 @@ pub mod foxglove;
 pub mod law;
 pub mod metrics;
 pub mod mission;
+pub mod mocap;
 pub mod radio_load;
 pub mod record;
 pub mod record_bounds;

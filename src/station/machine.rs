@@ -2213,6 +2213,38 @@ mod tests {
         );
     }
 
+    /// Craft 0 flying at `v` where `at` says (the others on the floor), landed healthy at
+    /// tick 100: the machine and its plan.
+    fn landing_at(at: [[f64; 3]; 3], v: Vector3<f64>) -> (Machine, Plan) {
+        let mut m = placed(at, State::Down);
+        m.last[0].sample.as_mut().unwrap().v = v;
+        let mut plan = Plan::default();
+        m.land_aside(100, 0, &mut plan);
+        (m, plan)
+    }
+
+    /// Craft 0, moving, seen at `p`: its land goes at `tick`, not a tick before.
+    fn lands_when_seen_at(m: &mut Machine, p: [f64; 3], tick: u64) {
+        m.last[0].sample = Some(Seen {
+            p: Vector3::from(p),
+            v: Vector3::zeros(),
+            age: 0.01,
+        });
+        let mut plan = Plan::default();
+        m.advance(tick - 1, None, &mut plan);
+        assert!(plan.actions.is_empty(), "{:?}", plan.actions);
+        m.advance(tick, None, &mut plan);
+        assert_eq!(plan.actions, [(0, LAND)]);
+    }
+
+    /// Where a plan's one action moves craft 0 to, mm.
+    fn moved_to(plan: &Plan) -> [i32; 3] {
+        let [(0, Action::MoveAside { to_mm, .. })] = plan.actions[..] else {
+            panic!("{:?}", plan.actions);
+        };
+        to_mm
+    }
+
     /// A machine whose crafts are where `at` says (a, b, o), a up and the others in `rest`.
     fn placed(at: [[f64; 3]; 3], rest: State) -> Machine {
         let mut m = Machine::new(crafts(), 2, safety(), TIMING).with_clearance(0.25);
@@ -2250,16 +2282,7 @@ mod tests {
         // Its land goes once it is seen at its point, 0.2 s after the move's end (1.5 s) at
         // the earliest.
         let mut other = m.clone();
-        m.last[0].sample = Some(Seen {
-            p: Vector3::new(0.31, 0.02, 1.0),
-            v: Vector3::zeros(),
-            age: 0.01,
-        });
-        let mut plan = Plan::default();
-        m.advance(269, None, &mut plan);
-        assert!(plan.actions.is_empty(), "{:?}", plan.actions);
-        m.advance(270, None, &mut plan);
-        assert_eq!(plan.actions, [(0, LAND)]);
+        lands_when_seen_at(&mut m, [0.31, 0.02, 1.0], 270);
         assert!(matches!(m.state[0], State::Landing { aside: None, .. }));
         // Not seen there: a second later, wherever it is.
         let mut plan = Plan::default();
@@ -2309,10 +2332,7 @@ mod tests {
         );
         let mut plan = Plan::default();
         m.land_aside(100, 0, &mut plan);
-        let [(0, Action::MoveAside { to_mm, .. })] = plan.actions[..] else {
-            panic!("{:?}", plan.actions);
-        };
-        assert_eq!(to_mm, [0, 300, 1000]);
+        assert_eq!(moved_to(&plan), [0, 300, 1000]);
         // Away from b leaves the geofence (inset by the clearance): a quarter turn round.
         let mut m = placed(
             [[0.1, 0.0, 1.0], [0.0, 0.0, 0.0], [0.9, 0.9, 0.0]],
@@ -2321,10 +2341,7 @@ mod tests {
         m.safety.geofence = Some((Vector3::new(-1.0, -1.0, -0.1), Vector3::new(0.5, 1.0, 2.0)));
         let mut plan = Plan::default();
         m.land_aside(100, 0, &mut plan);
-        let [(0, Action::MoveAside { to_mm, .. })] = plan.actions[..] else {
-            panic!("{:?}", plan.actions);
-        };
-        assert_eq!(to_mm, [0, 300, 1000]);
+        assert_eq!(moved_to(&plan), [0, 300, 1000]);
         // Then o, in the air 0.26 m from the quarter turn's point and from a, but 0.2 m from
         // the way there: three quarters round.
         m.state[2] = State::Up;
@@ -2336,10 +2353,7 @@ mod tests {
         m.state[0] = State::Up;
         let mut plan = Plan::default();
         m.land_aside(100, 0, &mut plan);
-        let [(0, Action::MoveAside { to_mm, .. })] = plan.actions[..] else {
-            panic!("{:?}", plan.actions);
-        };
-        assert_eq!(to_mm, [0, -300, 1000]);
+        assert_eq!(moved_to(&plan), [0, -300, 1000]);
     }
 
     #[test]
@@ -2370,10 +2384,7 @@ mod tests {
         m.state[2] = State::Up;
         let mut plan = Plan::default();
         m.land_aside(100, 0, &mut plan);
-        let [(0, Action::MoveAside { to_mm, .. })] = plan.actions[..] else {
-            panic!("{:?}", plan.actions);
-        };
-        assert_eq!(to_mm, [0, 300, 1000]);
+        assert_eq!(moved_to(&plan), [0, 300, 1000]);
         // o moves aside from (0.6, 0.3) to (0.3, 0.1): a does not go there (0.1 m from it),
         // nor a quarter turn round (its way passes nearer o's point than a is now), but
         // three quarters round.
@@ -2388,19 +2399,13 @@ mod tests {
         m.aside_to[2] = Some(Vector3::new(0.3, 0.1, 1.0));
         let mut plan = Plan::default();
         m.land_aside(100, 0, &mut plan);
-        let [(0, Action::MoveAside { to_mm, .. })] = plan.actions[..] else {
-            panic!("{:?}", plan.actions);
-        };
-        assert_eq!(to_mm, [0, -300, 1000]);
+        assert_eq!(moved_to(&plan), [0, -300, 1000]);
         // Once o is down and its point no longer its, that point does not count.
         m.state[2] = State::Down;
         let mut plan = Plan::default();
         m.state[0] = State::Up;
         m.land_aside(100, 0, &mut plan);
-        let [(0, Action::MoveAside { to_mm, .. })] = plan.actions[..] else {
-            panic!("{:?}", plan.actions);
-        };
-        assert_eq!(to_mm, [300, 0, 1000]);
+        assert_eq!(moved_to(&plan), [300, 0, 1000]);
     }
 
     #[test]
@@ -2436,10 +2441,7 @@ mod tests {
     #[test]
     fn a_healthy_drone_landing_at_speed_is_first_stopped_smoothly_where_it_is_clear() {
         let at = [[0.0, 0.0, 1.0], [0.9, 0.9, 0.0], [-0.9, -0.9, 0.0]];
-        let mut m = placed(at, State::Down);
-        m.last[0].sample.as_mut().unwrap().v = Vector3::new(0.6, 0.0, 0.1);
-        let mut plan = Plan::default();
-        m.land_aside(100, 0, &mut plan);
+        let (_, plan) = landing_at(at, Vector3::new(0.6, 0.0, 0.1));
         // 1.2 s (2 x 0.6 m/s / 1 m/s^2): 0.36 m on, and 6 mm for its sample's 0.01 s, at its
         // height.
         assert_eq!(
@@ -2453,10 +2455,7 @@ mod tests {
             )]
         );
         // Slow already: it lands where it is.
-        let mut m = placed(at, State::Down);
-        m.last[0].sample.as_mut().unwrap().v = Vector3::new(0.15, 0.1, -0.5);
-        let mut plan = Plan::default();
-        m.land_aside(100, 0, &mut plan);
+        let (_, plan) = landing_at(at, Vector3::new(0.15, 0.1, -0.5));
         assert_eq!(plan.actions, [(0, LAND)]);
         // Someone in the air where it would stop, or a safety rule's landing: where it is.
         let mut m = placed(
@@ -2491,23 +2490,17 @@ mod tests {
             )]
         );
         // A point beyond the geofence inset by the clearance: where it is.
-        let mut m = placed(
+        let (_, plan) = landing_at(
             [[0.5, 0.0, 1.0], [0.9, 0.9, 0.0], [-0.9, -0.9, 0.0]],
-            State::Down,
+            Vector3::new(0.6, 0.0, 0.0),
         );
-        m.last[0].sample.as_mut().unwrap().v = Vector3::new(0.6, 0.0, 0.0);
-        let mut plan = Plan::default();
-        m.land_aside(100, 0, &mut plan);
         assert_eq!(plan.actions, [(0, LAND)]);
         // Over a drone on the floor, fast: stopped on, clear of it, not moved aside from
         // speed; then landed once seen there.
-        let mut m = placed(
+        let (mut m, plan) = landing_at(
             [[0.0, 0.0, 1.0], [0.05, 0.0, 0.0], [-0.9, -0.9, 0.0]],
-            State::Down,
+            Vector3::new(0.6, 0.0, 0.0),
         );
-        m.last[0].sample.as_mut().unwrap().v = Vector3::new(0.6, 0.0, 0.0);
-        let mut plan = Plan::default();
-        m.land_aside(100, 0, &mut plan);
         assert_eq!(
             plan.actions,
             [(
@@ -2518,21 +2511,9 @@ mod tests {
                 }
             )]
         );
-        m.last[0].sample = Some(Seen {
-            p: Vector3::new(0.36, 0.0, 1.0),
-            v: Vector3::zeros(),
-            age: 0.01,
-        });
-        let mut plan = Plan::default();
-        m.advance(239, None, &mut plan);
-        assert!(plan.actions.is_empty(), "{:?}", plan.actions);
-        m.advance(240, None, &mut plan);
-        assert_eq!(plan.actions, [(0, LAND)]);
+        lands_when_seen_at(&mut m, [0.36, 0.0, 1.0], 240);
         // Faster than any estimate of this flight should be: where it is.
-        let mut m = placed(at, State::Down);
-        m.last[0].sample.as_mut().unwrap().v = Vector3::new(2.5, 0.0, 0.0);
-        let mut plan = Plan::default();
-        m.land_aside(100, 0, &mut plan);
+        let (_, plan) = landing_at(at, Vector3::new(2.5, 0.0, 0.0));
         assert_eq!(plan.actions, [(0, LAND)]);
     }
 }

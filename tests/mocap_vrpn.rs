@@ -20,16 +20,24 @@ use tokio::sync::watch;
 
 const NAMES: [&str; 3] = ["cf1", "cf2", "obstacle"];
 
+/// Body `k`'s pose: every quaternion component distinct and non-zero (an order swapped
+/// shows).
 fn pose(k: usize) -> BodyPose {
-    let a = 0.3 * k as f64;
+    let q = [0.1 + 0.01 * k as f64, -0.2, 0.3, 0.9];
+    let n = q.iter().map(|c| c * c).sum::<f64>().sqrt();
     BodyPose {
         p: [1.0 + k as f64, -0.5 * k as f64, 0.25 + 0.01 * k as f64],
-        q: [0.0, 0.0, (a / 2.0).sin(), (a / 2.0).cos()],
+        q: q.map(|c| c / n),
     }
 }
 
-/// A server on an ephemeral port (UDP and TCP on the same one), fed 100 frames/s.
+/// A server of [`NAMES`] on an ephemeral port (UDP and TCP on the same one), fed 100
+/// frames/s.
 async fn start() -> (SocketAddr, watch::Sender<Frame>) {
+    start_with(NAMES.iter().map(|s| s.to_string()).collect()).await
+}
+
+async fn start_with(names: Vec<String>) -> (SocketAddr, watch::Sender<Frame>) {
     let (udp, tcp) = loop {
         let udp = UdpSocket::bind("127.0.0.1:0").await.unwrap();
         let port = udp.local_addr().unwrap().port();
@@ -39,7 +47,7 @@ async fn start() -> (SocketAddr, watch::Sender<Frame>) {
     };
     let addr = tcp.local_addr().unwrap();
     let (tx, rx) = watch::channel(Frame::default());
-    let names = NAMES.iter().map(|s| s.to_string()).collect();
+    let n = names.len();
     tokio::spawn(serve(tcp, udp, names, rx));
     let feed = tx.clone();
     tokio::spawn(async move {
@@ -47,7 +55,7 @@ async fn start() -> (SocketAddr, watch::Sender<Frame>) {
         loop {
             let frame = Frame {
                 time: 1000.0 + t,
-                bodies: (0..NAMES.len()).map(|k| Some(pose(k))).collect(),
+                bodies: (0..n).map(|k| Some(pose(k))).collect(),
             };
             if feed.send(frame).is_err() {
                 return;
@@ -59,16 +67,19 @@ async fn start() -> (SocketAddr, watch::Sender<Frame>) {
     (addr, tx)
 }
 
+/// The cookies swapped on `s`.
+async fn handshake(s: &mut TcpStream) {
+    let mut theirs = [0u8; vrpn::COOKIE_LEN];
+    s.read_exact(&mut theirs).await.unwrap();
+    let (matched, _) = vrpn::check_cookie(&theirs).unwrap();
+    assert_eq!(matched, vrpn::CookieMatch::Exact);
+    s.write_all(&vrpn::cookie(0)).await.unwrap();
+}
+
 /// Reads VRPN messages from `s` until every body's report came: the names learnt and the
 /// reports by name.
 async fn read_reports(s: &mut TcpStream) -> Vec<(String, PosQuat)> {
-    let mut theirs = [0u8; vrpn::COOKIE_LEN];
-    s.read_exact(&mut theirs).await.unwrap();
-    assert_eq!(
-        vrpn::check_cookie(&theirs).unwrap().0,
-        vrpn::CookieMatch::Exact
-    );
-    s.write_all(&vrpn::cookie(0)).await.unwrap();
+    handshake(s).await;
     let mut names = vrpn::Names::default();
     let mut got: Vec<(String, PosQuat)> = Vec::new();
     let mut inbox = Vec::new();
@@ -221,4 +232,98 @@ fn libmotioncapture_reads_every_body_in_both_of_vrpns_ways() {
             }
         }
     }
+}
+
+/// Appends a message to `out`.
+fn message(out: &mut Vec<u8>, sender: i32, kind: i32, payload: &[u8]) {
+    let m = vrpn::Message {
+        time: vrpn::Stamp::default(),
+        sender,
+        kind,
+        payload,
+    };
+    vrpn::encode(&m, 0, out).unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn reports_go_by_udp_to_a_client_that_gives_its_port_sixteen_to_a_datagram() {
+    let names: Vec<String> = (1..=40).map(|k| format!("cf{k}")).collect();
+    let (addr, _keep) = start_with(names.clone()).await;
+    let mut s = TcpStream::connect(addr).await.unwrap();
+    handshake(&mut s).await;
+    let udp = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let port = udp.local_addr().unwrap().port();
+    // The host it names is not where the server sends: the TCP peer's address is.
+    let mut out = Vec::new();
+    let host = vrpn::udp_description("10.255.255.1");
+    message(
+        &mut out,
+        i32::from(port),
+        vrpn::system::UDP_DESCRIPTION,
+        &host,
+    );
+    s.write_all(&out).await.unwrap();
+    let mut seen = std::collections::BTreeMap::new();
+    let mut sizes = Vec::new();
+    let mut buf = [0u8; 2048];
+    while seen.len() < names.len() {
+        let n = tokio::time::timeout(Duration::from_secs(10), udp.recv(&mut buf))
+            .await
+            .expect("a datagram")
+            .unwrap();
+        let all = vrpn::datagram(&buf[..n]).unwrap();
+        assert!(
+            n <= 1472 && all.len() <= 16,
+            "{n} bytes, {} reports",
+            all.len()
+        );
+        sizes.push(all.len());
+        for m in all {
+            seen.insert(m.sender, PosQuat::decode(m.payload).unwrap());
+        }
+    }
+    assert!(sizes.contains(&16) && sizes.contains(&8), "{sizes:?}");
+    for (id, r) in &seen {
+        let want = pose(*id as usize);
+        assert_eq!((r.p, r.q), (want.p, want.q), "sender {id}");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_ping_of_a_body_gets_a_pong_from_that_body() {
+    let (addr, _keep) = start().await;
+    let mut s = TcpStream::connect(addr).await.unwrap();
+    handshake(&mut s).await;
+    let mut out = Vec::new();
+    let sender = vrpn::description("cf2").unwrap();
+    message(&mut out, 7, vrpn::system::SENDER_DESCRIPTION, &sender);
+    let ping = vrpn::description(cfbridge::mocap::vrpn_server::PING).unwrap();
+    message(&mut out, 3, vrpn::system::TYPE_DESCRIPTION, &ping);
+    message(&mut out, 7, 3, &[]);
+    s.write_all(&out).await.unwrap();
+    let mut names = vrpn::Names::default();
+    let mut inbox = Vec::new();
+    let mut chunk = [0u8; 4096];
+    let pong = tokio::time::timeout(Duration::from_secs(10), async {
+        loop {
+            let n = s.read(&mut chunk).await.unwrap();
+            assert!(n > 0, "the server hung up");
+            inbox.extend_from_slice(&chunk[..n]);
+            let mut at = 0;
+            while let Some((m, took)) = vrpn::decode(&inbox[at..]).unwrap() {
+                at += took;
+                match vrpn::read_system(&m).unwrap() {
+                    Some(sys) => names.learn(&sys),
+                    None if names.kind(m.kind) == Some(cfbridge::mocap::vrpn_server::PONG) => {
+                        return names.sender(m.sender).map(str::to_string);
+                    }
+                    None => {}
+                }
+            }
+            inbox.drain(..at);
+        }
+    })
+    .await
+    .expect("a pong");
+    assert_eq!(pong.as_deref(), Some("cf2"));
 }

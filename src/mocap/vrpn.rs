@@ -241,11 +241,12 @@ pub fn decode(buf: &[u8]) -> Result<Option<(Message<'_>, usize)>, VrpnError> {
     if (len as usize) < HEADER_LEN {
         return Err(VrpnError::ShortLength { len });
     }
-    let payload_len = len as usize - HEADER_LEN;
-    let took = HEADER_LEN + padded(payload_len);
-    if took > MAX_MESSAGE {
+    // Before any arithmetic on it (a 32-bit usize would overflow near u32::MAX).
+    if len as u64 > MAX_MESSAGE as u64 {
         return Err(VrpnError::TooLong { len: len as usize });
     }
+    let payload_len = len as usize - HEADER_LEN;
+    let took = HEADER_LEN + padded(payload_len);
     if buf.len() < took {
         return Ok(None);
     }
@@ -331,6 +332,9 @@ pub fn read_system(m: &Message<'_>) -> Result<Option<System>, VrpnError> {
         }
         let n =
             u32::from_be_bytes([m.payload[0], m.payload[1], m.payload[2], m.payload[3]]) as usize;
+        if n > MAX_DESCRIPTION {
+            return Err(bad);
+        }
         let text = m.payload.get(4..4 + n.saturating_sub(1)).ok_or(bad)?;
         Ok(String::from_utf8_lossy(text).into_owned())
     };

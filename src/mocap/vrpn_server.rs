@@ -8,26 +8,44 @@
 //! describes its senders and types, and answers each client ping
 //! (`vrpn_Base ping_message`) with a pong, as a VRPN tracker server does. This is an edge
 //! module: it owns sockets; what it serves comes in as [`Frame`]s on a watch channel.
+//!
+//! Where VRPN trusts its peers, this server does not: it connects back, and sends UDP, only
+//! to the address the request or the TCP stream came from (a VRPN client advertises that
+//! address anyway, `vrpn_getmyIP` of its socket), not to a host a datagram names; a connect
+//! back, a cookie exchange and every write have a deadline; at most [`MAX_CLIENTS`] are
+//! served at once; a socket error is said and served through, never the end of the server.
 
 use std::collections::BTreeMap;
 use std::io;
 use std::net::SocketAddr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Duration;
 
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::tcp::OwnedWriteHalf;
 use tokio::net::{TcpListener, TcpStream, UdpSocket};
 use tokio::sync::watch;
+use tokio::time::timeout;
 
 use super::vrpn::{self, Message, Names, PosQuat, Stamp, System, VrpnError};
 
 /// The type a client pings a server's object with, and the answer.
-const PING: &str = "vrpn_Base ping_message";
-const PONG: &str = "vrpn_Base pong_message";
+pub const PING: &str = "vrpn_Base ping_message";
+/// See [`PING`].
+pub const PONG: &str = "vrpn_Base pong_message";
 /// Our type ids.
 const POS_QUAT_ID: i32 = 0;
 const PONG_ID: i32 = 1;
-/// Reports per UDP datagram: 88 bytes each within VRPN's 1472.
-const PER_DATAGRAM: usize = 16;
+/// Reports per UDP datagram: 88 bytes each within VRPN's 1472
+/// (`vrpn_CONNECTION_UDP_BUFLEN`).
+pub const PER_DATAGRAM: usize = 16;
+/// Clients served at once (VRPN refuses beyond its endpoint table too).
+pub const MAX_CLIENTS: usize = 64;
+/// How long a connect back, or a client's cookie, may take.
+const HANDSHAKE: Duration = Duration::from_secs(5);
+/// How long one write to a client may take before it is dropped.
+const WRITE: Duration = Duration::from_secs(1);
 
 /// One body's pose in a frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -49,9 +67,10 @@ pub struct Frame {
     pub bodies: Vec<Option<BodyPose>>,
 }
 
-/// Serves `names`' bodies on `tcp` and `udp` (the same port, as VRPN has it) until the frames'
-/// sender is dropped. Each client is served by its own task; a client that goes away, or
-/// sends what is not VRPN, is dropped (and said with tracing), the others are not.
+/// Serves `names`' bodies on `tcp` and `udp` (the same port, as VRPN has it) until the
+/// frames' sender is dropped. Each client is served by its own task; a client that goes
+/// away, or sends what is not VRPN, is dropped (and said with tracing), the others are not.
+/// Errs only on a name no description can carry.
 pub async fn serve(
     tcp: TcpListener,
     udp: UdpSocket,
@@ -61,44 +80,78 @@ pub async fn serve(
     for name in &names {
         vrpn::description(name).map_err(invalid)?;
     }
+    let clients = Arc::new(AtomicUsize::new(0));
     let mut request = [0u8; 200];
     loop {
-        let (stream, mode) = tokio::select! {
-            accepted = tcp.accept() => (accepted?.0, "tcp"),
-            got = udp.recv_from(&mut request) => {
-                let (n, from) = got?;
-                match lob_target(&request[..n], from) {
-                    Ok(target) => match TcpStream::connect(target).await {
-                        Ok(s) => (s, "lob"),
-                        Err(e) => {
-                            tracing::warn!(%target, "VRPN: cannot connect back to a client: {e}");
-                            continue;
-                        }
-                    },
-                    Err(e) => {
-                        tracing::warn!(%from, "{e}");
-                        continue;
+        tokio::select! {
+            accepted = tcp.accept() => match accepted {
+                Ok((stream, _)) => admit(stream, "tcp", &names, &frames, &clients),
+                Err(e) => pause_on(e).await,
+            },
+            got = udp.recv_from(&mut request) => match got {
+                Ok((n, from)) => match vrpn::read_lob_request(&request[..n]) {
+                    // Back to where the request came from, whatever host it names.
+                    Ok((_, port)) => {
+                        let target = SocketAddr::new(from.ip().to_canonical(), port);
+                        connect_back(target, &names, &frames, &clients);
                     }
-                }
-            }
+                    Err(e) => tracing::warn!(%from, "{e}"),
+                },
+                Err(e) => pause_on(e).await,
+            },
             _ = closed(frames.clone()) => return Ok(()),
-        };
-        let (names, frames) = (names.clone(), frames.clone());
-        tokio::spawn(async move {
-            let peer = stream.peer_addr().ok();
-            if let Err(e) = client(stream, names, frames).await {
-                tracing::info!(?peer, mode, "VRPN client gone: {e}");
-            }
-        });
+        }
     }
 }
 
-/// Where a lob request asks to be connected back to (its host, as VRPN does; the datagram's
-/// source if the host is no address).
-fn lob_target(datagram: &[u8], from: SocketAddr) -> Result<SocketAddr, VrpnError> {
-    let (host, port) = vrpn::read_lob_request(datagram)?;
-    let ip = host.parse().unwrap_or(from.ip());
-    Ok(SocketAddr::new(ip, port))
+/// Connects back to a lob request's client on a task of its own, within [`HANDSHAKE`].
+fn connect_back(
+    target: SocketAddr,
+    names: &[String],
+    frames: &watch::Receiver<Frame>,
+    clients: &Arc<AtomicUsize>,
+) {
+    let (names, frames, clients) = (names.to_vec(), frames.clone(), clients.clone());
+    tokio::spawn(async move {
+        match timeout(HANDSHAKE, TcpStream::connect(target)).await {
+            Ok(Ok(s)) => admit(s, "lob", &names, &frames, &clients),
+            Ok(Err(e)) => tracing::warn!(%target, "VRPN: cannot connect back to a client: {e}"),
+            Err(_) => tracing::warn!(%target, "VRPN: no answer connecting back to a client"),
+        }
+    });
+}
+
+/// A socket error of the listening sockets: said, and a short pause (out of descriptors,
+/// the next accept would fail at once).
+async fn pause_on(e: io::Error) {
+    tracing::warn!("VRPN server: {e}");
+    tokio::time::sleep(Duration::from_millis(100)).await;
+}
+
+/// Serves a new client on its own task, unless [`MAX_CLIENTS`] are served already.
+fn admit(
+    stream: TcpStream,
+    mode: &'static str,
+    names: &[String],
+    frames: &watch::Receiver<Frame>,
+    clients: &Arc<AtomicUsize>,
+) {
+    let peer = stream.peer_addr().ok();
+    if clients.fetch_add(1, Ordering::SeqCst) >= MAX_CLIENTS {
+        clients.fetch_sub(1, Ordering::SeqCst);
+        tracing::warn!(
+            ?peer,
+            "VRPN: {MAX_CLIENTS} clients already, one more refused"
+        );
+        return;
+    }
+    let (names, frames, clients) = (names.to_vec(), frames.clone(), clients.clone());
+    tokio::spawn(async move {
+        if let Err(e) = client(stream, names, frames).await {
+            tracing::info!(?peer, mode, "VRPN client gone: {e}");
+        }
+        clients.fetch_sub(1, Ordering::SeqCst);
+    });
 }
 
 async fn closed(mut frames: watch::Receiver<Frame>) {
@@ -117,11 +170,13 @@ async fn client(
     mut frames: watch::Receiver<Frame>,
 ) -> io::Result<()> {
     stream.set_nodelay(true)?;
-    let peer = stream.peer_addr()?;
+    let peer = stream.peer_addr()?.ip().to_canonical();
     let (mut rx, mut tx) = stream.into_split();
-    tx.write_all(&vrpn::cookie(0)).await?;
+    write(&mut tx, &vrpn::cookie(0)).await?;
     let mut theirs = [0u8; vrpn::COOKIE_LEN];
-    rx.read_exact(&mut theirs).await?;
+    timeout(HANDSHAKE, rx.read_exact(&mut theirs))
+        .await
+        .map_err(|_| io::Error::new(io::ErrorKind::TimedOut, "no cookie"))??;
     vrpn::check_cookie(&theirs).map_err(invalid)?;
     let mut out = Vec::new();
     let now = Stamp::from_secs(frames.borrow().time);
@@ -142,8 +197,8 @@ async fn client(
         vrpn::POS_QUAT,
     )?;
     system(&mut out, now, vrpn::system::TYPE_DESCRIPTION, PONG_ID, PONG)?;
-    tx.write_all(&out).await?;
-    let local = if peer.ip().is_loopback() {
+    write(&mut tx, &out).await?;
+    let local = if peer.is_loopback() {
         "127.0.0.1:0"
     } else {
         "0.0.0.0:0"
@@ -164,9 +219,9 @@ async fn client(
                 let mut at = 0;
                 while let Some((m, took)) = vrpn::decode(&inbox[at..]).map_err(invalid)? {
                     match vrpn::read_system(&m).map_err(invalid)? {
-                        Some(System::Udp { host, port }) => {
-                            let ip = host.parse().unwrap_or(peer.ip());
-                            udp_to = Some(SocketAddr::new(ip, port));
+                        // To the TCP peer's address, whatever host it names (its own).
+                        Some(System::Udp { port, .. }) => {
+                            udp_to = Some(SocketAddr::new(peer, port));
                         }
                         Some(System::Disconnect) => return Ok(()),
                         Some(s) => theirs.learn(&s),
@@ -202,6 +257,13 @@ fn system(out: &mut Vec<u8>, time: Stamp, kind: i32, id: i32, name: &str) -> io:
     vrpn::encode(&m, 0, out).map_err(invalid)
 }
 
+/// One write to a client, within [`WRITE`] (a client that does not read is dropped).
+async fn write(tx: &mut OwnedWriteHalf, bytes: &[u8]) -> io::Result<()> {
+    timeout(WRITE, tx.write_all(bytes))
+        .await
+        .map_err(|_| io::Error::new(io::ErrorKind::TimedOut, "the client does not read"))?
+}
+
 /// A pong from our sender of the pinged name, if we have one.
 async fn pong(
     tx: &mut OwnedWriteHalf,
@@ -220,7 +282,7 @@ async fn pong(
         payload: &[],
     };
     vrpn::encode(&m, 0, &mut out).map_err(invalid)?;
-    tx.write_all(&out).await
+    write(tx, &out).await
 }
 
 /// One report per body seen, by UDP in datagrams of [`PER_DATAGRAM`] when the client gave
@@ -232,36 +294,33 @@ async fn send_frame(
     udp_to: Option<SocketAddr>,
 ) -> io::Result<()> {
     let time = Stamp::from_secs(frame.time);
-    let reports: Vec<(i32, [u8; vrpn::POS_QUAT_LEN])> = frame
+    let mut datagrams: BTreeMap<usize, Vec<u8>> = BTreeMap::new();
+    let seen = frame
         .bodies
         .iter()
         .enumerate()
-        .filter_map(|(id, b)| {
-            let b = b.as_ref()?;
-            let r = PosQuat {
-                sensor: 0,
-                p: b.p,
-                q: b.q,
-            };
-            Some((id as i32, r.encode()))
-        })
-        .collect();
-    let mut by_sender: BTreeMap<usize, Vec<u8>> = BTreeMap::new();
-    for (n, (id, payload)) in reports.iter().enumerate() {
+        .filter_map(|(id, b)| b.as_ref().map(|b| (id, b)));
+    for (n, (id, b)) in seen.enumerate() {
+        let r = PosQuat {
+            sensor: 0,
+            p: b.p,
+            q: b.q,
+        };
         let m = Message {
             time,
-            sender: *id,
+            sender: id as i32,
             kind: POS_QUAT_ID,
-            payload,
+            payload: &r.encode(),
         };
-        vrpn::encode(&m, 0, by_sender.entry(n / PER_DATAGRAM).or_default()).map_err(invalid)?;
+        let out = datagrams.entry(n / PER_DATAGRAM).or_default();
+        vrpn::encode(&m, 0, out).map_err(invalid)?;
     }
-    for bytes in by_sender.values() {
+    for bytes in datagrams.values() {
         match udp_to {
             Some(to) => {
                 udp.send_to(bytes, to).await?;
             }
-            None => tx.write_all(bytes).await?,
+            None => write(tx, bytes).await?,
         }
     }
     Ok(())

@@ -6,25 +6,17 @@
 //! `.ci/run` installs it in a virtual environment and sets `CFBRIDGE_REQUIRE_CFLIB=1`, which
 //! makes a missing cflib a failure rather than a skip.
 
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 mod common;
-
-fn python() -> String {
-    std::env::var("CFBRIDGE_PYTHON").unwrap_or_else(|_| "python3".to_string())
-}
+use common::{python, python_has};
 
 fn cflib_available(py: &str) -> bool {
     let probe = "import sys\nfrom importlib.metadata import version\nimport cflib\n\
                  v = tuple(int(x) for x in version('cflib').split('.')[:3])\n\
                  sys.exit(0 if v >= (0, 1, 32) else 1)";
-    Command::new(py)
-        .args(["-c", probe])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .is_ok_and(|s| s.success())
+    python_has(py, probe)
 }
 
 #[test]

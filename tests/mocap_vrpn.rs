@@ -9,7 +9,7 @@
 //! makes a missing package a failure rather than a skip.
 
 use std::net::SocketAddr;
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::Duration;
 
 use cfbridge::mocap::vrpn::{self, PosQuat, System};
@@ -17,6 +17,11 @@ use cfbridge::mocap::vrpn_server::{BodyPose, Frame, serve};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream, UdpSocket};
 use tokio::sync::watch;
+
+// (Its sim-server helpers are for the other end-to-end tests.)
+#[allow(dead_code)]
+mod common;
+use common::{python, python_has};
 
 const NAMES: [&str; 3] = ["cf1", "cf2", "obstacle"];
 
@@ -174,23 +179,10 @@ async fn a_client_with_a_bad_cookie_is_dropped_and_the_others_are_served() {
     );
 }
 
-fn python() -> String {
-    std::env::var("CFBRIDGE_PYTHON").unwrap_or_else(|_| "python3".to_string())
-}
-
-fn motioncapture_available(py: &str) -> bool {
-    Command::new(py)
-        .args(["-c", "import motioncapture"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .is_ok_and(|s| s.success())
-}
-
 #[test]
 fn libmotioncapture_reads_every_body_in_both_of_vrpns_ways() {
     let py = python();
-    if !motioncapture_available(&py) {
+    if !python_has(&py, "import motioncapture") {
         assert!(
             std::env::var("CFBRIDGE_REQUIRE_MOTIONCAPTURE").is_err(),
             "motioncapture is required (CFBRIDGE_REQUIRE_MOTIONCAPTURE is set) but {py} has none"

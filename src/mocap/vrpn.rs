@@ -237,16 +237,8 @@ pub fn decode(buf: &[u8]) -> Result<Option<(Message<'_>, usize)>, VrpnError> {
     }
     let word =
         |i: usize| u32::from_be_bytes([buf[4 * i], buf[4 * i + 1], buf[4 * i + 2], buf[4 * i + 3]]);
-    let len = word(0);
-    if (len as usize) < HEADER_LEN {
-        return Err(VrpnError::ShortLength { len });
-    }
-    // Before any arithmetic on it (a 32-bit usize would overflow near u32::MAX).
-    if len as u64 > MAX_MESSAGE as u64 {
-        return Err(VrpnError::TooLong { len: len as usize });
-    }
-    let payload_len = len as usize - HEADER_LEN;
-    let took = HEADER_LEN + padded(payload_len);
+    let took = extent(buf)?;
+    let payload_len = word(0) as usize - HEADER_LEN;
     if buf.len() < took {
         return Ok(None);
     }
@@ -260,6 +252,20 @@ pub fn decode(buf: &[u8]) -> Result<Option<(Message<'_>, usize)>, VrpnError> {
         payload: &buf[HEADER_LEN..HEADER_LEN + payload_len],
     };
     Ok(Some((m, took)))
+}
+
+/// The bytes the message whose header starts `buf` (at least [`HEADER_LEN`] of it) takes,
+/// padding included, from its length field.
+fn extent(buf: &[u8]) -> Result<usize, VrpnError> {
+    let len = u32::from_be_bytes([buf[0], buf[1], buf[2], buf[3]]);
+    if (len as usize) < HEADER_LEN {
+        return Err(VrpnError::ShortLength { len });
+    }
+    // Before any arithmetic on it (a 32-bit usize would overflow near u32::MAX).
+    if len as u64 > MAX_MESSAGE as u64 {
+        return Err(VrpnError::TooLong { len: len as usize });
+    }
+    Ok(HEADER_LEN + padded(len as usize - HEADER_LEN))
 }
 
 /// Every message of one UDP datagram (VRPN packs several into one), or the first error.
@@ -276,8 +282,7 @@ pub fn datagram(buf: &[u8]) -> Result<Vec<Message<'_>>, VrpnError> {
                 let need = if buf.len() - at < HEADER_LEN {
                     HEADER_LEN
                 } else {
-                    let len = u32::from_be_bytes([buf[at], buf[at + 1], buf[at + 2], buf[at + 3]]);
-                    HEADER_LEN + padded(len as usize - HEADER_LEN)
+                    extent(&buf[at..])?
                 };
                 return Err(VrpnError::Truncated {
                     need,

@@ -15,7 +15,6 @@
 //! back, a cookie exchange and every write have a deadline; at most [`MAX_CLIENTS`] are
 //! served at once; a socket error is said and served through, never the end of the server.
 
-use std::collections::BTreeMap;
 use std::io;
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -294,33 +293,34 @@ async fn send_frame(
     udp_to: Option<SocketAddr>,
 ) -> io::Result<()> {
     let time = Stamp::from_secs(frame.time);
-    let mut datagrams: BTreeMap<usize, Vec<u8>> = BTreeMap::new();
-    let seen = frame
+    let seen: Vec<(usize, &BodyPose)> = frame
         .bodies
         .iter()
         .enumerate()
-        .filter_map(|(id, b)| b.as_ref().map(|b| (id, b)));
-    for (n, (id, b)) in seen.enumerate() {
-        let r = PosQuat {
-            sensor: 0,
-            p: b.p,
-            q: b.q,
-        };
-        let m = Message {
-            time,
-            sender: id as i32,
-            kind: POS_QUAT_ID,
-            payload: &r.encode(),
-        };
-        let out = datagrams.entry(n / PER_DATAGRAM).or_default();
-        vrpn::encode(&m, 0, out).map_err(invalid)?;
-    }
-    for bytes in datagrams.values() {
+        .filter_map(|(id, b)| b.as_ref().map(|b| (id, b)))
+        .collect();
+    let mut bytes = Vec::new();
+    for group in seen.chunks(PER_DATAGRAM) {
+        bytes.clear();
+        for (id, b) in group {
+            let r = PosQuat {
+                sensor: 0,
+                p: b.p,
+                q: b.q,
+            };
+            let m = Message {
+                time,
+                sender: *id as i32,
+                kind: POS_QUAT_ID,
+                payload: &r.encode(),
+            };
+            vrpn::encode(&m, 0, &mut bytes).map_err(invalid)?;
+        }
         match udp_to {
             Some(to) => {
-                udp.send_to(bytes, to).await?;
+                udp.send_to(&bytes, to).await?;
             }
-            None => write(tx, bytes).await?,
+            None => write(tx, &bytes).await?,
         }
     }
     Ok(())

@@ -139,10 +139,7 @@ async fn move_aside(f: &Flyer, to_mm: [i32; 3], ms: u32) -> Result<(), crazyflie
     cf.high_level_commander
         .go_to(x, y, z, 0.0, ms as f32 / 1000.0, false, false, None)
         .await?;
-    if f.spec.agent {
-        cf.commander.notify_setpoint_stop(0).await?;
-    }
-    Ok(())
+    hand_back(f).await
 }
 
 /// Hands the drone back to the high-level commander and lands it where it is, in `duration` s.
@@ -155,8 +152,14 @@ pub async fn land(f: &Flyer, duration: f64) -> Result<(), crazyflie_lib::Error> 
     cf.high_level_commander
         .land(z, None, duration as f32, None)
         .await?;
+    hand_back(f).await
+}
+
+/// An agent's low-level setpoints stop: the high-level commander's plan, sent just before,
+/// flies it (an obstacle drone never left the high-level commander).
+async fn hand_back(f: &Flyer) -> Result<(), crazyflie_lib::Error> {
     if f.spec.agent {
-        cf.commander.notify_setpoint_stop(0).await?;
+        f.cf().commander.notify_setpoint_stop(0).await?;
     }
     Ok(())
 }

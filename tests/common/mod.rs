@@ -51,3 +51,20 @@ impl Drop for SimServer {
         let _ = self.child.wait();
     }
 }
+
+/// The Python the tests run their independent clients with: `CFBRIDGE_PYTHON`, or `python3`.
+#[allow(dead_code)]
+pub fn python() -> String {
+    std::env::var("CFBRIDGE_PYTHON").unwrap_or_else(|_| "python3".to_string())
+}
+
+/// Whether `py` runs `probe` (a Python program that exits 0 when what a test needs is there).
+#[allow(dead_code)]
+pub fn python_has(py: &str, probe: &str) -> bool {
+    Command::new(py)
+        .args(["-c", probe])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
+}
